@@ -1,0 +1,1 @@
+"""Perception from RGB-D (paper IV): camera noise, synthetic data, segmentation and pose, ICP refinement."""
