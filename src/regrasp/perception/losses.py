@@ -1,0 +1,64 @@
+"""Training losses of the perception network (segmentation + PoseCNN-style dense pose targets)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from regrasp.perception.network import NetOutput
+
+__all__ = ["DenseTargets", "LossTerms", "perception_loss"]
+
+
+class DenseTargets(NamedTuple):
+    """Ground truth at the network's output resolution (1/4 of the input).
+
+    Attributes:
+        labels: (B, h, w) int64 class per pixel (0 = background).
+        direction: (B, 2, h, w) unit vector from each pixel to its object's projected centre.
+        depth: (B, 1, h, w) camera-frame depth of the pixel's object's centre, metres.
+        quaternion: (B, 4, h, w) allocentric orientation (x, y, z, w) of the pixel's object.
+    """
+
+    labels: Tensor
+    direction: Tensor
+    depth: Tensor
+    quaternion: Tensor
+
+
+class LossTerms(NamedTuple):
+    """The weighted total and its parts (each a scalar tensor)."""
+
+    total: Tensor
+    segmentation: Tensor
+    direction: Tensor
+    depth: Tensor
+    quaternion: Tensor
+
+
+def perception_loss(
+    out: NetOutput,
+    target: DenseTargets,
+    *,
+    w_direction: float = 1.0,
+    w_depth: float = 1.0,
+    w_quaternion: float = 1.0,
+) -> LossTerms:
+    """Return the training loss: cross-entropy + foreground-only pose terms.
+
+    The quaternion term is ``1 - <q, q*>^2``, invariant to the sign of either quaternion (q and -q are
+    the same rotation). Depth uses an L1 loss in metres scaled to centimetres so that its size is
+    comparable with the other terms.
+    """
+    seg = F.cross_entropy(out.logits, target.labels)
+    fg = (target.labels > 0).unsqueeze(1).float()
+    n_fg = fg.sum().clamp(min=1.0)
+    direction = (F.smooth_l1_loss(out.direction, target.direction, reduction="none", beta=0.1) * fg).sum() / n_fg
+    depth = (torch.abs(out.depth - target.depth) * fg).sum() / n_fg * 100.0
+    dot = (out.quaternion * target.quaternion).sum(dim=1, keepdim=True)
+    quaternion = ((1.0 - dot**2) * fg).sum() / n_fg
+    total = seg + w_direction * direction + w_depth * depth + w_quaternion * quaternion
+    return LossTerms(total, seg, direction, depth, quaternion)
