@@ -1,0 +1,87 @@
+"""Geometry core: rigid poses, rotations, point clouds and rigid registration (numpy, scipy, small_gicp).
+
+Imports nothing else of the project. Poses are 4x4 float64 ``T_a_b`` (``p_a = T_a_b @ p_b``),
+quaternions scalar-last ``(x, y, z, w)``, points (N, 3) float64.
+"""
+
+from regrasp.geometry.icp import (
+    IcpResult,
+    RegistrationTarget,
+    fit_score,
+    icp_point_to_point,
+    register,
+    register_multi,
+)
+from regrasp.geometry.pointcloud import (
+    box_mask,
+    crop_box,
+    depth_to_points,
+    estimate_normals,
+    remove_statistical_outliers,
+    statistical_outlier_mask,
+    voxel_downsample,
+)
+from regrasp.geometry.rotations import (
+    average_quaternions,
+    cube_rotations,
+    hypothesis_rotations,
+    icosahedral_rotations,
+    random_rotations,
+    rotation_angle_deg,
+    rotations_about_axis,
+)
+from regrasp.geometry.transforms import (
+    PoseError,
+    check_pose,
+    check_poses,
+    compose,
+    interpolate,
+    invert,
+    make_pose,
+    pose_error,
+    pose_errors,
+    pose_from_pos_quat,
+    pose_from_rotvec,
+    pose_to_pos_quat,
+    pose_to_rotvec,
+    transform_points,
+    transform_vectors,
+)
+
+__all__ = [
+    "IcpResult",
+    "RegistrationTarget",
+    "fit_score",
+    "icp_point_to_point",
+    "register",
+    "register_multi",
+    "box_mask",
+    "crop_box",
+    "depth_to_points",
+    "estimate_normals",
+    "remove_statistical_outliers",
+    "statistical_outlier_mask",
+    "voxel_downsample",
+    "average_quaternions",
+    "cube_rotations",
+    "hypothesis_rotations",
+    "icosahedral_rotations",
+    "random_rotations",
+    "rotation_angle_deg",
+    "rotations_about_axis",
+    "PoseError",
+    "check_pose",
+    "check_poses",
+    "compose",
+    "interpolate",
+    "invert",
+    "make_pose",
+    "pose_error",
+    "pose_errors",
+    "pose_from_pos_quat",
+    "pose_from_rotvec",
+    "pose_to_pos_quat",
+    "pose_to_rotvec",
+    "transform_points",
+    "transform_vectors",
+]

@@ -1,0 +1,481 @@
+"""Rigid registration: robust GICP / point-to-plane ICP on small_gicp, a multi-hypothesis mode, and a
+plain point-to-point ICP baseline.
+
+Naming follows the pose convention: the result ``T_target_source`` maps source points into the target
+frame (``p_target = T_target_source @ p_source``). In the pipeline the source is an observed, partial,
+noisy view (camera or world frame) and the target the full model surface in the object frame.
+
+Robust mode. small_gicp's Python API has no M-estimator kernels, so robustness comes from a
+coarse-to-fine schedule of correspondence-rejection distances (a truncated-quadratic kernel whose
+cut-off shrinks geometrically from ``max_correspondence_distance`` to ``final_distance``): far
+stages pull the cloud in, the tight final stage ignores outliers and the parts of the model that the
+view does not see.
+
+Fit score. A partial view covers only part of the model, so the score is measured from the source
+side: the fraction of source points within ``inlier_distance`` of the model surface (every observed
+point should lie on the model), then the RMS distance of those inliers. Model points without a
+source partner cost nothing. A 90-degree flip of an elongated shape leaves many observed points off
+the surface and loses on this score, which is how :func:`register_multi` picks the right hypothesis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import small_gicp
+from scipy.spatial import cKDTree
+
+from regrasp.errors import InputError, RegistrationError, TooFewPointsError, UnknownNameError
+from regrasp.geometry.rotations import hypothesis_rotations
+from regrasp.geometry.transforms import check_pose
+from regrasp.typing import FloatArray, Pose, check_array, check_points
+
+__all__ = [
+    "IcpResult",
+    "RegistrationTarget",
+    "METHODS",
+    "MIN_POINTS",
+    "register",
+    "register_multi",
+    "icp_point_to_point",
+    "fit_score",
+]
+
+#: Registration methods of :func:`register`: small_gicp factor names.
+METHODS: dict[str, str] = {"gicp": "GICP", "plane": "PLANE_ICP", "point": "ICP"}
+
+#: Fewest points (after downsampling) a registration accepts: a 6-DoF fit needs well over 3, and
+#: covariance / normal estimation needs a neighbourhood of at least 5.
+MIN_POINTS = 10
+
+#: Neighbours for the covariances (GICP) and normals (point-to-plane) of both clouds.
+_NEIGHBOURS = 10
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    """Outcome of a rigid registration.
+
+    Attributes:
+        T_target_source: (4, 4) pose mapping source points into the target frame.
+        rmse: RMS distance (m) of the inlier source points to the nearest target point.
+        inlier_fraction: fraction of (downsampled) source points within the inlier distance.
+        iterations: optimiser iterations over all stages (and, for multi-hypothesis, the winner's).
+        converged: whether the final stage met the convergence criteria before its iteration cap.
+        hypothesis: index of the winning initial rotation in :func:`register_multi` (0 otherwise).
+    """
+
+    T_target_source: Pose
+    rmse: float
+    inlier_fraction: float
+    iterations: int
+    converged: bool
+    hypothesis: int = 0
+
+
+def _positive(name: str, value: float) -> float:
+    if not (isinstance(value, int | float | np.floating | np.integer) and np.isfinite(value) and value > 0):
+        raise InputError(name, expected="a positive finite number", got=repr(value))
+    return float(value)
+
+
+def _method(name: str) -> str:
+    if name not in METHODS:
+        raise UnknownNameError(f"registration method {name!r}", expected="one of " + ", ".join(METHODS))
+    return METHODS[name]
+
+
+class RegistrationTarget:
+    """A target cloud prepared once (downsampled, normals and covariances, k-d tree) for many registrations.
+
+    Args:
+        points: (M, 3) target points, e.g. samples of the model surface, M >= 10.
+        voxel: downsampling voxel edge (m); 0 keeps every point.
+        num_threads: threads for the preparation.
+
+    Attributes:
+        points: (M', 3) the prepared (downsampled) points.
+        centroid: (3,) their mean, the default pivot of :func:`register_multi`.
+    """
+
+    def __init__(self, points: object, *, voxel: float = 0.003, num_threads: int = 1) -> None:
+        p = check_points("target points", points, min_points=MIN_POINTS)
+        if not (np.isfinite(voxel) and voxel >= 0.0):
+            raise InputError("voxel", expected="a voxel size >= 0 (0 = no downsampling)", got=str(voxel))
+        if voxel > 0.0:
+            cloud, tree = small_gicp.preprocess_points(
+                p, downsampling_resolution=float(voxel), num_neighbors=_NEIGHBOURS, num_threads=num_threads
+            )
+        else:
+            cloud = small_gicp.PointCloud(p)
+            tree = small_gicp.KdTree(cloud, num_threads=num_threads)
+            small_gicp.estimate_normals_covariances(cloud, tree, num_neighbors=_NEIGHBOURS, num_threads=num_threads)
+        if cloud.size() < MIN_POINTS:
+            raise TooFewPointsError(
+                "target points", expected=f"at least {MIN_POINTS} points after {voxel} m voxels",
+                got=f"{cloud.size()}", hint="use a smaller voxel",
+            )
+        self.cloud = cloud
+        self.tree = tree
+        self.voxel = float(voxel)
+        self.points: FloatArray = np.ascontiguousarray(np.asarray(cloud.points())[:, :3])
+        self.centroid: FloatArray = self.points.mean(axis=0)
+        self._kdtree = cKDTree(self.points)
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+    def distances(self, points: object) -> FloatArray:
+        """Return the distance (N,) of each point (N, 3), given in the target frame, to its nearest target point."""
+        p = check_points("points", points, min_points=0)
+        d, _ = self._kdtree.query(p, k=1)
+        return np.asarray(d, dtype=float)
+
+
+def _as_target(target: RegistrationTarget | object) -> RegistrationTarget:
+    return target if isinstance(target, RegistrationTarget) else RegistrationTarget(target)
+
+
+@dataclass(frozen=True)
+class _Source:
+    cloud: small_gicp.PointCloud
+    points: FloatArray  # (N, 3) the downsampled points the score is measured on
+
+
+def _prepare_source(
+    source: FloatArray, voxel: float, num_threads: int, *, name: str = "source", max_points: int | None = None
+) -> _Source:
+    if voxel > 0.0:
+        down = np.asarray(small_gicp.voxelgrid_sampling(source, voxel, num_threads=num_threads).points())[:, :3]
+    else:
+        down = source
+    if max_points is not None and down.shape[0] > max_points:
+        # Evenly spaced indices keep the spatial spread of the voxel order, deterministically.
+        down = down[np.linspace(0, down.shape[0] - 1, max_points).astype(np.int64)]
+    if down.shape[0] < MIN_POINTS:
+        raise TooFewPointsError(
+            name, expected=f"at least {MIN_POINTS} points after {voxel} m voxel downsampling",
+            got=f"{down.shape[0]} (from {source.shape[0]})", hint="pass more points or a smaller voxel",
+        )
+    down = np.ascontiguousarray(down, dtype=np.float64)
+    cloud = small_gicp.PointCloud(down)
+    small_gicp.estimate_normals_covariances(
+        cloud, small_gicp.KdTree(cloud, num_threads=num_threads), num_neighbors=_NEIGHBOURS, num_threads=num_threads
+    )
+    return _Source(cloud=cloud, points=down)
+
+
+def fit_score(
+    T_target_source: object, source: object, target: RegistrationTarget | object, *, inlier_distance: float
+) -> tuple[float, float]:
+    """Return (inlier fraction, inlier RMS distance in m) of source points (N, 3) under a pose.
+
+    The fraction counts source points within ``inlier_distance`` of the target; the RMS is over those
+    points (``inf`` when there are none).
+    """
+    T = check_pose("T_target_source", T_target_source)
+    p = check_points("source", source)
+    return _score(T, p, _as_target(target), _positive("inlier_distance", inlier_distance))
+
+
+def _score(
+    T: FloatArray, source_pts: FloatArray, target: RegistrationTarget, inlier_distance: float
+) -> tuple[float, float]:
+    moved = source_pts @ T[:3, :3].T + T[:3, 3]
+    d, _ = target._kdtree.query(moved, k=1, distance_upper_bound=inlier_distance)
+    inl = np.isfinite(d)
+    frac = float(np.mean(inl))
+    rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if np.any(inl) else float("inf")
+    return frac, rmse
+
+
+def _schedule(start: float, final: float, *, robust: bool) -> list[float]:
+    """Return the rejection distances, coarse to fine, halving from ``start`` down to ``final``."""
+    if not robust or final >= start:
+        return [start]
+    out = [start]
+    while out[-1] / 2.0 > final:
+        out.append(out[-1] / 2.0)
+    out.append(final)
+    return out
+
+
+def _align(
+    target: RegistrationTarget,
+    source: _Source,
+    T: Pose,
+    *,
+    method: str,
+    distances: list[float],
+    max_iterations: int,
+    num_threads: int,
+) -> tuple[Pose, int, bool]:
+    iterations = 0
+    converged = False
+    for dist in distances:
+        res = small_gicp.align(
+            target.cloud, source.cloud, target.tree, init_T_target_source=T, registration_type=method,
+            max_correspondence_distance=dist, num_threads=num_threads, max_iterations=max_iterations,
+        )
+        if res.num_inliers < 6:
+            # Too few correspondences: the optimiser's answer is not determined; keep the last pose.
+            converged = False
+            break
+        T = np.asarray(res.T_target_source, dtype=float)
+        iterations += int(res.iterations)
+        converged = bool(res.converged)
+    return T, iterations, converged
+
+
+def _common_args(
+    source: object, T_init: object, max_correspondence_distance: float, voxel: float, max_iterations: int
+) -> tuple[FloatArray, Pose, float, float, int]:
+    src = check_points("source", source, min_points=MIN_POINTS)
+    T0 = check_pose("T_init", T_init)
+    dmax = _positive("max_correspondence_distance", max_correspondence_distance)
+    if not (np.isfinite(voxel) and voxel >= 0.0):
+        raise InputError("voxel", expected="a voxel size >= 0 (0 = no downsampling)", got=str(voxel))
+    if not isinstance(max_iterations, int | np.integer) or max_iterations < 1:
+        raise InputError("max_iterations", expected="a positive integer", got=repr(max_iterations))
+    return src, T0, dmax, float(voxel), int(max_iterations)
+
+
+def register(
+    source: object,
+    target: RegistrationTarget | object,
+    *,
+    T_init: object = np.eye(4),
+    max_correspondence_distance: float = 0.03,
+    method: str = "plane",
+    robust: bool = True,
+    final_distance: float = 0.005,
+    inlier_distance: float = 0.004,
+    voxel: float = 0.004,
+    max_iterations: int = 30,
+    num_threads: int = 1,
+) -> IcpResult:
+    """Return the rigid pose aligning ``source`` (N, 3) to ``target``, refined from ``T_init``.
+
+    Args:
+        source: (N, 3) points in the source frame (e.g. a segmented camera view).
+        target: a :class:`RegistrationTarget` (prepare once, reuse) or (M, 3) points.
+        T_init: (4, 4) initial ``T_target_source``; its error should be inside the convergence basin
+            (tens of degrees, a few centimetres); for larger errors use :func:`register_multi`.
+        max_correspondence_distance: largest source-target pair distance (m) of the first stage.
+        method: ``"gicp"`` (distribution to distribution), ``"plane"`` (point to plane) or
+            ``"point"`` (point to point), all small_gicp.
+        robust: shrink the rejection distance stage by stage from ``max_correspondence_distance``
+            to ``final_distance`` (see the module doc); False runs one stage at the first distance.
+        final_distance: rejection distance (m) of the last robust stage; a few times the noise.
+        inlier_distance: distance (m) within which a source point counts as fitting (the score).
+        voxel: source downsampling voxel (m); 0 keeps every point.
+        max_iterations: iteration cap per stage.
+        num_threads: threads for small_gicp.
+
+    Raises:
+        ShapeError, NonFiniteError: bad arrays.
+        TooFewPointsError: fewer than :data:`MIN_POINTS` source points (after downsampling).
+        InvalidPoseError: ``T_init`` not rigid.
+        UnknownNameError: unknown ``method``.
+    """
+    src, T0, dmax, vox, iters = _common_args(source, T_init, max_correspondence_distance, voxel, max_iterations)
+    kind = _method(method)
+    tgt = _as_target(target)
+    fine = _prepare_source(src, vox, num_threads)
+    distances = _schedule(dmax, _positive("final_distance", final_distance), robust=robust)
+    T, n_iter, converged = _align(
+        tgt, fine, T0, method=kind, distances=distances, max_iterations=iters, num_threads=num_threads
+    )
+    frac, rmse = _score(T, fine.points, tgt, _positive("inlier_distance", inlier_distance))
+    return IcpResult(T_target_source=T, rmse=rmse, inlier_fraction=frac, iterations=n_iter, converged=converged)
+
+
+def _better(a: tuple[float, float], b: tuple[float, float], *, tie: float) -> bool:
+    """Whether score ``a`` (fraction, rmse) beats ``b``: more inliers, and the lower RMS among near ties."""
+    if abs(a[0] - b[0]) <= tie:
+        return a[1] < b[1]
+    return a[0] > b[0]
+
+
+def register_multi(
+    source: object,
+    target: RegistrationTarget | object,
+    *,
+    T_init: object = np.eye(4),
+    hypotheses: object | None = None,
+    pivot: str = "target",
+    max_correspondence_distance: float = 0.03,
+    method: str = "plane",
+    final_distance: float = 0.005,
+    inlier_distance: float = 0.004,
+    voxel: float = 0.004,
+    coarse_voxel: float = 0.01,
+    coarse_points: int = 120,
+    coarse_iterations: int = 6,
+    top_k: int = 3,
+    max_iterations: int = 30,
+    num_threads: int = 1,
+) -> IcpResult:
+    """Return the best of several registrations started from rotated copies of ``T_init``.
+
+    Each hypothesis ``R_k`` rotates the initial guess about a pivot in the target frame:
+    ``T_k = Trans(c) R_k Trans(-c) T_init``. All hypotheses run a short ICP on a coarse copy of the
+    source and are ranked by :func:`fit_score`; the ``top_k`` best are refined with the full robust
+    :func:`register`, and the best refined fit wins. Hypothesis 0 should be the identity so that a
+    good initial guess is always among the candidates (the default sets have it first).
+
+    Args:
+        hypotheses: (K, 3, 3) rotations; default :func:`hypothesis_rotations` ``("icosahedral")``
+            (60 rotations, every rotation within ~45 degrees of one).
+        pivot: ``"target"`` rotates about the target's centroid (right when the initial guess has
+            the object's position about right and its orientation wrong, as a pose estimator's),
+            ``"source"`` about the centroid of the initially placed source.
+        coarse_voxel: source voxel (m) for the ranking stage.
+        coarse_points: at most this many source points in the ranking stage (its cost is
+            hypotheses x iterations x points).
+        coarse_iterations: ICP iterations per hypothesis in the ranking stage.
+        top_k: hypotheses refined in full.
+        Other arguments: as :func:`register`.
+
+    Raises:
+        As :func:`register`; InvalidPoseError or ShapeError for bad hypotheses; UnknownNameError for
+        an unknown pivot.
+    """
+    src, T0, dmax, vox, iters = _common_args(source, T_init, max_correspondence_distance, voxel, max_iterations)
+    kind = _method(method)
+    tgt = _as_target(target)
+    if hypotheses is None:
+        R = hypothesis_rotations("icosahedral")
+    else:
+        R = check_array("hypotheses", hypotheses, ("K", 3, 3))
+    if R.shape[0] == 0:
+        raise InputError("hypotheses", expected="at least one rotation", got="none")
+    for k in range(R.shape[0]):
+        check_pose(f"hypotheses[{k}]", np.block([[R[k], np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]))
+    if not isinstance(top_k, int | np.integer) or top_k < 1:
+        raise InputError("top_k", expected="a positive integer", got=repr(top_k))
+    inl = _positive("inlier_distance", inlier_distance)
+    final = _positive("final_distance", final_distance)
+    cvox = _positive("coarse_voxel", coarse_voxel)
+
+    fine = _prepare_source(src, vox, num_threads)
+    try:
+        coarse = _prepare_source(
+            src, cvox, num_threads, name="source (coarse copy)", max_points=max(int(coarse_points), MIN_POINTS)
+        )
+    except TooFewPointsError:
+        coarse = fine  # a small cloud: rank on the fine copy
+    if pivot == "target":
+        c = tgt.centroid
+    elif pivot == "source":
+        c = (src @ T0[:3, :3].T + T0[:3, 3]).mean(axis=0)
+    else:
+        raise UnknownNameError(f"pivot {pivot!r}", expected="one of target, source")
+
+    # Ranking stage: a short robust ICP per hypothesis on the coarse cloud. Its inlier distance is
+    # looser because coarse voxels move points off the surface by up to half a voxel.
+    coarse_inl = max(inl, 0.5 * cvox)
+    coarse_dist = [dmax, max(dmax / 2.0, coarse_inl)]
+    ranked: list[tuple[tuple[float, float], int, Pose]] = []
+    for k in range(R.shape[0]):
+        Tk: Pose = np.eye(4)
+        Tk[:3, :3] = R[k] @ T0[:3, :3]
+        Tk[:3, 3] = R[k] @ (T0[:3, 3] - c) + c
+        Tk, _, _ = _align(
+            tgt, coarse, Tk, method=kind, distances=coarse_dist, max_iterations=int(coarse_iterations),
+            num_threads=num_threads,
+        )
+        ranked.append((_score(Tk, coarse.points, tgt, coarse_inl), k, Tk))
+    ranked.sort(key=lambda item: (-item[0][0], item[0][1]))
+
+    # Refinement: full schedule from the best coarse poses, skipping near-duplicates (several
+    # hypotheses often fall into the same basin).
+    fine_dist = _schedule(dmax / 2.0, final, robust=True)
+    best: IcpResult | None = None
+    refined: list[FloatArray] = []
+    for _, k, Tk in ranked:
+        if len(refined) >= top_k:
+            break
+        if any(_close(Tk, Tr) for Tr in refined):
+            continue
+        refined.append(Tk)
+        T, n_iter, converged = _align(
+            tgt, fine, Tk, method=kind, distances=fine_dist, max_iterations=iters, num_threads=num_threads
+        )
+        score = _score(T, fine.points, tgt, inl)
+        cand = IcpResult(T, score[1], score[0], n_iter, converged, hypothesis=k)
+        if best is None or _better(score, (best.inlier_fraction, best.rmse), tie=0.01):
+            best = cand
+    if best is None:  # unreachable: top_k >= 1 and at least one hypothesis
+        raise RegistrationError("register_multi", expected="at least one refined hypothesis", got="none")
+    return best
+
+
+def _close(A: FloatArray, B: FloatArray, *, rot_deg: float = 5.0, trans_m: float = 0.005) -> bool:
+    rel = A[:3, :3].T @ B[:3, :3]
+    angle = np.degrees(np.arccos(np.clip((np.trace(rel) - 1.0) / 2.0, -1.0, 1.0)))
+    return bool(angle < rot_deg and np.linalg.norm(A[:3, 3] - B[:3, 3]) < trans_m)
+
+
+def _kabsch(P: FloatArray, Q: FloatArray) -> FloatArray:
+    """Return the rigid (4, 4) T minimising sum |T p_i - q_i|^2 for paired (N, 3) arrays."""
+    mp, mq = P.mean(axis=0), Q.mean(axis=0)
+    H = (P - mp).T @ (Q - mq)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(Vt.T @ U.T))) or 1.0])
+    Rm = Vt.T @ D @ U.T
+    T = np.eye(4)
+    T[:3, :3] = Rm
+    T[:3, 3] = mq - Rm @ mp
+    return T
+
+
+def icp_point_to_point(
+    source: object,
+    target_points: object,
+    *,
+    T_init: object = np.eye(4),
+    max_correspondence_distance: float = 0.03,
+    inlier_distance: float = 0.004,
+    max_iterations: int = 50,
+    tolerance: float = 1e-6,
+) -> IcpResult:
+    """Return the classic point-to-point ICP fit (Besl & McKay; k-d tree pairs, SVD/Kabsch step).
+
+    The reference baseline: nearest-neighbour pairs within a fixed ``max_correspondence_distance``,
+    no downsampling, no robust schedule, stop when the pose update is below ``tolerance`` (m and
+    rad) or after ``max_iterations``.
+
+    Raises:
+        ShapeError, NonFiniteError, TooFewPointsError, InvalidPoseError: bad input.
+        RegistrationError: fewer than 3 pairs within the correspondence distance at some iteration.
+    """
+    src = check_points("source", source, min_points=3)
+    tgt = check_points("target_points", target_points, min_points=3)
+    T = check_pose("T_init", T_init)
+    dmax = _positive("max_correspondence_distance", max_correspondence_distance)
+    inl = _positive("inlier_distance", inlier_distance)
+    tree = cKDTree(tgt)
+    converged = False
+    it = 0
+    for it in range(1, int(max_iterations) + 1):  # noqa: B007 - the count is reported
+        moved = src @ T[:3, :3].T + T[:3, 3]
+        d, idx = tree.query(moved, k=1, distance_upper_bound=dmax)
+        ok = np.isfinite(d)
+        if np.count_nonzero(ok) < 3:
+            raise RegistrationError(
+                "point-to-point ICP", expected="at least 3 pairs within the correspondence distance",
+                got=f"{int(np.count_nonzero(ok))} at iteration {it}",
+                hint="improve T_init or raise max_correspondence_distance",
+            )
+        step = _kabsch(moved[ok], tgt[idx[ok]])
+        T = step @ T
+        angle = np.arccos(np.clip((np.trace(step[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))
+        if angle < tolerance and np.linalg.norm(step[:3, 3]) < tolerance:
+            converged = True
+            break
+    dist, _ = tree.query(src @ T[:3, :3].T + T[:3, 3], k=1, distance_upper_bound=inl)
+    ok = np.isfinite(dist)
+    rmse = float(np.sqrt(np.mean(dist[ok] ** 2))) if np.any(ok) else float("inf")
+    return IcpResult(T, rmse, float(np.mean(ok)), it, converged)
