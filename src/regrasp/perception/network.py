@@ -22,7 +22,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -184,7 +184,8 @@ def load_weights(path: str | Path) -> tuple[RegraspNet, dict[str, str]]:
         raise ArtifactError(f"network weights {path}", expected=f"format {_FORMAT!r}", got=repr(meta.get("format")))
     try:
         raw = json.loads(meta["config"])
-        config = NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()})
+        fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()}
+        config = NetworkConfig(**fields)
         model = RegraspNet(config)
         model.load_state_dict(state, strict=True)
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
