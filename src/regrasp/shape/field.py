@@ -1,0 +1,118 @@
+"""A dense deformation field: a sum of Gaussian radial basis functions, evaluable anywhere.
+
+CPD's displacement of the moving points is ``G W`` with ``G[m, i] = exp(-|y_m - y_i|^2 / (2 beta^2))``.
+The same expression with the query point in place of ``y_m`` extends it to the whole space, which is what
+lets a grasp pose that is not on the model be carried along with the mesh (paper V-A). The kernel centres
+are the moving points themselves (exact CPD) or a landmark subset (Nystrom CPD); the field is the same
+kind of object either way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from regrasp.errors import ConfigError, ShapeError
+from regrasp.typing import check_array, check_points
+
+__all__ = ["DeformationField", "gaussian_kernel", "polar_rotation"]
+
+#: Query points per block when evaluating a field, bounding memory to O(block * centres).
+_BLOCK = 4096
+
+
+def gaussian_kernel(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], beta: float) -> npt.NDArray[np.float64]:
+    """Return exp(-|a_i - b_j|^2 / (2 beta^2)) for a (P, D) and b (Q, D): (P, Q) float64."""
+    d2 = np.sum(a * a, axis=1)[:, None] + np.sum(b * b, axis=1)[None, :] - 2.0 * (a @ b.T)
+    np.maximum(d2, 0.0, out=d2)
+    return np.exp(d2 * (-0.5 / (beta * beta)))
+
+
+def polar_rotation(matrices: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Return the rotation closest to each (..., 3, 3) matrix (orthogonal polar factor, det +1)."""
+    u, _, vt = np.linalg.svd(matrices)
+    det = np.linalg.det(u @ vt)
+    u = u.copy()
+    u[..., :, -1] *= np.where(det < 0.0, -1.0, 1.0)[..., None]
+    return np.asarray(u @ vt, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class DeformationField:
+    """Displacement D(x) = sum_i coefficients[i] * exp(-|x - centres[i]|^2 / (2 beta^2)).
+
+    Attributes:
+        centres: (K, 3) float64 kernel centres, in the frame of the moving (canonical) points.
+        coefficients: (K, 3) float64 weights (CPD's W on those centres).
+        beta: kernel width in metres.
+    """
+
+    centres: npt.NDArray[np.float64]
+    coefficients: npt.NDArray[np.float64]
+    beta: float
+
+    def __post_init__(self) -> None:
+        centres = check_points("centres", self.centres)
+        coeffs = check_array("coefficients", self.coefficients, (centres.shape[0], 3))
+        if not (np.isfinite(self.beta) and self.beta > 0.0):
+            raise ConfigError("beta", expected="a positive kernel width", got=repr(self.beta))
+        object.__setattr__(self, "centres", centres)
+        object.__setattr__(self, "coefficients", coeffs)
+        object.__setattr__(self, "beta", float(self.beta))
+
+    @classmethod
+    def identity(cls, centres: npt.NDArray[np.float64], beta: float) -> DeformationField:
+        """Return the zero field on ``centres`` (every point stays where it is)."""
+        c = check_points("centres", centres)
+        return cls(c, np.zeros_like(c), beta)
+
+    def with_coefficients(self, coefficients: npt.NDArray[np.float64]) -> DeformationField:
+        """Return the field on the same centres and width with other coefficients (K, 3)."""
+        return DeformationField(self.centres, coefficients, self.beta)
+
+    def kernel(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Return G(points, centres): (N, K) float64 (the matrix that maps coefficients to displacements)."""
+        return gaussian_kernel(check_points("points", points), self.centres, self.beta)
+
+    def displacement(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Return D(points): (N, 3) float64 displacements of (N, 3) query points."""
+        q = check_points("points", points)
+        out = np.zeros_like(q)
+        for s in range(0, q.shape[0], _BLOCK):
+            out[s : s + _BLOCK] = gaussian_kernel(q[s : s + _BLOCK], self.centres, self.beta) @ self.coefficients
+        return out
+
+    def apply(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Return points + D(points): (N, 3) float64, the warped points."""
+        q = check_points("points", points)
+        return q + self.displacement(q)
+
+    def jacobian(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Return dD/dx at each query point: (N, 3, 3) float64 with J[n, a, b] = dD_a / dx_b.
+
+        From d/dx exp(-|x - c|^2 / 2b^2) = -(x - c) / b^2 * exp(...):
+        J_ab = -(D_a x_b - sum_i g_i C_ia c_ib) / b^2.
+        """
+        q = check_points("points", points)
+        cross = (self.coefficients[:, :, None] * self.centres[:, None, :]).reshape(-1, 9)  # (K, 9)
+        out = np.zeros((q.shape[0], 3, 3))
+        for s in range(0, q.shape[0], _BLOCK):
+            x = q[s : s + _BLOCK]
+            g = gaussian_kernel(x, self.centres, self.beta)
+            disp = g @ self.coefficients
+            out[s : s + _BLOCK] = -(disp[:, :, None] * x[:, None, :] - (g @ cross).reshape(-1, 3, 3))
+        return out / (self.beta * self.beta)
+
+    def warp_pose(self, T_src_x: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Return the pose (4, 4) carried by the field: origin warped, rotation through polar(I + dD/dx) R."""
+        T = check_array("T_src_x", T_src_x, (4, 4))
+        if not np.allclose(T[3], (0.0, 0.0, 0.0, 1.0)):
+            raise ShapeError("T_src_x", expected="a homogeneous transform (last row 0 0 0 1)", got=str(T[3]))
+        origin = T[None, :3, 3]
+        local = np.eye(3) + self.jacobian(origin)[0]
+        out = np.eye(4)
+        out[:3, :3] = polar_rotation(local @ T[:3, :3])
+        out[:3, 3] = self.apply(origin)[0]
+        return out

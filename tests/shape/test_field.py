@@ -1,0 +1,78 @@
+"""Deformation fields: evaluation anywhere, analytic Jacobian, and warping of poses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from regrasp.errors import ConfigError, ShapeError
+from regrasp.shape import DeformationField, polar_rotation
+
+
+def _field(seed: int = 0) -> DeformationField:
+    rng = np.random.default_rng(seed)
+    return DeformationField(rng.uniform(-0.1, 0.1, (20, 3)), rng.normal(0, 0.01, (20, 3)), 0.05)
+
+
+def test_displacement_is_the_kernel_sum():
+    f = _field()
+    x = np.array([[0.01, -0.02, 0.03]])
+    g = np.exp(-np.sum((x - f.centres) ** 2, axis=1) / (2 * 0.05**2))
+    np.testing.assert_allclose(f.displacement(x)[0], g @ f.coefficients, rtol=1e-12)
+    np.testing.assert_allclose(f.kernel(x) @ f.coefficients, f.displacement(x), rtol=1e-12)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.tuples(*[st.floats(-0.15, 0.15)] * 3), st.integers(0, 5))
+def test_jacobian_matches_central_differences(point, seed):
+    f = _field(seed)
+    x = np.array(point, dtype=float)
+    h = 1e-6
+    numeric = np.stack(
+        [(f.displacement((x + h * e)[None])[0] - f.displacement((x - h * e)[None])[0]) / (2 * h) for e in np.eye(3)],
+        axis=1,
+    )
+    np.testing.assert_allclose(f.jacobian(x[None])[0], numeric, atol=1e-7)
+
+
+def test_identity_field_leaves_points_and_poses_unchanged():
+    f = DeformationField.identity(np.random.default_rng(1).normal(size=(10, 3)), 0.05)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec([0.3, -1.0, 2.0]).as_matrix()
+    T[:3, 3] = [0.1, 0.2, -0.3]
+    np.testing.assert_allclose(f.warp_pose(T), T, atol=1e-12)
+    p = np.random.default_rng(2).normal(size=(7, 3))
+    np.testing.assert_array_equal(f.apply(p), p)
+
+
+def test_warp_pose_moves_origin_and_returns_a_rotation():
+    f = _field(3)
+    T = np.eye(4)
+    T[:3, 3] = [0.02, 0.01, -0.01]
+    out = f.warp_pose(T)
+    np.testing.assert_allclose(out[:3, 3], f.apply(T[None, :3, 3])[0])
+    R = out[:3, :3]
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    # A locally rotating field turns the frame: a field whose Jacobian is a small rotation generator.
+    local = np.eye(3) + f.jacobian(T[None, :3, 3])[0]
+    np.testing.assert_allclose(R, polar_rotation(local), atol=1e-12)
+
+
+def test_polar_rotation_of_a_scaled_rotation_is_the_rotation():
+    R = Rotation.from_rotvec([0.4, 0.2, -0.9]).as_matrix()
+    np.testing.assert_allclose(polar_rotation(2.5 * R), R, atol=1e-12)
+    S = np.diag([1.0, 1.0, -1.0])  # a reflection still maps to a proper rotation
+    assert np.linalg.det(polar_rotation(S)) == pytest.approx(1.0)
+
+
+def test_bad_field_input():
+    with pytest.raises(ConfigError):
+        DeformationField(np.zeros((2, 3)), np.zeros((2, 3)), -1.0)
+    with pytest.raises(ShapeError):
+        DeformationField(np.zeros((2, 3)), np.zeros((3, 3)), 0.1)
+    with pytest.raises(ShapeError):
+        _field().warp_pose(np.zeros((4, 4)))
