@@ -86,8 +86,8 @@ def rotation_angle_deg(R_a: object, R_b: object) -> float | FloatArray:
     (3, 3) and (3, 3) give a float; (K, 3, 3) with (3, 3) or (K, 3, 3) give (K,). Uses atan2 of the
     sine and cosine of the relative rotation, accurate at small angles too.
     """
-    A = np.asarray(R_a, dtype=float)
-    B = np.asarray(R_b, dtype=float)
+    A = check_array("R_a", R_a, (None,) * _ndim(R_a))
+    B = check_array("R_b", R_b, (None,) * _ndim(R_b))
     single = A.ndim == 2 and B.ndim == 2
     A = check_array("R_a", A if A.ndim == 3 else A[None], ("K", 3, 3))
     B = check_array("R_b", B if B.ndim == 3 else B[None], ("L", 3, 3))
@@ -98,6 +98,11 @@ def rotation_angle_deg(R_a: object, R_b: object) -> float | FloatArray:
     skew = np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0], rel[:, 1, 0] - rel[:, 0, 1]], axis=1)
     angle = np.degrees(np.arctan2(np.linalg.norm(skew, axis=1) / 2.0, cos))
     return float(angle[0]) if single else angle
+
+
+def _ndim(value: object) -> int:
+    """Return 3 for a batch-like value, 2 otherwise (the later shape check reports what came)."""
+    return 3 if getattr(value, "ndim", None) == 3 or (isinstance(value, list | tuple) and np.ndim(value) == 3) else 2
 
 
 def rotations_about_axis(axis: object, n: int, *, start_rad: float = 0.0) -> FloatArray:

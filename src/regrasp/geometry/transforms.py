@@ -108,9 +108,17 @@ def check_poses(name: str, T: object, *, tol: float = POSE_TOL) -> Pose:
     return arr
 
 
+def _to_float(name: str, value: object) -> FloatArray:
+    """Return ``value`` as a float array of any shape, or raise ShapeError (never a bare ValueError)."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError(name, expected="a float array", got=f"{type(value).__name__} ({exc})") from None
+
+
 def _as_stack(name: str, T: object) -> tuple[Pose, bool]:
     """Return (poses as (K, 4, 4), whether the input was a single pose), rigidity checked."""
-    arr = np.asarray(T, dtype=float) if not isinstance(T, np.ndarray) else T.astype(float, copy=False)
+    arr = _to_float(name, T)
     if arr.ndim == 2:
         return check_pose(name, arr)[None], True
     if arr.ndim == 3:
@@ -193,7 +201,7 @@ def transform_vectors(T: object, vectors: object) -> FloatArray:
 
 
 def _scalar_or_batch(name: str, s: object) -> tuple[FloatArray, bool]:
-    arr = np.asarray(s, dtype=float)
+    arr = _to_float(name, s)
     if arr.ndim > 1:
         raise ShapeError(name, expected="a scalar or shape (K,)", got=f"shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -233,10 +241,10 @@ def pose_from_pos_quat(pos: object, quat_xyzw: object) -> Pose:
         ShapeError, NonFiniteError: wrong shapes or NaN.
         InvalidPoseError: a quaternion of (near) zero norm.
     """
-    q = np.asarray(quat_xyzw, dtype=float)
+    q = _to_float("quat_xyzw", quat_xyzw)
     single = q.ndim == 1
     q = check_array("quat_xyzw", q if not single else q[None], ("K", 4))
-    p = np.asarray(pos, dtype=float)
+    p = _to_float("pos", pos)
     p = check_array("pos", p if not single else p[None], ("K", 3))
     if p.shape[0] != q.shape[0]:
         raise ShapeError("pos", expected=f"{q.shape[0]} positions (one per quaternion)", got=f"{p.shape[0]}")

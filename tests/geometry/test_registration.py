@@ -1,0 +1,155 @@
+"""Rigid registration: recovery of known transforms, flips, the baseline, and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from geometry_helpers import partial_view
+from scipy.spatial.transform import Rotation
+
+from regrasp.errors import InvalidPoseError, NonFiniteError, ShapeError, TooFewPointsError, UnknownNameError
+from regrasp.geometry import icp
+from regrasp.geometry.transforms import compose, invert, pose_error, pose_from_rotvec, transform_points
+
+# The part's pose in the "camera" (source) frame: 0.7 m in front, turned.
+T_CAM_OBJ = pose_from_rotvec([0.4, -1.1, 0.3], [0.05, -0.02, 0.7])
+T_OBJ_CAM = invert(T_CAM_OBJ)
+
+
+@pytest.fixture(scope="module")
+def target(part_samples):
+    return icp.RegistrationTarget(part_samples, voxel=0.003)
+
+
+def view(part, rng, *, noise=0.0, outliers=0):
+    """A one-sided view of the part from the camera, in the camera frame (source frame)."""
+    pts_obj = partial_view(part, T_OBJ_CAM[:3, 3], 3000, rng, noise=noise)
+    pts_cam = transform_points(T_CAM_OBJ, pts_obj)
+    if outliers:
+        pts_cam = np.concatenate([pts_cam, pts_cam.mean(axis=0) + rng.uniform(-0.15, 0.15, (outliers, 3))])
+    return pts_cam
+
+
+def perturbed(T_obj_cam, angle_deg, trans_m, rng, *, axis=None):
+    """Return T_obj_cam with the object turned by angle about its centre region and shifted."""
+    ax = rng.normal(size=3) if axis is None else np.asarray(axis, float)
+    ax /= np.linalg.norm(ax)
+    shift = rng.normal(size=3)
+    shift *= trans_m / np.linalg.norm(shift)
+    return compose(pose_from_rotvec(np.radians(angle_deg) * ax, shift), T_obj_cam)
+
+
+def object_error(T_est, T_true):
+    """Error of the object pose in the camera frame (rotation deg, origin displacement m)."""
+    return pose_error(invert(T_est), invert(T_true))
+
+
+# GICP's plane-to-plane residual has a narrower basin than point-to-plane on this box-like part.
+@pytest.mark.parametrize("method, angle", [("plane", 25.0), ("gicp", 5.0), ("point", 10.0)])
+def test_recovers_a_known_transform_clean(part, target, method, angle):
+    rng = np.random.default_rng(0)
+    src = view(part, rng)
+    for _ in range(3):
+        T_init = perturbed(T_OBJ_CAM, angle, 0.02, rng)
+        res = icp.register(src, target, T_init=T_init, method=method)
+        err = object_error(res.T_target_source, T_OBJ_CAM)
+        assert err.rot_deg < 0.3 and err.trans_m < 0.001, err
+        assert res.inlier_fraction > 0.95 and res.rmse < 0.002 and res.iterations > 0
+
+
+def test_recovers_a_known_transform_noisy_with_outliers(part, target):
+    rng = np.random.default_rng(1)
+    src = view(part, rng, noise=0.0015, outliers=60)
+    T_init = perturbed(T_OBJ_CAM, 25.0, 0.025, rng)
+    res = icp.register(src, target, T_init=T_init)
+    err = object_error(res.T_target_source, T_OBJ_CAM)
+    assert err.rot_deg < 1.0 and err.trans_m < 0.002, err
+    assert 0.8 < res.inlier_fraction < 1.0  # the outliers do not fit
+
+
+def test_point_to_point_baseline_recovers_a_small_error(part, target):
+    rng = np.random.default_rng(2)
+    src = view(part, rng)
+    T_init = perturbed(T_OBJ_CAM, 8.0, 0.01, rng)
+    res = icp.icp_point_to_point(src, target.points, T_init=T_init, max_iterations=80)
+    err = object_error(res.T_target_source, T_OBJ_CAM)
+    assert err.rot_deg < 1.0 and err.trans_m < 0.002, err
+
+
+@pytest.mark.parametrize("angle, axis", [(180.0, (1.0, 0.0, 0.0)), (90.0, (0.0, 0.0, 1.0)), (180.0, (0.0, 0.0, 1.0))])
+def test_multi_hypothesis_recovers_flips_where_plain_icp_fails(part, target, angle, axis):
+    rng = np.random.default_rng(3)
+    src = view(part, rng, noise=0.001)
+    # turn the object about its own centre (in the object frame) by the flip angle
+    c = part.bounds.mean(axis=0)
+    R = Rotation.from_rotvec(np.radians(angle) * np.asarray(axis)).as_matrix()
+    flip = np.eye(4)
+    flip[:3, :3] = R
+    flip[:3, 3] = c - R @ c
+    T_init = compose(flip, T_OBJ_CAM)
+    plain = icp.register(src, target, T_init=T_init)
+    assert object_error(plain.T_target_source, T_OBJ_CAM).rot_deg > 10.0  # stuck in the flipped basin
+    multi = icp.register_multi(src, target, T_init=T_init, hypotheses=None)
+    err = object_error(multi.T_target_source, T_OBJ_CAM)
+    assert err.rot_deg < 1.0 and err.trans_m < 0.002, err
+    assert multi.inlier_fraction > plain.inlier_fraction
+    # the cube group holds these exact flips too
+    from regrasp.geometry.rotations import cube_rotations
+
+    cube = icp.register_multi(src, target, T_init=T_init, hypotheses=cube_rotations())
+    assert object_error(cube.T_target_source, T_OBJ_CAM).rot_deg < 1.0
+
+
+def test_multi_keeps_a_good_initial_guess(part, target):
+    rng = np.random.default_rng(4)
+    src = view(part, rng, noise=0.001)
+    res = icp.register_multi(src, target, T_init=T_OBJ_CAM)
+    assert object_error(res.T_target_source, T_OBJ_CAM).rot_deg < 0.5
+
+
+def test_fit_score_prefers_the_true_pose(part, target):
+    rng = np.random.default_rng(5)
+    src = view(part, rng)
+    good = icp.fit_score(T_OBJ_CAM, src, target, inlier_distance=0.003)
+    bad = icp.fit_score(perturbed(T_OBJ_CAM, 90.0, 0.0, rng), src, target, inlier_distance=0.003)
+    assert good[0] > 0.97 and good[1] < 0.002
+    assert bad[0] < good[0]
+
+
+def test_prepared_target_equals_raw_points(part, part_samples, target):
+    rng = np.random.default_rng(6)
+    src = view(part, rng)
+    T_init = perturbed(T_OBJ_CAM, 10.0, 0.01, rng)
+    a = icp.register(src, target, T_init=T_init)
+    b = icp.register(src, part_samples, T_init=T_init)
+    np.testing.assert_allclose(a.T_target_source, b.T_target_source, atol=1e-9)
+
+
+def test_bad_inputs_raise_typed_errors(part_samples, target):
+    good = part_samples[:500]
+    with pytest.raises(NonFiniteError):
+        icp.register(np.r_[good, [[np.nan, 0, 0]]], target)
+    with pytest.raises(TooFewPointsError):
+        icp.register(good[:3], target)
+    with pytest.raises(TooFewPointsError):
+        icp.register(np.zeros((0, 3)), target)
+    with pytest.raises(TooFewPointsError):  # many points, but all in one voxel
+        icp.register(np.zeros((50, 3)), target)
+    with pytest.raises(ShapeError):
+        icp.register(good[:, :2], target)
+    with pytest.raises(InvalidPoseError):
+        icp.register(good, target, T_init=np.diag([1.0, 1.0, 1.0, 2.0]))
+    with pytest.raises(InvalidPoseError):
+        icp.register_multi(good, target, T_init=2 * np.eye(4))
+    with pytest.raises(UnknownNameError):
+        icp.register(good, target, method="ndt")
+    with pytest.raises(UnknownNameError):
+        icp.register_multi(good, target, pivot="elsewhere")
+    with pytest.raises(InvalidPoseError):
+        icp.register_multi(good, target, hypotheses=2 * np.eye(3)[None])
+    with pytest.raises(TooFewPointsError):
+        icp.RegistrationTarget(good[:5])
+    with pytest.raises(NonFiniteError):
+        icp.icp_point_to_point(good, np.full((10, 3), np.inf))
+    with pytest.raises(ValueError):  # InputError is a ValueError
+        icp.register(good, target, max_correspondence_distance=-1.0)
