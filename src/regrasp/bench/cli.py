@@ -10,7 +10,9 @@ from typing import Any
 from regrasp.config import add_config_arguments, config_from_namespace
 
 #: Benchmark name -> module (each has Config, DESCRIPTION and run(config) -> dict).
-BENCHMARKS: dict[str, str] = {}
+BENCHMARKS: dict[str, str] = {
+    "cpd": "regrasp.bench.cpd",
+}
 
 
 def register(sub: Any) -> None:
