@@ -23,6 +23,8 @@ from regrasp.errors import RegraspError
 
 #: Modules providing ``register(subparsers)``, in the order their groups appear in ``--help``.
 _GROUPS: tuple[str, ...] = (
+    "regrasp.objects.cli",
+    "regrasp.perception.cli",
     "regrasp.bench.cli",
 )
 
