@@ -241,8 +241,14 @@ def render_scene(
         T_world_d = _settle_on_table(mesh, R, table_point(), camera.table_height)
         items.append(RenderMesh(mesh, T_world_d, _random_colour(rng)))
 
-    n_obj = int(rng.integers(config.min_objects, min(config.max_objects, len(instances)) + 1))
-    chosen = rng.choice(len(instances), size=n_obj, replace=len(instances) < n_obj)
+    n_obj = int(rng.integers(config.min_objects, config.max_objects + 1))
+    # Category first, then an instance of it: every class is equally frequent whatever the set sizes.
+    by_category: dict[str, list[int]] = {}
+    for i, inst in enumerate(instances):
+        by_category.setdefault(inst.category, []).append(i)
+    groups = list(by_category.values())
+    picked_groups = [groups[int(rng.integers(len(groups)))] for _ in range(n_obj)]
+    chosen = [g[int(rng.integers(len(g)))] for g in picked_groups]
     class_ids, T_cam_centre, T_centre_obj, inst_names, owners = [], [], [], [], []
     first_part = len(items)  # render-mesh index of the first instance part
     for k, idx in enumerate(chosen):

@@ -1,0 +1,121 @@
+"""``regrasp perception ...``: synthetic data, training."""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from regrasp.config import add_config_arguments, config_from_namespace
+
+DEFAULT_CLASSES = ("spray_bottle", "watering_can", "mug")
+
+
+def register(sub: Any) -> None:
+    """Add the ``perception`` group."""
+    from regrasp.perception.synth import SynthConfig
+    from regrasp.perception.train import TrainConfig
+
+    group = sub.add_parser("perception", help="synthetic RGB-D data and the segmentation/pose network (paper IV)")
+    group.set_defaults(group_parser=group)
+    psub = group.add_subparsers(dest="perception", metavar="COMMAND")
+
+    p = psub.add_parser(
+        "synth", help="render synthetic training scenes from the head camera",
+        description="Render labelled RGB-D scenes (npz, one per scene) with instances of the categories' "
+                    "training sets. Existing scene files in --out are kept, so an interrupted run resumes.",
+    )
+    p.add_argument("--count", type=int, required=True, help="number of scenes")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel rendering processes")
+    p.add_argument("--seed", type=int, default=0, help="base seed; scene i uses the seed sequence (seed, i)")
+    p.add_argument("--categories", default=",".join(DEFAULT_CLASSES), help="comma-separated category names")
+    add_config_arguments(p, SynthConfig)
+    p.set_defaults(func=_synth)
+
+    t = psub.add_parser(
+        "train", help="train the network on synthetic scenes (CPU)",
+        description="Train the segmentation and pose network on scenes from `regrasp perception synth`; "
+                    "writes safetensors weights and a JSON record of the run beside them.",
+    )
+    t.add_argument("--data", type=Path, required=True, help="folder of scene npz files")
+    t.add_argument("--out", type=Path, required=True, help="weights file to write (.safetensors)")
+    add_config_arguments(t, TrainConfig)
+    t.set_defaults(func=_train)
+
+
+def _synth_worker(job: tuple[int, int, str, tuple[str, ...], Any]) -> str:
+    index, seed, out_dir, categories, config = job
+    import numpy as np
+
+    from regrasp.perception.synth import render_scene, save_scene
+
+    path = Path(out_dir) / f"scene_{index:06d}.npz"
+    if path.exists():
+        return str(path)
+    instances = _instances(categories)
+    scene = render_scene(np.random.default_rng([seed, index]), instances, ("background", *categories), config=config)
+    save_scene(scene, path)
+    return str(path)
+
+
+_INSTANCE_CACHE: dict[tuple[str, ...], list[Any]] = {}
+
+
+def _instances(categories: tuple[str, ...]) -> list[Any]:
+    if categories not in _INSTANCE_CACHE:
+        from regrasp.objects.category import get_category
+
+        _INSTANCE_CACHE[categories] = [inst for c in categories for inst in get_category(c).training]
+    return _INSTANCE_CACHE[categories]
+
+
+def _synth(args: argparse.Namespace) -> int:
+    from regrasp.objects.category import get_category
+    from regrasp.perception.synth import SynthConfig
+    from regrasp.progress import track
+
+    categories = tuple(c.strip() for c in args.categories.split(",") if c.strip())
+    for c in categories:
+        get_category(c)  # unknown names fail here, before any worker starts
+    config = config_from_namespace(SynthConfig, args)
+    args.out.mkdir(parents=True, exist_ok=True)
+    jobs = [(i, args.seed, str(args.out), categories, config) for i in range(args.count)]
+    if args.workers <= 1:
+        for job in track(jobs, "rendering scenes"):
+            _synth_worker(job)
+    else:
+        with mp.get_context("spawn").Pool(args.workers) as pool:
+            for _ in track(pool.imap_unordered(_synth_worker, jobs, chunksize=4), "rendering scenes", total=len(jobs)):
+                pass
+    print(f"{args.count} scenes in {args.out}")
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    from rich.progress import Progress
+
+    from regrasp.errors import ArtifactError
+    from regrasp.perception.train import TrainConfig, train
+
+    paths = sorted(args.data.glob("scene_*.npz"))
+    if not paths:
+        raise ArtifactError(f"training data {args.data}", expected="scene_*.npz files", got="none",
+                            hint="generate them with `regrasp perception synth --count N --out DIR`")
+    config = config_from_namespace(TrainConfig, args)
+    command = "regrasp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    with Progress() as bar:
+        task = bar.add_task("training", total=config.steps)
+
+        def report(step: int, steps: int, losses: dict[str, float]) -> None:
+            text = " ".join(f"{k}={v:.3f}" for k, v in losses.items())
+            bar.update(task, completed=step, description=f"training {text}")
+
+        result = train(paths, args.out, config=config, command=command, progress=report)
+    print(f"wrote {result.weights} ({result.n_scenes} scenes, {result.steps} steps, {result.seconds:.0f} s)")
+    print("final losses: " + ", ".join(f"{k} {v:.4f}" for k, v in result.final_losses.items()))
+    return 0

@@ -1,0 +1,62 @@
+"""Training on a few synthetic scenes: the loss falls and the run is recorded beside the weights."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from regrasp.errors import ArtifactError, ConfigError
+from regrasp.geometry.camera import CameraIntrinsics
+from regrasp.objects.instance import ObjectInstance
+from regrasp.perception.network import NetworkConfig, load_weights
+from regrasp.perception.synth import DEFAULT_HEAD_CAMERA, SynthConfig, render_scene, save_scene
+from regrasp.perception.train import TrainConfig, train
+
+CLASSES = ("background", "spray_bottle", "mug")
+TINY = NetworkConfig(class_names=CLASSES, widths=(8, 8, 16, 16, 24), decoder_width=16)
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    out = tmp_path_factory.mktemp("scenes")
+    cam = DEFAULT_HEAD_CAMERA.__class__(**{**DEFAULT_HEAD_CAMERA.__dict__,
+                                          "intrinsics": CameraIntrinsics.kinect_v2(0.125)})
+    meshes = {"spray_bottle": trimesh.creation.box(extents=(0.06, 0.09, 0.22)),
+              "mug": trimesh.creation.cylinder(radius=0.05, height=0.1, sections=24)}
+    instances = []
+    for name, mesh in meshes.items():
+        mesh.apply_translation([0, 0, -mesh.bounds[0][2]])
+        instances.append(ObjectInstance(id=name, category=name, mesh=mesh, T_obj_functional=np.eye(4),
+                                        functional_point=np.zeros(3)))
+    paths = []
+    for i in range(3):
+        sc = render_scene(np.random.default_rng(i), instances, CLASSES, camera=cam,
+                          config=SynthConfig(min_objects=2, max_objects=3))
+        paths.append(save_scene(sc, out / f"scene_{i:06d}.npz"))
+    return paths
+
+
+def test_loss_falls_and_the_run_is_recorded(scenes, tmp_path):
+    losses = []
+    cfg = TrainConfig(steps=40, batch_size=3, lr=5e-3, log_every=1, crop_h=96, crop_w=160, threads=1)
+    result = train(scenes, tmp_path / "net.safetensors", config=cfg, network=TINY, command="test",
+                   progress=lambda step, steps, terms: losses.append(terms["total"]))
+    assert len(losses) == 40
+    assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:5])
+    record = json.loads((tmp_path / "net.json").read_text())
+    assert record["seed"] == "0" and record["n_scenes"] == "3" and record["command"] == "test"
+    model, meta = load_weights(result.weights)
+    assert model.config.class_names == CLASSES and meta["n_scenes"] == "3"
+
+
+def test_bad_training_input(scenes, tmp_path):
+    with pytest.raises(ArtifactError):
+        train([], tmp_path / "x.safetensors")
+    with pytest.raises(ConfigError):
+        TrainConfig(crop_h=100)
+    with pytest.raises(ConfigError):
+        train(scenes, tmp_path / "x.safetensors", config=TrainConfig(steps=1),
+              network=NetworkConfig(class_names=("background", "mug")))
