@@ -140,12 +140,27 @@ def z_loft(
     return loft(rings, start=np.array([0.0, 0.0, zz[0]]), end=np.array([0.0, 0.0, zz[-1]]))
 
 
+def _without_slivers(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """Return ``mesh`` with vertices closer than 1 um merged and the resulting zero-area faces dropped.
+
+    Boolean unions leave a few needle triangles where surfaces meet at grazing angles; their normals
+    are undefined. The cleaned mesh is used only if it is still closed, otherwise the union as it came.
+    """
+    cleaned = mesh.copy()
+    cleaned.merge_vertices(digits_vertex=6)
+    cleaned.update_faces(cleaned.area_faces > 1e-12)
+    cleaned.remove_unreferenced_vertices()
+    closed = cleaned.is_watertight and cleaned.is_winding_consistent
+    return cleaned if closed and abs(cleaned.volume - mesh.volume) < 1e-3 * mesh.volume else mesh
+
+
 def unite(parts: Sequence[trimesh.Trimesh], what: str) -> trimesh.Trimesh:
     """Return the watertight union of closed ``parts`` (manifold3d), or raise MeshError naming ``what``."""
     try:
         merged = parts[0] if len(parts) == 1 else trimesh.boolean.union(list(parts), engine="manifold")
     except Exception as exc:  # manifold3d reports malformed input with its own exception types
         raise MeshError(f"union of the parts of {what}", expected="closed input solids", got=repr(exc)) from None
+    merged = _without_slivers(merged)
     if not merged.is_watertight or merged.volume < _MIN_VOLUME:
         raise MeshError(
             f"union of the parts of {what}",
