@@ -1,0 +1,245 @@
+"""Segmentation and class-level 6D pose from one RGB-D frame, then ICP on the canonical mesh (IV-B, IV-C).
+
+The network's dense outputs are turned into object instances by Hough voting on the centre
+directions; each instance's orientation is the weighted average (Markley) of its pixels' allocentric
+quaternions, mapped to the camera frame through the viewing ray of the voted centre; its centre depth
+is the median of the pixels' depth predictions. The coarse pose is then refined by ICP of the
+instance's measured points against the category's canonical mesh, multi-hypothesis over the object's
+axis flips so that near-symmetric shapes do not end 90 or 180 degrees off (the paper's in-hand ICP
+failure).
+
+The detector sees only the frame (and the category it is asked for); nothing of the ground truth.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from regrasp.config import option
+from regrasp.errors import NoDetectionError, UnknownNameError
+from regrasp.geometry.icp import RegistrationTarget, register_multi
+from regrasp.geometry.rotations import average_quaternions, cube_rotations
+from regrasp.geometry.transforms import invert
+from regrasp.perception.frame import RGBDFrame
+from regrasp.perception.targets import egocentric_rotation, grid_to_image
+from regrasp.perception.voting import VotingConfig, hough_vote
+
+__all__ = ["DetectorConfig", "Detection", "Detector", "DEFAULT_WEIGHTS", "CanonicalModel"]
+
+#: The shipped network (trained by ``regrasp perception train``; the record sits beside it as JSON).
+DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "regrasp_net.safetensors"
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Parameters of detection and rigid refinement."""
+
+    min_pixels: int = option(12, "Fewest output-grid cells (1/4 resolution) an instance needs.")
+    icp: bool = option(True, "Refine each pose by ICP against the canonical mesh.")
+    icp_voxel: float = option(0.005, "Voxel of the observed points for ICP, metres.")
+    icp_max_distance: float = option(0.04, "First correspondence distance of the robust ICP, metres.")
+    icp_final_distance: float = option(0.006, "Last correspondence distance of the robust ICP, metres.")
+    multi_hypothesis: bool = option(True, "Try the 24 axis flips of the coarse pose and keep the best fit.")
+    max_depth_m: float = option(2.5, "Points farther from the camera are ignored.")
+    threads: int = option(2, "torch threads for the network.")
+    voting: VotingConfig = field(default_factory=VotingConfig, metadata={"cli": False, "help": "voting"})
+
+
+@dataclass(frozen=True, eq=False)
+class Detection:
+    """One detected object.
+
+    Attributes:
+        category: its class name.
+        mask: (H, W) bool image mask.
+        points_world: (N, 3) its measured points (world frame).
+        T_world_obj: (4, 4) the object pose after refinement (coarse pose when ICP is off).
+        T_world_obj_coarse: (4, 4) the network + voting pose.
+        center_px: (2,) voted centre (u, v) in pixels.
+        score: mean class probability over the mask, in [0, 1].
+        icp_inlier_fraction: fraction of the observed points on the canonical surface after ICP (NaN
+            when ICP did not run).
+        timings: seconds per step (network, voting, pose, icp).
+    """
+
+    category: str
+    mask: np.ndarray
+    points_world: np.ndarray
+    T_world_obj: np.ndarray
+    T_world_obj_coarse: np.ndarray
+    center_px: np.ndarray
+    score: float
+    icp_inlier_fraction: float
+    timings: dict[str, float]
+
+
+@dataclass(frozen=True, eq=False)
+class CanonicalModel:
+    """What the detector knows of a category: its canonical mesh, prepared for ICP.
+
+    Attributes:
+        category: the class name.
+        T_centre_obj: (4, 4) object frame in the centre frame the network votes for.
+        target: surface samples of the canonical mesh (object frame), prepared for ICP.
+    """
+
+    category: str
+    T_centre_obj: np.ndarray
+    target: RegistrationTarget
+
+    @classmethod
+    def from_mesh(cls, category: str, mesh: trimesh.Trimesh, *, n_points: int = 4000, seed: int = 0) -> CanonicalModel:
+        """Prepare the canonical model from its (object-frame) mesh."""
+        from regrasp.perception.synth import centre_offset
+
+        T = np.eye(4)
+        T[:3, 3] = -centre_offset(mesh)
+        pts, _ = trimesh.sample.sample_surface_even(mesh, n_points, seed=seed)
+        return cls(category=category, T_centre_obj=T, target=RegistrationTarget(np.asarray(pts), voxel=0.003))
+
+
+class Detector:
+    """Runs the network, voting, pose estimation and ICP on RGB-D frames.
+
+    Args:
+        weights: a safetensors file from ``regrasp perception train`` (default: the shipped model).
+        canonical: per category the canonical model; built from :func:`regrasp.objects.get_category`
+            for the built-in categories when omitted.
+        config: parameters.
+    """
+
+    def __init__(
+        self,
+        weights: str | Path | None = None,
+        *,
+        canonical: dict[str, CanonicalModel] | None = None,
+        config: DetectorConfig | None = None,
+    ) -> None:
+        import torch
+
+        from regrasp.perception.network import load_weights
+
+        self.config = config or DetectorConfig()
+        self.model, self.metadata = load_weights(weights or DEFAULT_WEIGHTS)
+        self.class_names = self.model.config.class_names
+        self._canonical = dict(canonical or {})
+        self._torch = torch
+        torch.set_num_threads(self.config.threads)
+
+    def canonical(self, category: str) -> CanonicalModel:
+        """Return (building on first use) the canonical model of ``category``."""
+        if category not in self._canonical:
+            from regrasp.objects.category import get_category
+
+            self._canonical[category] = CanonicalModel.from_mesh(category, get_category(category).canonical.mesh)
+        return self._canonical[category]
+
+    def predict(self, frame: RGBDFrame) -> dict[str, np.ndarray]:
+        """Return the network's dense outputs for the frame as numpy arrays on the 1/4 grid.
+
+        Keys: ``prob`` (C, h, w) class probabilities, ``direction`` (2, h, w), ``depth`` (h, w),
+        ``quaternion`` (4, h, w); cells beyond the image (padding) are cut off.
+        """
+        from regrasp.perception.train import network_input
+
+        torch = self._torch
+        x = torch.from_numpy(network_input(frame.rgb, frame.depth))[None]
+        with torch.inference_mode():
+            out = self.model(x)
+        h, w = (frame.intrinsics.height + 3) // 4, (frame.intrinsics.width + 3) // 4
+        return {
+            "prob": torch.softmax(out.logits, dim=1)[0, :, :h, :w].numpy(),
+            "direction": out.direction[0, :, :h, :w].numpy(),
+            "depth": out.depth[0, 0, :h, :w].numpy(),
+            "quaternion": out.quaternion[0, :, :h, :w].numpy(),
+        }
+
+    def detect(self, frame: RGBDFrame, category: str, *, rng: np.random.Generator | None = None) -> list[Detection]:
+        """Return the detected instances of ``category``, best first.
+
+        Raises:
+            UnknownNameError: the network does not know ``category``.
+            PerceptionError: the frame has (almost) no depth.
+        """
+        if category not in self.class_names[1:]:
+            raise UnknownNameError(f"category {category!r}", expected="one of " + ", ".join(self.class_names[1:]))
+        frame.require_depth()
+        rng = rng or np.random.default_rng(0)
+        t0 = time.perf_counter()
+        dense = self.predict(frame)
+        t_net = time.perf_counter() - t0
+        cls = self.class_names.index(category)
+        labels = np.argmax(dense["prob"], axis=0)
+        class_cells = labels == cls
+        direction = np.moveaxis(dense["direction"], 0, -1)
+        t1 = time.perf_counter()
+        voted = hough_vote(class_cells, direction, rng=rng, config=self.config.voting)
+        t_vote = time.perf_counter() - t1
+        K = frame.intrinsics
+        detections = []
+        for inst in voted:
+            if len(inst.pixels) < self.config.min_pixels:
+                continue
+            t2 = time.perf_counter()
+            r, c = inst.pixels[:, 0], inst.pixels[:, 1]
+            weights = dense["prob"][cls, r, c]
+            center_px = grid_to_image(inst.center_px, 4)
+            z = float(np.median(dense["depth"][r, c]))
+            center_cam = np.array([(center_px[0] - K.cx) / K.fx * z, (center_px[1] - K.cy) / K.fy * z, z])
+            q = average_quaternions(dense["quaternion"][:, r, c].T, weights)
+            from scipy.spatial.transform import Rotation
+
+            R_cam = egocentric_rotation(Rotation.from_quat(q).as_matrix(), center_cam)
+            T_cam_centre = np.eye(4)
+            T_cam_centre[:3, :3], T_cam_centre[:3, 3] = R_cam, center_cam
+            model = self.canonical(category)
+            T_world_obj_coarse = frame.T_world_cam @ T_cam_centre @ model.T_centre_obj
+            mask = self._full_mask(inst.mask(labels.shape), K.shape)
+            mask &= (frame.depth > 0) & (frame.depth < self.config.max_depth_m)
+            points = frame.points_world(mask)
+            t_pose = time.perf_counter() - t2
+            T_world_obj, inliers, t_icp = T_world_obj_coarse, float("nan"), 0.0
+            if self.config.icp and len(points) >= 30:
+                t3 = time.perf_counter()
+                T_world_obj, inliers = self._refine(points, model, T_world_obj_coarse)
+                t_icp = time.perf_counter() - t3
+            detections.append(Detection(
+                category=category, mask=mask, points_world=points, T_world_obj=T_world_obj,
+                T_world_obj_coarse=T_world_obj_coarse, center_px=center_px, score=float(np.mean(weights)),
+                icp_inlier_fraction=inliers,
+                timings={"network": t_net, "voting": t_vote, "pose": t_pose, "icp": t_icp},
+            ))
+        detections.sort(key=lambda d: -d.score * d.mask.sum())
+        return detections
+
+    def detect_one(self, frame: RGBDFrame, category: str, **kwargs: Any) -> Detection:
+        """Return the best detection of ``category``; NoDetectionError when there is none."""
+        found = self.detect(frame, category, **kwargs)
+        if not found:
+            raise NoDetectionError(f"{category} in the camera frame", expected="at least one detection", got="none",
+                                   hint="is the object in view and lit?")
+        return found[0]
+
+    @staticmethod
+    def _full_mask(cells: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        full = np.repeat(np.repeat(cells, 4, axis=0), 4, axis=1)
+        out = np.zeros(shape, dtype=bool)
+        h, w = min(shape[0], full.shape[0]), min(shape[1], full.shape[1])
+        out[:h, :w] = full[:h, :w]
+        return out
+
+    def _refine(
+        self, points_world: np.ndarray, model: CanonicalModel, T_world_obj: np.ndarray
+    ) -> tuple[np.ndarray, float]:
+        cfg = self.config
+        kwargs = dict(T_init=invert(T_world_obj), max_correspondence_distance=cfg.icp_max_distance,
+                      final_distance=cfg.icp_final_distance, voxel=cfg.icp_voxel, inlier_distance=0.006)
+        hyp = cube_rotations() if cfg.multi_hypothesis else np.eye(3)[None]
+        result = register_multi(points_world, model.target, hypotheses=hyp, **kwargs)  # type: ignore[arg-type]
+        return invert(result.T_target_source), result.inlier_fraction

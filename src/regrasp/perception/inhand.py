@@ -1,0 +1,110 @@
+"""In-hand pose refinement (paper IV-C, V-D): where is the object in the supportive hand, really?
+
+After the supportive grasp the object has moved in an unpredictable way. At the observation pose the
+head camera sees it again; the points of the holding hand are removed with a cuboid around the hand
+(its pose from forward kinematics — no segmentation needed, so no false positives), the view is cropped
+to the neighbourhood of the expected object, and ICP against the registered (deformed) mesh, started
+at the expected in-hand pose, measures the displacement.
+
+``T_view`` is returned as a world-frame correction: ``T_world_obj_actual = T_view @ T_world_obj_expected``,
+so every planned pose attached to the object moves the same way: ``f' = T_view @ f*`` (the paper writes
+the same correction on the right, expressed in the grasp frame).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from regrasp.config import option
+from regrasp.errors import TooFewPointsError
+from regrasp.geometry.icp import RegistrationTarget, register, register_multi
+from regrasp.geometry.pointcloud import box_mask
+from regrasp.geometry.rotations import rotations_about_axis
+from regrasp.geometry.transforms import check_pose, invert
+from regrasp.perception.frame import RGBDFrame
+from regrasp.typing import check_array
+
+__all__ = ["InHandConfig", "InHandResult", "refine_in_hand"]
+
+
+@dataclass(frozen=True)
+class InHandConfig:
+    """Parameters of the in-hand refinement."""
+
+    hand_half_extents: tuple[float, ...] = option((0.07, 0.07, 0.09), "Half sizes of the cuboid around the hand, m.")
+    crop_margin_m: float = option(0.05, "Points farther than the object's radius plus this from it are ignored.")
+    min_points: int = option(60, "Fewest object points needed after the crops.")
+    voxel: float = option(0.004, "ICP voxel of the observed points, metres.")
+    max_distance: float = option(0.04, "First correspondence distance of the robust ICP, metres.")
+    final_distance: float = option(0.004, "Last correspondence distance of the robust ICP, metres.")
+    flips: bool = option(True, "Also try the object turned about its long axes (90/180 degrees) and keep the best.")
+
+
+@dataclass(frozen=True)
+class InHandResult:
+    """The measured in-hand pose.
+
+    Attributes:
+        T_world_obj: (4, 4) refined object pose.
+        T_view: (4, 4) world-frame correction, ``T_world_obj = T_view @ T_world_obj_expected``.
+        inlier_fraction: observed points on the model surface after ICP.
+        n_points: object points used.
+    """
+
+    T_world_obj: np.ndarray
+    T_view: np.ndarray
+    inlier_fraction: float
+    n_points: int
+
+
+def refine_in_hand(
+    frame: RGBDFrame,
+    model_points_obj: np.ndarray | RegistrationTarget,
+    T_world_obj_expected: np.ndarray,
+    T_world_hand: np.ndarray,
+    *,
+    config: InHandConfig | None = None,
+) -> InHandResult:
+    """Return the object's pose in hand measured from ``frame``.
+
+    Args:
+        frame: the head camera's view at the observation pose.
+        model_points_obj: (M, 3) surface points of the registered (deformed) mesh in the object frame,
+            or a prepared :class:`RegistrationTarget` of them.
+        T_world_obj_expected: (4, 4) where the plan expects the object (grasp as planned).
+        T_world_hand: (4, 4) pose of the holding hand's cuboid centre, from forward kinematics.
+        config: parameters.
+
+    Raises:
+        TooFewPointsError: too few object points remain after removing the hand and cropping.
+    """
+    config = config or InHandConfig()
+    T_exp = check_pose("T_world_obj_expected", T_world_obj_expected)
+    T_hand = check_pose("T_world_hand", T_world_hand)
+    target = model_points_obj if isinstance(model_points_obj, RegistrationTarget) else RegistrationTarget(
+        check_array("model_points_obj", model_points_obj, ("M", 3)), voxel=0.003)
+    points = frame.points_world()
+    # The object's neighbourhood: a ball around the expected pose of the model's centre.
+    centre_world = T_exp[:3, :3] @ target.centroid + T_exp[:3, 3]
+    radius = float(np.max(np.linalg.norm(target.points - target.centroid, axis=1)))
+    near = np.linalg.norm(points - centre_world, axis=1) < radius + config.crop_margin_m
+    points = points[near]
+    points = points[box_mask(points, T_hand, np.asarray(config.hand_half_extents), invert=True)]
+    if len(points) < config.min_points:
+        raise TooFewPointsError("object points in hand", expected=f"at least {config.min_points} after removing the "
+                                "hand and cropping", got=str(len(points)),
+                                hint="is the object in view at the observation pose?")
+    kwargs = dict(T_init=invert(T_exp), max_correspondence_distance=config.max_distance,
+                  final_distance=config.final_distance, voxel=config.voxel, inlier_distance=0.004)
+    if config.flips:
+        # Turns about the model's own axes through its centroid: the 90-degree flips that the paper's
+        # in-hand ICP fell into, kept as explicit hypotheses so the best fit wins.
+        hyps = np.concatenate([rotations_about_axis(axis, 4) for axis in np.eye(3)])
+        result = register_multi(points, target, hypotheses=hyps, **kwargs)  # type: ignore[arg-type]
+    else:
+        result = register(points, target, **kwargs)  # type: ignore[arg-type]
+    T_world_obj = invert(result.T_target_source)
+    return InHandResult(T_world_obj=T_world_obj, T_view=T_world_obj @ invert(T_exp),
+                        inlier_fraction=result.inlier_fraction, n_points=len(points))
