@@ -148,25 +148,31 @@ def _mirror(elem: ET.Element) -> None:
 @dataclass(frozen=True)
 class _Actuator:
     name: str
-    joint: str
+    target: str  # a joint, or a tendon when ``tendon``
     kp: float
     kv: float
     ctrlrange: tuple[float, float]
     forcerange: float
+    tendon: bool = False
 
 
 @dataclass
 class _Parts:
-    """What a hand or an arm adds besides bodies: actuators, couplings, sites by role."""
+    """What a hand adds besides bodies: actuators, couplings, tendons, fingertip sites, description."""
 
     actuators: list[_Actuator]
-    couplings: list[tuple[str, str, float]]  # joint1 = coef * joint2
+    couplings: list[tuple[str, str, float]]  # equality: joint1 = coef * joint2
+    tendons: list[tuple[str, list[tuple[str, float]]]]  # fixed tendon: name, [(joint, coef)]
     fingertips: list[str]
     hand: dict[str, Any]
 
 
-def _joint(body: ET.Element, name: str, axis: Any, lo: float, hi: float, *, armature: float, damping: float) -> None:
-    _el(body, "joint", name=name, type="hinge", axis=axis, range=(lo, hi), armature=armature, damping=damping)
+def _joint(
+    body: ET.Element, name: str, axis: Any, lo: float, hi: float, *, armature: float, damping: float,
+    stiffness: float = 0.0,
+) -> None:
+    _el(body, "joint", name=name, type="hinge", axis=axis, range=(lo, hi), armature=armature, damping=damping,
+        stiffness=stiffness if stiffness > 0 else None)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -244,18 +250,32 @@ def _arm(torso: ET.Element, side: str) -> tuple[ET.Element, list[_Actuator]]:
 
 
 # ---------------------------------------------------------------------------------------------------
+# Underactuated fingers. Each finger (or group of fingers) is driven through a fixed tendon that sums
+# its flexion joints: the servo on the tendon applies the same torque to every joint, the proximal
+# joint has the weakest return spring, so in free space the finger closes from the base outward and,
+# once a phalanx touches the object, the remaining ones keep curling until they touch too (the
+# adaptive wrap of the Robotiq 3F's linkage). The servo's force limit sets the grip strength.
+
+
+def _finger_tendon_range(ranges: list[tuple[float, float]]) -> tuple[float, float]:
+    return (sum(lo for lo, _ in ranges), sum(hi for _, hi in ranges))
+
+
+# ---------------------------------------------------------------------------------------------------
 # Three-finger gripper (Robotiq-3F-like), in the flange frame of the right-side design.
 
 GRIPPER_PALM_TOP = 0.085
 GRIPPER_PHALANGES = (0.055, 0.040, 0.030)
 GRIPPER_FINGER_X = 0.050
 GRIPPER_FINGER_Y = 0.037
-#: Distal joints follow the proximal one: q2 = c2 q1, q3 = c3 q1 (the underactuated linkage's motion
-#: in free space; the coupling is soft, so phalanges yield a little on contact).
-GRIPPER_COUPLING = (0.7, 0.35)
-GRIPPER_Q1_RANGE = (-0.35, 1.25)
+#: Flexion ranges of the three phalanx joints (negative proximal flexion opens the hand wide).
+GRIPPER_JOINT_RANGES = ((-0.35, 1.25), (0.0, 1.55), (0.0, 1.0))
+#: Return springs (N m / rad) of the three phalanx joints: proximal weakest, so it moves first.
+GRIPPER_SPRINGS = (0.02, 0.25, 0.35)
 GRIPPER_SCISSOR_RANGE = (-0.30, 0.30)
 GRIPPER_GRASP_Z = GRIPPER_PALM_TOP + 0.045
+#: Tendon force limit per finger (N m on each joint): about 30 N at the proximal pad.
+GRIPPER_FORCE = 2.0
 
 
 def _gripper(palm: ET.Element, side: str) -> _Parts:
@@ -263,9 +283,8 @@ def _gripper(palm: ET.Element, side: str) -> _Parts:
     _el(palm, "geom", name=p + "gripper_palm", type="box", pos=(0, 0, GRIPPER_PALM_TOP / 2 + 0.002),
         size=(0.058, 0.066, GRIPPER_PALM_TOP / 2 - 0.002), mass=1.3, rgba=_GRIPPER_RGBA)
     _el(palm, "site", name=p + "grasp", pos=(0, 0, GRIPPER_GRASP_Z), size=0.008, rgba="0 1 0 0.6", group="4")
-    couplings: list[tuple[str, str, float]] = []
+    tendons: list[tuple[str, list[tuple[str, float]]]] = []
     tips = []
-    c2, c3 = GRIPPER_COUPLING
     fingers = {
         # name: (base position, flexion axis (toward the grasp centre), scissor joint?)
         "c": ((-GRIPPER_FINGER_X, 0.0, GRIPPER_PALM_TOP), (0, 1, 0), False),
@@ -282,13 +301,12 @@ def _gripper(palm: ET.Element, side: str) -> _Parts:
             _el(parent, "geom", name=p + f"finger_{f}_knuckle", type="cylinder", size=(0.016, 0.006), pos=(0, 0, 0.003),
                 mass=0.05, rgba=_DARK_RGBA, contype="0", conaffinity="0")
             pos = (0, 0, 0)
-        ranges = [GRIPPER_Q1_RANGE,
-                  (c2 * GRIPPER_Q1_RANGE[0] - 0.05, c2 * GRIPPER_Q1_RANGE[1] + 0.05),
-                  (c3 * GRIPPER_Q1_RANGE[0] - 0.05, c3 * GRIPPER_Q1_RANGE[1] + 0.05)]
         body_pos: Any = pos
-        for k, (length, rng) in enumerate(zip(GRIPPER_PHALANGES, ranges), start=1):
+        joints = []
+        for k, (length, rng, spring) in enumerate(zip(GRIPPER_PHALANGES, GRIPPER_JOINT_RANGES, GRIPPER_SPRINGS), 1):
             b = _body(parent, p + f"finger_{f}_{k}", pos=body_pos)
-            _joint(b, p + f"finger_{f}_{k}", axis, *rng, armature=0.002, damping=0.1)
+            _joint(b, p + f"finger_{f}_{k}", axis, *rng, armature=0.002, damping=0.1, stiffness=spring)
+            joints.append(p + f"finger_{f}_{k}")
             # Flat, wide phalanges with the pad on the inner face (two contact lines on a cylinder).
             _el(b, "geom", name=p + f"finger_{f}_{k}", type="box", pos=(0, 0, length / 2),
                 size=(0.010, 0.017, length / 2), mass=0.09 if k < 3 else 0.06, rgba=_DARK_RGBA, condim="4",
@@ -300,24 +318,25 @@ def _gripper(palm: ET.Element, side: str) -> _Parts:
                 tips.append(site)
             body_pos = (0, 0, length)
             parent = b
-        couplings.append((p + f"finger_{f}_2", p + f"finger_{f}_1", c2))
-        couplings.append((p + f"finger_{f}_3", p + f"finger_{f}_1", c3))
-    couplings.append((p + "finger_b_scissor", p + "finger_a_scissor", -1.0))
+        tendons.append((p + f"finger_{f}", [(j, 1.0) for j in joints]))
+    couplings = [(p + "finger_b_scissor", p + "finger_a_scissor", -1.0)]
+    trange = _finger_tendon_range(list(GRIPPER_JOINT_RANGES))
     acts = [
-        _Actuator(p + f"finger_{f}", p + f"finger_{f}_1", 6.0, 0.3, GRIPPER_Q1_RANGE, 2.5) for f in "abc"
+        _Actuator(p + f"finger_{f}", p + f"finger_{f}", 10.0, 0.5, trange, GRIPPER_FORCE, tendon=True) for f in "abc"
     ] + [_Actuator(p + "scissor", p + "finger_a_scissor", 8.0, 0.3, GRIPPER_SCISSOR_RANGE, 3.0)]
-    names = {f: p + f"finger_{f}" for f in "abc"}
+    names = [p + f"finger_{f}" for f in "abc"]
+    lo, hi = trange
     hand = {
         "type": "three_finger_gripper",
         "palm_body": p + "palm",
         "actuators": [a.name for a in acts],
-        "open": {names["a"]: -0.30, names["b"]: -0.30, names["c"]: -0.30, p + "scissor": 0.0},
-        "preshape": {names["a"]: 0.0, names["b"]: 0.0, names["c"]: 0.0, p + "scissor": 0.0},
-        "close": {names["a"]: 1.25, names["b"]: 1.25, names["c"]: 1.25, p + "scissor": 0.0},
+        "open": {**{n: lo for n in names}, p + "scissor": 0.0},
+        "preshape": {**{n: 0.0 for n in names}, p + "scissor": 0.0},
+        "close": {**{n: hi for n in names}, p + "scissor": 0.0},
         "modes": {"basic": {p + "scissor": 0.0}, "pinch": {p + "scissor": 0.25}, "wide": {p + "scissor": -0.25}},
         "max_opening": 0.15,
     }
-    return _Parts(acts, couplings, tips, hand)
+    return _Parts(acts, couplings, tendons, tips, hand)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -333,14 +352,18 @@ SVH_FINGERS = {
     "ring": (-0.015, SVH_PALM_LENGTH, (0.044, 0.026, 0.022)),
     "little": (-0.036, SVH_PALM_LENGTH - 0.008, (0.036, 0.021, 0.019)),
 }
-#: q2 = c2 q1 and q3 = c3 q1 in every finger (the SVH's mechanical coupling of the distal joints).
-SVH_COUPLING = (1.0, 0.8)
-SVH_Q1_RANGE = (0.0, 1.45)
+SVH_JOINT_RANGES = ((0.0, 1.45), (0.0, 1.55), (0.0, 1.3))
+SVH_SPRINGS = (0.01, 0.08, 0.10)
 SVH_THUMB_OPPOSITION_RANGE = (0.0, 1.6)
-SVH_THUMB_FLEX_RANGE = (0.0, 1.2)
+SVH_THUMB_RANGES = ((0.0, 1.2), (0.0, 1.3))
+SVH_THUMB_SPRINGS = (0.01, 0.08)
 SVH_THUMB_ANGLE = math.radians(50.0)  # thumb direction from the palm's long axis toward the thumb side
+#: Tendon force limits (N m on each joint of the tendon).
+SVH_INDEX_FORCE = 0.8
+SVH_FINGERS_FORCE = 0.8
+SVH_THUMB_FORCE = 1.2
 #: Grasp-frame origin: on the index finger's line, the centre of the circle the curled index finger
-#: wraps (checked in tests/robot/test_hands.py with a cylinder of radius 0.02 to 0.025).
+#: wraps (checked in tests/robot/test_hands.py with a cylinder of radius 0.02).
 SVH_GRASP_POS = (SVH_PALM_HALF_THICKNESS + 0.022, SVH_FINGERS["index"][0], SVH_PALM_LENGTH + 0.012)
 
 
@@ -356,17 +379,16 @@ def _svh(palm: ET.Element, side: str) -> _Parts:
     R_F_grasp = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
     _el(palm, "site", name=p + "grasp", pos=SVH_GRASP_POS, quat=_quat_from_matrix(R_F_grasp), size=0.008,
         rgba="0 1 0 0.6", group="4")
-    couplings: list[tuple[str, str, float]] = []
     tips = []
-    c2, c3 = SVH_COUPLING
-    q1lo, q1hi = SVH_Q1_RANGE
-    ranges = [SVH_Q1_RANGE, (c2 * q1lo, c2 * q1hi + 0.05), (c3 * q1lo, c3 * q1hi + 0.05)]
+    finger_joints: dict[str, list[str]] = {}
     for f, (y, z, lengths) in SVH_FINGERS.items():
         parent = palm
         pos: Any = (0.0, y, z)
-        for k, (length, rng) in enumerate(zip(lengths, ranges), start=1):
+        finger_joints[f] = []
+        for k, (length, rng, spring) in enumerate(zip(lengths, SVH_JOINT_RANGES, SVH_SPRINGS), start=1):
             b = _body(parent, p + f"{f}_{k}", pos=pos)
-            _joint(b, p + f"{f}_{k}", (0, 1, 0), *rng, armature=0.0005, damping=0.03)
+            _joint(b, p + f"{f}_{k}", (0, 1, 0), *rng, armature=0.0005, damping=0.03, stiffness=spring)
+            finger_joints[f].append(p + f"{f}_{k}")
             r = SVH_FINGER_RADIUS * (1.0 if k < 3 else 0.92)
             _el(b, "geom", name=p + f"{f}_{k}", type="capsule", fromto=(0, 0, 0.0, 0, 0, length - 0.3 * r), size=r,
                 mass=0.03 if k == 1 else 0.02, rgba=_DARK_RGBA if k == 3 else _ROBOT_RGBA, condim="4",
@@ -377,11 +399,7 @@ def _svh(palm: ET.Element, side: str) -> _Parts:
                 tips.append(site)
             pos = (0, 0, length)
             parent = b
-        couplings.append((p + f"{f}_2", p + f"{f}_1", c2))
-        couplings.append((p + f"{f}_3", p + f"{f}_1", c3))
-    for f in ("ring", "little"):  # the SVH drives ring and little finger together with the middle one here
-        couplings.append((p + f"{f}_1", p + "middle_1", 1.0))
-    # Thumb: opposition about the palm's long axis, then two flexion joints coupled 1:1.
+    # Thumb: opposition about the palm's long axis, then two flexion joints on one tendon.
     base = _body(palm, p + "thumb_opposition", pos=(0.004, 0.036, 0.026))
     _joint(base, p + "thumb_opposition", (0, 0, -1), *SVH_THUMB_OPPOSITION_RANGE, armature=0.001, damping=0.05)
     d0 = np.array([0.0, math.sin(SVH_THUMB_ANGLE), math.cos(SVH_THUMB_ANGLE)])
@@ -392,9 +410,11 @@ def _svh(palm: ET.Element, side: str) -> _Parts:
     parent = base
     pos = meta * d0
     quat: Any = q_thumb
-    for k, length in enumerate((0.042, 0.032), start=1):
+    thumb_joints = []
+    for k, (length, rng, spring) in enumerate(zip((0.042, 0.032), SVH_THUMB_RANGES, SVH_THUMB_SPRINGS), start=1):
         b = _body(parent, p + f"thumb_{k}", pos=pos, quat=quat)
-        _joint(b, p + f"thumb_{k}", (0, 1, 0), *SVH_THUMB_FLEX_RANGE, armature=0.0005, damping=0.03)
+        _joint(b, p + f"thumb_{k}", (0, 1, 0), *rng, armature=0.0005, damping=0.03, stiffness=spring)
+        thumb_joints.append(p + f"thumb_{k}")
         r = 0.0095 if k == 1 else 0.009
         _el(b, "geom", name=p + f"thumb_{k}", type="capsule", fromto=(0, 0, 0.0, 0, 0, length - 0.3 * r), size=r,
             mass=0.03, rgba=_DARK_RGBA if k == 2 else _ROBOT_RGBA, condim="4", friction="1.0 0.01 0.001")
@@ -403,24 +423,34 @@ def _svh(palm: ET.Element, side: str) -> _Parts:
             _el(b, "site", name=site, pos=(0.5 * r, 0, length - r), size=0.004, rgba="1 1 0 0.6", group="4")
             tips.insert(0, site)
         pos, quat, parent = (0, 0, length), None, b
-    couplings.append((p + "thumb_2", p + "thumb_1", 1.0))
+    tendons = [
+        (p + "thumb_flexion", [(j, 1.0) for j in thumb_joints]),
+        (p + "index", [(j, 1.0) for j in finger_joints["index"]]),
+        # Middle, ring and little finger share one drive, as a differential: each stops where it touches.
+        (p + "fingers", [(j, 1.0) for f in ("middle", "ring", "little") for j in finger_joints[f]]),
+    ]
+    finger_range = _finger_tendon_range(list(SVH_JOINT_RANGES))
+    thumb_range = _finger_tendon_range(list(SVH_THUMB_RANGES))
+    fingers_range = (3 * finger_range[0], 3 * finger_range[1])
     acts = [
         _Actuator(p + "thumb_opposition", p + "thumb_opposition", 4.0, 0.15, SVH_THUMB_OPPOSITION_RANGE, 2.0),
-        _Actuator(p + "thumb_flexion", p + "thumb_1", 3.0, 0.1, SVH_THUMB_FLEX_RANGE, 1.2),
-        _Actuator(p + "index", p + "index_1", 3.0, 0.1, SVH_Q1_RANGE, 1.0),
-        _Actuator(p + "fingers", p + "middle_1", 6.0, 0.2, SVH_Q1_RANGE, 2.5),
+        _Actuator(p + "thumb_flexion", p + "thumb_flexion", 4.0, 0.1, thumb_range, SVH_THUMB_FORCE, tendon=True),
+        _Actuator(p + "index", p + "index", 4.0, 0.1, finger_range, SVH_INDEX_FORCE, tendon=True),
+        _Actuator(p + "fingers", p + "fingers", 4.0, 0.2, fingers_range, SVH_FINGERS_FORCE, tendon=True),
     ]
     hand = {
         "type": "five_finger_hand",
         "palm_body": p + "palm",
         "actuators": [a.name for a in acts],
         "open": {p + "thumb_opposition": 0.0, p + "thumb_flexion": 0.0, p + "index": 0.0, p + "fingers": 0.0},
-        "preshape": {p + "thumb_opposition": 1.45, p + "thumb_flexion": 0.15, p + "index": 0.25, p + "fingers": 0.25},
-        "close": {p + "thumb_opposition": 1.45, p + "thumb_flexion": 1.2, p + "index": 1.45, p + "fingers": 1.45},
+        "preshape": {p + "thumb_opposition": 1.45, p + "thumb_flexion": 0.15, p + "index": 0.25,
+                     p + "fingers": 0.75},
+        "close": {p + "thumb_opposition": 1.45, p + "thumb_flexion": thumb_range[1], p + "index": finger_range[1],
+                  p + "fingers": fingers_range[1]},
         "index_actuator": p + "index",
         "max_opening": 0.09,
     }
-    return _Parts(acts, couplings, tips, hand)
+    return _Parts(acts, [], tendons, tips, hand)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -465,7 +495,8 @@ def build_mjcf(configuration: str = "default") -> str:
     # Grasp-holding contact settings (measured in tests/robot/test_hands.py against MuJoCo's defaults):
     # elliptic friction cones with a high impedance ratio make static friction stiff enough that a
     # squeezed object does not creep out of the hand.
-    _el(root, "option", timestep="0.002", integrator="implicitfast", cone="elliptic", impratio="10")
+    _el(root, "option", timestep="0.002", integrator="implicitfast", cone="elliptic", impratio="10",
+        noslip_iterations="5")
     vis = _el(root, "visual")
     _el(vis, "quality", shadowsize="0")
     _el(vis, "global", offwidth="1280", offheight="960", azimuth="150", elevation="-20")
@@ -522,6 +553,7 @@ def build_mjcf(configuration: str = "default") -> str:
 
     actuators: list[_Actuator] = []
     couplings: list[tuple[str, str, float]] = []
+    tendons: list[tuple[str, list[tuple[str, float]]]] = []
     for side, hand in (("left", left_hand), ("right", right_hand)):
         tmp = ET.Element("tmp")
         palm, arm_acts = _arm(tmp, side)
@@ -532,6 +564,7 @@ def build_mjcf(configuration: str = "default") -> str:
             torso.append(child)
         actuators += arm_acts + parts.actuators
         couplings += parts.couplings
+        tendons += parts.tendons
     # Bodies welded to the world are not filtered against their children by MuJoCo, and the gripper's
     # proximal phalanges sit on a scissor link: exclude the pairs that touch by construction.
     contact = _el(root, "contact")
@@ -539,12 +572,16 @@ def build_mjcf(configuration: str = "default") -> str:
         _el(contact, "exclude", body1=b1, body2=b2)
     eq = _el(root, "equality")
     for j1, j2, coef in couplings:
-        # Soft enough to let a phalanx yield a little on contact, stiff enough to move as one in free space.
-        _el(eq, "joint", name=f"couple_{j1}", joint1=j1, joint2=j2, polycoef=(0, coef, 0, 0, 0),
-            solref="0.01 1", solimp="0.95 0.99 0.001")
+        _el(eq, "joint", name=f"couple_{j1}", joint1=j1, joint2=j2, polycoef=(0, coef, 0, 0, 0))
+    tendon_el = _el(root, "tendon")
+    for name, members in tendons:
+        fixed = _el(tendon_el, "fixed", name=name)
+        for joint, coef in members:
+            _el(fixed, "joint", joint=joint, coef=coef)
     act = _el(root, "actuator")
     for a in actuators:
-        _el(act, "position", name=a.name, joint=a.joint, kp=a.kp, kv=a.kv, ctrlrange=a.ctrlrange,
+        _el(act, "position", name=a.name, joint=None if a.tendon else a.target, tendon=a.target if a.tendon else None,
+            kp=a.kp, kv=a.kv, ctrlrange=a.ctrlrange,
             forcerange=(-a.forcerange, a.forcerange) if a.forcerange > 0 else None)
     ET.indent(root, space="  ")
     header = (
@@ -623,8 +660,8 @@ def _geom_spheres(gtype: int, size: np.ndarray) -> list[tuple[np.ndarray, float]
         if gtype == mujoco.mjtGeom.mjGEOM_CYLINDER:
             # One sphere per slice of height 2 * half through the slice's rim circles.
             n = max(1, math.ceil(h / r))
-            half = h / n
-            return [(np.array([0.0, 0.0, -h + (2 * i + 1) * half]), math.hypot(r, half)) for i in range(n)]
+            hs = h / n
+            return [(np.array([0.0, 0.0, -h + (2 * i + 1) * hs]), math.hypot(r, hs)) for i in range(n)]
         spacing = r if r >= 0.02 else 2.0 * r
         n = max(1, math.ceil(2 * h / spacing))
         s = 2 * h / n

@@ -2,7 +2,7 @@
      and run `python -m regrasp.robot.mjcf_builder`. -->
 <mujoco model="regrasp_swapped">
   <compiler angle="radian" autolimits="true" />
-  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10" />
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10" noslip_iterations="5" />
   <visual>
     <quality shadowsize="0" />
     <global offwidth="1280" offheight="960" azimuth="150" elevation="-20" />
@@ -64,52 +64,52 @@
                       <geom name="left_svh_palm" type="box" pos="0 0 0.058" size="0.016 0.044 0.042" mass="0.55" rgba="0.30 0.32 0.36 1" condim="4" friction="1.0 0.01 0.001" />
                       <site name="left_grasp" pos="0.038 -0.029 0.112" quat="0 -0.707107 0 -0.707107" size="0.008" rgba="0 1 0 0.6" group="4" />
                       <body name="left_index_1" pos="0 -0.029 0.1" gravcomp="1">
-                        <joint name="left_index_1" type="hinge" axis="-0 1 -0" range="0 1.45" armature="0.0005" damping="0.03" />
+                        <joint name="left_index_1" type="hinge" axis="-0 1 -0" range="0 1.45" armature="0.0005" damping="0.03" stiffness="0.01" />
                         <geom name="left_index_1" type="capsule" fromto="0 0 0 0 0 0.04145" size="0.0085" mass="0.03" rgba="0.82 0.83 0.86 1" condim="4" friction="1.0 0.01 0.001" />
                         <body name="left_index_2" pos="0 0 0.044" gravcomp="1">
-                          <joint name="left_index_2" type="hinge" axis="-0 1 -0" range="0 1.5" armature="0.0005" damping="0.03" />
+                          <joint name="left_index_2" type="hinge" axis="-0 1 -0" range="0 1.55" armature="0.0005" damping="0.03" stiffness="0.08" />
                           <geom name="left_index_2" type="capsule" fromto="0 0 0 0 0 0.02345" size="0.0085" mass="0.02" rgba="0.82 0.83 0.86 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="left_index_3" pos="0 0 0.026" gravcomp="1">
-                            <joint name="left_index_3" type="hinge" axis="-0 1 -0" range="0 1.21" armature="0.0005" damping="0.03" />
+                            <joint name="left_index_3" type="hinge" axis="-0 1 -0" range="0 1.3" armature="0.0005" damping="0.03" stiffness="0.1" />
                             <geom name="left_index_3" type="capsule" fromto="0 0 0 0 0 0.019654" size="0.00782" mass="0.02" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                             <site name="left_index_tip" pos="0.00391 0 0.01418" size="0.004" rgba="1 1 0 0.6" group="4" />
                           </body>
                         </body>
                       </body>
                       <body name="left_middle_1" pos="0 -0.007 0.103" gravcomp="1">
-                        <joint name="left_middle_1" type="hinge" axis="-0 1 -0" range="0 1.45" armature="0.0005" damping="0.03" />
+                        <joint name="left_middle_1" type="hinge" axis="-0 1 -0" range="0 1.45" armature="0.0005" damping="0.03" stiffness="0.01" />
                         <geom name="left_middle_1" type="capsule" fromto="0 0 0 0 0 0.04545" size="0.0085" mass="0.03" rgba="0.82 0.83 0.86 1" condim="4" friction="1.0 0.01 0.001" />
                         <body name="left_middle_2" pos="0 0 0.048" gravcomp="1">
-                          <joint name="left_middle_2" type="hinge" axis="-0 1 -0" range="0 1.5" armature="0.0005" damping="0.03" />
+                          <joint name="left_middle_2" type="hinge" axis="-0 1 -0" range="0 1.55" armature="0.0005" damping="0.03" stiffness="0.08" />
                           <geom name="left_middle_2" type="capsule" fromto="0 0 0 0 0 0.02545" size="0.0085" mass="0.02" rgba="0.82 0.83 0.86 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="left_middle_3" pos="0 0 0.028" gravcomp="1">
-                            <joint name="left_middle_3" type="hinge" axis="-0 1 -0" range="0 1.21" armature="0.0005" damping="0.03" />
+                            <joint name="left_middle_3" type="hinge" axis="-0 1 -0" range="0 1.3" armature="0.0005" damping="0.03" stiffness="0.1" />
                             <geom name="left_middle_3" type="capsule" fromto="0 0 0 0 0 0.020654" size="0.00782" mass="0.02" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                             <site name="left_middle_tip" pos="0.00391 0 0.01518" size="0.004" rgba="1 1 0 0.6" group="4" />
                           </body>
                         </body>
                       </body>
                       <body name="left_ring_1" pos="0 0.015 0.1" gravcomp="1">
-                        <joint name="left_ring_1" type="hinge" axis="-0 1 -0" range="0 1.45" armature="0.0005" damping="0.03" />
+                        <joint name="left_ring_1" type="hinge" axis="-0 1 -0" range="0 1.45" armature="0.0005" damping="0.03" stiffness="0.01" />
                         <geom name="left_ring_1" type="capsule" fromto="0 0 0 0 0 0.04145" size="0.0085" mass="0.03" rgba="0.82 0.83 0.86 1" condim="4" friction="1.0 0.01 0.001" />
                         <body name="left_ring_2" pos="0 0 0.044" gravcomp="1">
-                          <joint name="left_ring_2" type="hinge" axis="-0 1 -0" range="0 1.5" armature="0.0005" damping="0.03" />
+                          <joint name="left_ring_2" type="hinge" axis="-0 1 -0" range="0 1.55" armature="0.0005" damping="0.03" stiffness="0.08" />
                           <geom name="left_ring_2" type="capsule" fromto="0 0 0 0 0 0.02345" size="0.0085" mass="0.02" rgba="0.82 0.83 0.86 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="left_ring_3" pos="0 0 0.026" gravcomp="1">
-                            <joint name="left_ring_3" type="hinge" axis="-0 1 -0" range="0 1.21" armature="0.0005" damping="0.03" />
+                            <joint name="left_ring_3" type="hinge" axis="-0 1 -0" range="0 1.3" armature="0.0005" damping="0.03" stiffness="0.1" />
                             <geom name="left_ring_3" type="capsule" fromto="0 0 0 0 0 0.019654" size="0.00782" mass="0.02" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                             <site name="left_ring_tip" pos="0.00391 0 0.01418" size="0.004" rgba="1 1 0 0.6" group="4" />
                           </body>
                         </body>
                       </body>
                       <body name="left_little_1" pos="0 0.036 0.092" gravcomp="1">
-                        <joint name="left_little_1" type="hinge" axis="-0 1 -0" range="0 1.45" armature="0.0005" damping="0.03" />
+                        <joint name="left_little_1" type="hinge" axis="-0 1 -0" range="0 1.45" armature="0.0005" damping="0.03" stiffness="0.01" />
                         <geom name="left_little_1" type="capsule" fromto="0 0 0 0 0 0.03345" size="0.0085" mass="0.03" rgba="0.82 0.83 0.86 1" condim="4" friction="1.0 0.01 0.001" />
                         <body name="left_little_2" pos="0 0 0.036" gravcomp="1">
-                          <joint name="left_little_2" type="hinge" axis="-0 1 -0" range="0 1.5" armature="0.0005" damping="0.03" />
+                          <joint name="left_little_2" type="hinge" axis="-0 1 -0" range="0 1.55" armature="0.0005" damping="0.03" stiffness="0.08" />
                           <geom name="left_little_2" type="capsule" fromto="0 0 0 0 0 0.01845" size="0.0085" mass="0.02" rgba="0.82 0.83 0.86 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="left_little_3" pos="0 0 0.021" gravcomp="1">
-                            <joint name="left_little_3" type="hinge" axis="-0 1 -0" range="0 1.21" armature="0.0005" damping="0.03" />
+                            <joint name="left_little_3" type="hinge" axis="-0 1 -0" range="0 1.3" armature="0.0005" damping="0.03" stiffness="0.1" />
                             <geom name="left_little_3" type="capsule" fromto="0 0 0 0 0 0.016654" size="0.00782" mass="0.02" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                             <site name="left_little_tip" pos="0.00391 0 0.01118" size="0.004" rgba="1 1 0 0.6" group="4" />
                           </body>
@@ -119,10 +119,10 @@
                         <joint name="left_thumb_opposition" type="hinge" axis="-0 -0 1" range="0 1.6" armature="0.001" damping="0.05" />
                         <geom name="left_thumb_metacarpal" type="capsule" fromto="0 0 0 0 -0.0245134 0.0205692" size="0.0115" mass="0.06" rgba="0.82 0.83 0.86 1" />
                         <body name="left_thumb_1" pos="0 -0.0245134 0.0205692" quat="0.906308 0.422618 -0 0" gravcomp="1">
-                          <joint name="left_thumb_1" type="hinge" axis="-0 1 -0" range="0 1.2" armature="0.0005" damping="0.03" />
+                          <joint name="left_thumb_1" type="hinge" axis="-0 1 -0" range="0 1.2" armature="0.0005" damping="0.03" stiffness="0.01" />
                           <geom name="left_thumb_1" type="capsule" fromto="0 0 0 0 0 0.03915" size="0.0095" mass="0.03" rgba="0.82 0.83 0.86 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="left_thumb_2" pos="0 0 0.042" gravcomp="1">
-                            <joint name="left_thumb_2" type="hinge" axis="-0 1 -0" range="0 1.2" armature="0.0005" damping="0.03" />
+                            <joint name="left_thumb_2" type="hinge" axis="-0 1 -0" range="0 1.3" armature="0.0005" damping="0.03" stiffness="0.08" />
                             <geom name="left_thumb_2" type="capsule" fromto="0 0 0 0 0 0.0293" size="0.009" mass="0.03" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                             <site name="left_thumb_tip" pos="0.0045 0 0.023" size="0.004" rgba="1 1 0 0.6" group="4" />
                           </body>
@@ -165,13 +165,13 @@
                       <geom name="right_gripper_palm" type="box" pos="0 0 0.0445" size="0.058 0.066 0.0405" mass="1.3" rgba="0.20 0.45 0.75 1" />
                       <site name="right_grasp" pos="0 0 0.13" size="0.008" rgba="0 1 0 0.6" group="4" />
                       <body name="right_finger_c_1" pos="-0.05 0 0.085" gravcomp="1">
-                        <joint name="right_finger_c_1" type="hinge" axis="0 1 0" range="-0.35 1.25" armature="0.002" damping="0.1" />
+                        <joint name="right_finger_c_1" type="hinge" axis="0 1 0" range="-0.35 1.25" armature="0.002" damping="0.1" stiffness="0.02" />
                         <geom name="right_finger_c_1" type="box" pos="0 0 0.0275" size="0.01 0.017 0.0275" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                         <body name="right_finger_c_2" pos="0 0 0.055" gravcomp="1">
-                          <joint name="right_finger_c_2" type="hinge" axis="0 1 0" range="-0.295 0.925" armature="0.002" damping="0.1" />
+                          <joint name="right_finger_c_2" type="hinge" axis="0 1 0" range="0 1.55" armature="0.002" damping="0.1" stiffness="0.25" />
                           <geom name="right_finger_c_2" type="box" pos="0 0 0.02" size="0.01 0.017 0.02" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="right_finger_c_3" pos="0 0 0.04" gravcomp="1">
-                            <joint name="right_finger_c_3" type="hinge" axis="0 1 0" range="-0.1725 0.4875" armature="0.002" damping="0.1" />
+                            <joint name="right_finger_c_3" type="hinge" axis="0 1 0" range="0 1" armature="0.002" damping="0.1" stiffness="0.35" />
                             <geom name="right_finger_c_3" type="box" pos="0 0 0.015" size="0.01 0.017 0.015" mass="0.06" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                             <site name="right_finger_c_tip" pos="0.01 0 0.0225" size="0.005" rgba="1 1 0 0.6" group="4" />
                           </body>
@@ -181,13 +181,13 @@
                         <joint name="right_finger_a_scissor" type="hinge" axis="0 0 1" range="-0.3 0.3" armature="0.002" damping="0.2" />
                         <geom name="right_finger_a_knuckle" type="cylinder" size="0.016 0.006" pos="0 0 0.003" mass="0.05" rgba="0.22 0.23 0.26 1" contype="0" conaffinity="0" />
                         <body name="right_finger_a_1" pos="0 0 0" gravcomp="1">
-                          <joint name="right_finger_a_1" type="hinge" axis="0 -1 0" range="-0.35 1.25" armature="0.002" damping="0.1" />
+                          <joint name="right_finger_a_1" type="hinge" axis="0 -1 0" range="-0.35 1.25" armature="0.002" damping="0.1" stiffness="0.02" />
                           <geom name="right_finger_a_1" type="box" pos="0 0 0.0275" size="0.01 0.017 0.0275" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="right_finger_a_2" pos="0 0 0.055" gravcomp="1">
-                            <joint name="right_finger_a_2" type="hinge" axis="0 -1 0" range="-0.295 0.925" armature="0.002" damping="0.1" />
+                            <joint name="right_finger_a_2" type="hinge" axis="0 -1 0" range="0 1.55" armature="0.002" damping="0.1" stiffness="0.25" />
                             <geom name="right_finger_a_2" type="box" pos="0 0 0.02" size="0.01 0.017 0.02" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                             <body name="right_finger_a_3" pos="0 0 0.04" gravcomp="1">
-                              <joint name="right_finger_a_3" type="hinge" axis="0 -1 0" range="-0.1725 0.4875" armature="0.002" damping="0.1" />
+                              <joint name="right_finger_a_3" type="hinge" axis="0 -1 0" range="0 1" armature="0.002" damping="0.1" stiffness="0.35" />
                               <geom name="right_finger_a_3" type="box" pos="0 0 0.015" size="0.01 0.017 0.015" mass="0.06" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                               <site name="right_finger_a_tip" pos="-0.01 0 0.0225" size="0.005" rgba="1 1 0 0.6" group="4" />
                             </body>
@@ -198,13 +198,13 @@
                         <joint name="right_finger_b_scissor" type="hinge" axis="0 0 1" range="-0.3 0.3" armature="0.002" damping="0.2" />
                         <geom name="right_finger_b_knuckle" type="cylinder" size="0.016 0.006" pos="0 0 0.003" mass="0.05" rgba="0.22 0.23 0.26 1" contype="0" conaffinity="0" />
                         <body name="right_finger_b_1" pos="0 0 0" gravcomp="1">
-                          <joint name="right_finger_b_1" type="hinge" axis="0 -1 0" range="-0.35 1.25" armature="0.002" damping="0.1" />
+                          <joint name="right_finger_b_1" type="hinge" axis="0 -1 0" range="-0.35 1.25" armature="0.002" damping="0.1" stiffness="0.02" />
                           <geom name="right_finger_b_1" type="box" pos="0 0 0.0275" size="0.01 0.017 0.0275" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="right_finger_b_2" pos="0 0 0.055" gravcomp="1">
-                            <joint name="right_finger_b_2" type="hinge" axis="0 -1 0" range="-0.295 0.925" armature="0.002" damping="0.1" />
+                            <joint name="right_finger_b_2" type="hinge" axis="0 -1 0" range="0 1.55" armature="0.002" damping="0.1" stiffness="0.25" />
                             <geom name="right_finger_b_2" type="box" pos="0 0 0.02" size="0.01 0.017 0.02" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                             <body name="right_finger_b_3" pos="0 0 0.04" gravcomp="1">
-                              <joint name="right_finger_b_3" type="hinge" axis="0 -1 0" range="-0.1725 0.4875" armature="0.002" damping="0.1" />
+                              <joint name="right_finger_b_3" type="hinge" axis="0 -1 0" range="0 1" armature="0.002" damping="0.1" stiffness="0.35" />
                               <geom name="right_finger_b_3" type="box" pos="0 0 0.015" size="0.01 0.017 0.015" mass="0.06" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                               <site name="right_finger_b_tip" pos="-0.01 0 0.0225" size="0.005" rgba="1 1 0 0.6" group="4" />
                             </body>
@@ -228,25 +228,45 @@
     <exclude body1="right_palm" body2="right_finger_b_1" />
   </contact>
   <equality>
-    <joint name="couple_left_index_2" joint1="left_index_2" joint2="left_index_1" polycoef="0 1 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_left_index_3" joint1="left_index_3" joint2="left_index_1" polycoef="0 0.8 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_left_middle_2" joint1="left_middle_2" joint2="left_middle_1" polycoef="0 1 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_left_middle_3" joint1="left_middle_3" joint2="left_middle_1" polycoef="0 0.8 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_left_ring_2" joint1="left_ring_2" joint2="left_ring_1" polycoef="0 1 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_left_ring_3" joint1="left_ring_3" joint2="left_ring_1" polycoef="0 0.8 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_left_little_2" joint1="left_little_2" joint2="left_little_1" polycoef="0 1 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_left_little_3" joint1="left_little_3" joint2="left_little_1" polycoef="0 0.8 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_left_ring_1" joint1="left_ring_1" joint2="left_middle_1" polycoef="0 1 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_left_little_1" joint1="left_little_1" joint2="left_middle_1" polycoef="0 1 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_left_thumb_2" joint1="left_thumb_2" joint2="left_thumb_1" polycoef="0 1 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_right_finger_c_2" joint1="right_finger_c_2" joint2="right_finger_c_1" polycoef="0 0.7 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_right_finger_c_3" joint1="right_finger_c_3" joint2="right_finger_c_1" polycoef="0 0.35 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_right_finger_a_2" joint1="right_finger_a_2" joint2="right_finger_a_1" polycoef="0 0.7 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_right_finger_a_3" joint1="right_finger_a_3" joint2="right_finger_a_1" polycoef="0 0.35 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_right_finger_b_2" joint1="right_finger_b_2" joint2="right_finger_b_1" polycoef="0 0.7 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_right_finger_b_3" joint1="right_finger_b_3" joint2="right_finger_b_1" polycoef="0 0.35 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
-    <joint name="couple_right_finger_b_scissor" joint1="right_finger_b_scissor" joint2="right_finger_a_scissor" polycoef="0 -1 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001" />
+    <joint name="couple_right_finger_b_scissor" joint1="right_finger_b_scissor" joint2="right_finger_a_scissor" polycoef="0 -1 0 0 0" />
   </equality>
+  <tendon>
+    <fixed name="left_thumb_flexion">
+      <joint joint="left_thumb_1" coef="1" />
+      <joint joint="left_thumb_2" coef="1" />
+    </fixed>
+    <fixed name="left_index">
+      <joint joint="left_index_1" coef="1" />
+      <joint joint="left_index_2" coef="1" />
+      <joint joint="left_index_3" coef="1" />
+    </fixed>
+    <fixed name="left_fingers">
+      <joint joint="left_middle_1" coef="1" />
+      <joint joint="left_middle_2" coef="1" />
+      <joint joint="left_middle_3" coef="1" />
+      <joint joint="left_ring_1" coef="1" />
+      <joint joint="left_ring_2" coef="1" />
+      <joint joint="left_ring_3" coef="1" />
+      <joint joint="left_little_1" coef="1" />
+      <joint joint="left_little_2" coef="1" />
+      <joint joint="left_little_3" coef="1" />
+    </fixed>
+    <fixed name="right_finger_c">
+      <joint joint="right_finger_c_1" coef="1" />
+      <joint joint="right_finger_c_2" coef="1" />
+      <joint joint="right_finger_c_3" coef="1" />
+    </fixed>
+    <fixed name="right_finger_a">
+      <joint joint="right_finger_a_1" coef="1" />
+      <joint joint="right_finger_a_2" coef="1" />
+      <joint joint="right_finger_a_3" coef="1" />
+    </fixed>
+    <fixed name="right_finger_b">
+      <joint joint="right_finger_b_1" coef="1" />
+      <joint joint="right_finger_b_2" coef="1" />
+      <joint joint="right_finger_b_3" coef="1" />
+    </fixed>
+  </tendon>
   <actuator>
     <position name="left_shoulder_pitch" joint="left_shoulder_pitch" kp="1200" kv="60" ctrlrange="-1 3" />
     <position name="left_shoulder_roll" joint="left_shoulder_roll" kp="1200" kv="60" ctrlrange="-0.3 2.6" />
@@ -256,9 +276,9 @@
     <position name="left_wrist_pitch" joint="left_wrist_pitch" kp="300" kv="8" ctrlrange="-1.2 1.2" />
     <position name="left_wrist_roll" joint="left_wrist_roll" kp="300" kv="8" ctrlrange="-0.8 0.8" />
     <position name="left_thumb_opposition" joint="left_thumb_opposition" kp="4" kv="0.15" ctrlrange="0 1.6" forcerange="-2 2" />
-    <position name="left_thumb_flexion" joint="left_thumb_1" kp="3" kv="0.1" ctrlrange="0 1.2" forcerange="-1.2 1.2" />
-    <position name="left_index" joint="left_index_1" kp="3" kv="0.1" ctrlrange="0 1.45" forcerange="-1 1" />
-    <position name="left_fingers" joint="left_middle_1" kp="6" kv="0.2" ctrlrange="0 1.45" forcerange="-2.5 2.5" />
+    <position name="left_thumb_flexion" tendon="left_thumb_flexion" kp="4" kv="0.1" ctrlrange="0 2.5" forcerange="-1.2 1.2" />
+    <position name="left_index" tendon="left_index" kp="4" kv="0.1" ctrlrange="0 4.3" forcerange="-0.8 0.8" />
+    <position name="left_fingers" tendon="left_fingers" kp="4" kv="0.2" ctrlrange="0 12.9" forcerange="-0.8 0.8" />
     <position name="right_shoulder_pitch" joint="right_shoulder_pitch" kp="1200" kv="60" ctrlrange="-1 3" />
     <position name="right_shoulder_roll" joint="right_shoulder_roll" kp="1200" kv="60" ctrlrange="-0.3 2.6" />
     <position name="right_shoulder_yaw" joint="right_shoulder_yaw" kp="800" kv="30" ctrlrange="-1.6 1.6" />
@@ -266,9 +286,9 @@
     <position name="right_wrist_yaw" joint="right_wrist_yaw" kp="300" kv="8" ctrlrange="-1.8 1.8" />
     <position name="right_wrist_pitch" joint="right_wrist_pitch" kp="300" kv="8" ctrlrange="-1.2 1.2" />
     <position name="right_wrist_roll" joint="right_wrist_roll" kp="300" kv="8" ctrlrange="-0.8 0.8" />
-    <position name="right_finger_a" joint="right_finger_a_1" kp="6" kv="0.3" ctrlrange="-0.35 1.25" forcerange="-2.5 2.5" />
-    <position name="right_finger_b" joint="right_finger_b_1" kp="6" kv="0.3" ctrlrange="-0.35 1.25" forcerange="-2.5 2.5" />
-    <position name="right_finger_c" joint="right_finger_c_1" kp="6" kv="0.3" ctrlrange="-0.35 1.25" forcerange="-2.5 2.5" />
+    <position name="right_finger_a" tendon="right_finger_a" kp="10" kv="0.5" ctrlrange="-0.35 3.8" forcerange="-2 2" />
+    <position name="right_finger_b" tendon="right_finger_b" kp="10" kv="0.5" ctrlrange="-0.35 3.8" forcerange="-2 2" />
+    <position name="right_finger_c" tendon="right_finger_c" kp="10" kv="0.5" ctrlrange="-0.35 3.8" forcerange="-2 2" />
     <position name="right_scissor" joint="right_finger_a_scissor" kp="8" kv="0.3" ctrlrange="-0.3 0.3" forcerange="-3 3" />
   </actuator>
 </mujoco>
