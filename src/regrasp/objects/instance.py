@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from regrasp.typing import Pose
+from regrasp.errors import InputError
+from regrasp.typing import Pose, check_array
 
 __all__ = ["HingedPart", "ObjectInstance"]
 
@@ -35,6 +36,17 @@ class HingedPart:
     hinge_point: np.ndarray
     hinge_axis: np.ndarray
     range_rad: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hinge_point", check_array("hinge_point", self.hinge_point, (3,)))
+        axis = check_array("hinge_axis", self.hinge_axis, (3,))
+        if abs(float(np.linalg.norm(axis)) - 1.0) > 1e-6:
+            raise InputError("hinge_axis", expected="a unit vector", got=f"norm {np.linalg.norm(axis):.6g}")
+        object.__setattr__(self, "hinge_axis", axis)
+        lo, hi = (float(v) for v in self.range_rad)
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+            raise InputError("range_rad", expected="finite (lo, hi) with lo < hi", got=repr(self.range_rad))
+        object.__setattr__(self, "range_rad", (lo, hi))
 
     def transform_at(self, angle: float) -> Pose:
         """Return the 4x4 motion (object frame) that takes the part from rest to ``angle`` rad."""
@@ -77,6 +89,13 @@ class ObjectInstance:
     trigger: HingedPart | None = None
     params: dict[str, Any] = field(default_factory=dict)
     seed: int | None = None
+
+    def __post_init__(self) -> None:
+        # NaN marks "not annotated" (user training meshes), so finiteness is not required here.
+        T = check_array("T_obj_functional", self.T_obj_functional, (4, 4), finite=False)
+        object.__setattr__(self, "T_obj_functional", T)
+        point = check_array("functional_point", self.functional_point, (3,), finite=False)
+        object.__setattr__(self, "functional_point", point)
 
     def meshes(self) -> list[trimesh.Trimesh]:
         """Return the main mesh and, where there is one, the trigger at rest."""

@@ -16,7 +16,7 @@ from regrasp.objects.instance import ObjectInstance
 
 __all__ = ["render_preview", "save_preview"]
 
-_BODY_RGBA = (0.62, 0.70, 0.82, 1.0)
+_BODY_RGBA = (0.62, 0.70, 0.82, 0.55)
 _TRIGGER_RGBA = (0.95, 0.55, 0.15, 1.0)
 _POINT_RGBA = (0.9, 0.1, 0.6, 1.0)
 #: Directions (object frame) from which the two views look at the object: front-right-above, and side.
