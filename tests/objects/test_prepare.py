@@ -10,9 +10,10 @@ from regrasp.errors import ConfigError, MeshError
 from regrasp.objects import CATEGORY_NAMES, get_category, prepare_mesh
 
 
-@pytest.mark.parametrize("name", CATEGORY_NAMES)
-def test_prepared_mesh_keeps_shape_and_topology(name):
-    mesh = get_category(name).canonical.mesh
+# Training can 5 has a top arch whose union seam once made decimation drop faces (a regression case).
+@pytest.mark.parametrize("name, index", [(name, 0) for name in CATEGORY_NAMES] + [("watering_can", 5)])
+def test_prepared_mesh_keeps_shape_and_topology(name, index):
+    mesh = get_category(name).training[index].mesh
     prepared = prepare_mesh(mesh, max_edge=0.01, target_vertices=800)
     assert prepared.is_watertight and prepared.euler_number == mesh.euler_number
     assert 300 <= len(prepared.vertices) <= 1200

@@ -14,6 +14,7 @@ import numpy as np
 import trimesh
 
 from regrasp.errors import ConfigError, MeshError
+from regrasp.objects.shapes import without_slivers
 
 __all__ = ["prepare_mesh"]
 
@@ -56,8 +57,7 @@ def prepare_mesh(mesh: trimesh.Trimesh, *, max_edge: float = 0.01, target_vertic
     for _ in range(_PASSES):
         reduced = current.simplify_quadric_decimation(face_count=face_count, aggression=_AGGRESSION)
         reduced.merge_vertices()
-        reduced.update_faces(reduced.nondegenerate_faces())
-        reduced.remove_unreferenced_vertices()
+        reduced = without_slivers(reduced)
         sane = (
             reduced.is_watertight and reduced.is_winding_consistent and reduced.euler_number == euler
             and abs(abs(reduced.volume) / dense.volume - 1.0) <= _VOLUME_TOL

@@ -25,6 +25,7 @@ __all__ = [
     "sweep",
     "resample_path",
     "unite",
+    "without_slivers",
 ]
 
 F64 = npt.NDArray[np.float64]
@@ -140,11 +141,12 @@ def z_loft(
     return loft(rings, start=np.array([0.0, 0.0, zz[0]]), end=np.array([0.0, 0.0, zz[-1]]))
 
 
-def _without_slivers(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+def without_slivers(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """Return ``mesh`` with vertices closer than 1 um merged and the resulting zero-area faces dropped.
 
-    Boolean unions leave a few needle triangles where surfaces meet at grazing angles; their normals
-    are undefined. The cleaned mesh is used only if it is still closed, otherwise the union as it came.
+    Boolean unions (and decimation) leave a few needle triangles where surfaces meet at grazing
+    angles; their normals are undefined. The cleaned mesh is used only if it is still closed,
+    otherwise the mesh as it came (a zero-area face that closes the surface is better than a hole).
     """
     cleaned = mesh.copy()
     cleaned.merge_vertices(digits_vertex=6)
@@ -160,7 +162,7 @@ def unite(parts: Sequence[trimesh.Trimesh], what: str) -> trimesh.Trimesh:
         merged = parts[0] if len(parts) == 1 else trimesh.boolean.union(list(parts), engine="manifold")
     except Exception as exc:  # manifold3d reports malformed input with its own exception types
         raise MeshError(f"union of the parts of {what}", expected="closed input solids", got=repr(exc)) from None
-    merged = _without_slivers(merged)
+    merged = without_slivers(merged)
     if not merged.is_watertight or merged.volume < _MIN_VOLUME:
         raise MeshError(
             f"union of the parts of {what}",
