@@ -104,6 +104,15 @@ def test_millimetre_meshes_are_refused(tmp_path, mug):
         load_instance(path)
 
 
+def test_grasp_in_the_wrong_units_is_refused(tmp_path, mug):
+    path = save_instance(mug, tmp_path)
+    data = json.loads(path.read_text())
+    data["functional_point"] = (np.asarray(data["functional_point"]) * 1000.0).tolist()  # millimetres
+    path.write_text(json.dumps(data))
+    with pytest.raises(AnnotationError, match="functional_point"):
+        load_instance(path)
+
+
 @pytest.fixture(scope="module")
 def valid(spray):
     return instance_to_json(spray)

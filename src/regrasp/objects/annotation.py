@@ -56,6 +56,7 @@ __all__ = [
     "load_instance",
     "load_instances",
     "check_size",
+    "check_grasp_near_object",
 ]
 
 FORMAT_VERSION = 1
@@ -290,11 +291,25 @@ def check_size(mesh_path: Path, extent: float) -> None:
                         got=f"{extent:.4g} m", hint="meshes must be in metres (millimetre files are 1000x too large)")
 
 
+def check_grasp_near_object(source: str, mesh: Any, T_obj_functional: np.ndarray, point: np.ndarray) -> None:
+    """Raise AnnotationError if the grasp origin or functional point lies far outside the object's box.
+
+    "Far" is 20 % of the object's size plus 2 cm: a grasp annotated in the wrong units or frame.
+    """
+    lo, hi = np.asarray(mesh.bounds[0]), np.asarray(mesh.bounds[1])
+    margin = 0.2 * float(np.max(hi - lo)) + 0.02
+    for name, p in (("functional_point", point), ("T_obj_functional origin", T_obj_functional[:3, 3])):
+        if np.any(p < lo - margin) or np.any(p > hi + margin):
+            raise AnnotationError(f"{source}: {name}", expected="a point on or near the object (object frame, metres)",
+                                  got=f"{np.round(p, 4).tolist()} for an object spanning {np.round(lo, 3).tolist()}"
+                                  f" to {np.round(hi, 3).tolist()}")
+
+
 def load_instance(path: str | Path) -> ObjectInstance:
     """Return the instance described by annotation file ``path`` with its meshes loaded and checked.
 
     Raises:
-        AnnotationError: unreadable file, invalid JSON or malformed fields.
+        AnnotationError: unreadable file, invalid JSON, malformed fields, or a grasp far from the object.
         MeshError: a mesh file is missing, unreadable, not watertight or implausibly sized.
     """
     path = Path(path)
@@ -314,6 +329,7 @@ def load_instance(path: str | Path) -> ObjectInstance:
     if ann.trigger is not None:
         trigger = HingedPart(mesh=load_mesh(path.parent / ann.trigger.mesh), hinge_point=ann.trigger.hinge_point,
                              hinge_axis=ann.trigger.hinge_axis, range_rad=ann.trigger.range_rad)
+    check_grasp_near_object(f"annotation file {path}", mesh, ann.T_obj_functional, ann.functional_point)
     return ObjectInstance(
         id=ann.id or path.stem, category=ann.category, mesh=mesh, T_obj_functional=ann.T_obj_functional,
         functional_point=ann.functional_point, trigger=trigger, params=ann.params, seed=ann.seed,

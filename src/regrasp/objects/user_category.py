@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from regrasp.errors import AnnotationError
-from regrasp.objects.annotation import CATEGORY_FILE, check_size, parse_annotation
+from regrasp.objects.annotation import CATEGORY_FILE, check_grasp_near_object, check_size, parse_annotation
 from regrasp.objects.category import Category
 from regrasp.objects.instance import HingedPart, ObjectInstance
 from regrasp.objects.meshio import MESH_SUFFIXES, load_mesh
@@ -99,6 +99,8 @@ def load_user_category(folder: str | Path) -> Category:
             if ann.trigger is not None:
                 trigger = HingedPart(load_mesh(folder / ann.trigger.mesh), ann.trigger.hinge_point,
                                      ann.trigger.hinge_axis, ann.trigger.range_rad)
+            check_grasp_near_object(f"category file {path}: canonical", mesh, ann.T_obj_functional,
+                                    ann.functional_point)
             training.append(ObjectInstance(stem, name, mesh, ann.T_obj_functional, ann.functional_point, trigger))
         else:
             training.append(ObjectInstance(stem, name, mesh, nan_pose.copy(), nan_point.copy()))
