@@ -50,14 +50,14 @@ def perception_loss(
     """Return the training loss: cross-entropy + foreground-only pose terms.
 
     The quaternion term is ``1 - <q, q*>^2``, invariant to the sign of either quaternion (q and -q are
-    the same rotation). Depth uses an L1 loss in metres scaled to centimetres so that its size is
-    comparable with the other terms.
+    the same rotation). Depth uses an L1 loss in decimetres, so that a few centimetres of error weigh
+    about as much as the other terms near convergence without swamping them at the start.
     """
     seg = F.cross_entropy(out.logits, target.labels)
     fg = (target.labels > 0).unsqueeze(1).float()
     n_fg = fg.sum().clamp(min=1.0)
     direction = (F.smooth_l1_loss(out.direction, target.direction, reduction="none", beta=0.1) * fg).sum() / n_fg
-    depth = (torch.abs(out.depth - target.depth) * fg).sum() / n_fg * 100.0
+    depth = (torch.abs(out.depth - target.depth) * fg).sum() / n_fg * 10.0
     dot = (out.quaternion * target.quaternion).sum(dim=1, keepdim=True)
     quaternion = ((1.0 - dot**2) * fg).sum() / n_fg
     total = seg + w_direction * direction + w_depth * depth + w_quaternion * quaternion
