@@ -177,3 +177,17 @@ def test_parser_only_ever_raises_annotation_error(valid, field, value, drop):
 def test_parser_on_arbitrary_json(data):
     with pytest.raises(AnnotationError):
         parse_annotation(data)
+
+
+@settings(max_examples=100, deadline=None)
+@given(field=st.sampled_from(["mesh", "hinge_point", "hinge_axis", "range_rad"]), value=JSON, drop=st.booleans())
+def test_trigger_fields_only_ever_raise_annotation_error(valid, field, value, drop):
+    data = copy.deepcopy(valid)
+    if drop:
+        data["trigger"].pop(field)
+    else:
+        data["trigger"][field] = value
+    try:
+        parse_annotation(data)
+    except AnnotationError:
+        pass
