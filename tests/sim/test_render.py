@@ -90,3 +90,10 @@ def test_intrinsics():
         CameraIntrinsics(width=0, height=10, fx=1, fy=1, cx=0, cy=0)
     with pytest.raises(ConfigError):
         CameraIntrinsics(width=10, height=10, fx=float("nan"), fy=1, cx=0, cy=0)
+
+
+def test_look_at_keeps_up_upwards_and_right_rightwards():
+    T = look_at([-1.0, 0.0, 0.0], [0.0, 0.0, 0.0], up=(0, 0, 1))  # looking along +x
+    np.testing.assert_allclose(T[:3, 2], [1, 0, 0], atol=1e-12)  # optical axis
+    np.testing.assert_allclose(T[:3, 1], [0, 0, -1], atol=1e-12)  # image y (down) = world down
+    np.testing.assert_allclose(T[:3, 0], [0, -1, 0], atol=1e-12)  # image x (right) = world -y

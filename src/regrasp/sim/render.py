@@ -78,7 +78,7 @@ def look_at(eye: FloatArray, target: FloatArray, up: FloatArray = (0.0, 0.0, 1.0
     if np.linalg.norm(z) < 1e-9:
         raise InputError("look_at", expected="eye and target apart", got="coincident points")
     z = z / np.linalg.norm(z)
-    x = np.cross(z, -up)
+    x = np.cross(z, up)
     if np.linalg.norm(x) < 1e-9:
         raise InputError("look_at up vector", expected="not parallel to the viewing direction", got=str(up))
     x /= np.linalg.norm(x)
