@@ -296,6 +296,8 @@ class _Reader:
         if not isinstance(value, kind) or isinstance(value, bool) and kind is not bool:
             name = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
             raise RobotDescriptionError(self._where(key), expected=name, got=f"{type(value).__name__} {value!r:.60}")
+        if isinstance(value, float) and not np.isfinite(value):
+            raise RobotDescriptionError(self._where(key), expected="a finite number", got=repr(value))
         return value
 
     def names(self, key: str, *, default: Any = ...) -> tuple[str, ...]:

@@ -120,7 +120,10 @@ class Hand:
         return name
 
     def set_index(self, data: Any, q: float) -> None:
-        """Command the index finger alone to ``q`` (radians of its proximal joint), the others unchanged.
+        """Command the index finger alone to target ``q``, leaving every other actuator's target unchanged.
+
+        ``q`` is in the index actuator's units (for the default hand: the summed flexion of the
+        index finger's joints, in radians; in free space the proximal joint takes it first).
 
         Raises:
             KinematicsError: the hand has no separately actuated index finger.

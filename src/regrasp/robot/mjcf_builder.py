@@ -89,7 +89,7 @@ _GRIPPER_RGBA = "0.20 0.45 0.75 1"
 
 
 def _fmt(values: Any) -> str:
-    return " ".join(f"{float(v):.6g}" for v in np.atleast_1d(values))
+    return " ".join(f"{float(v):.9g}" for v in np.atleast_1d(values))
 
 
 def _quat_axis_angle(axis: Any, angle: float) -> np.ndarray:
@@ -591,7 +591,9 @@ def build_mjcf(configuration: str = "default") -> str:
     return header + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def _collision_spheres(m: Any, d: Any, geoms: list[int], carrier: dict[int, int]) -> list[dict[str, Any]]:
+def _collision_spheres(
+    m: Any, d: Any, geoms: list[int], carrier: dict[int, int], *, fine: bool = True
+) -> list[dict[str, Any]]:
     """Return spheres covering ``geoms``, each expressed in the frame of ``carrier[geom]``'s body."""
     import mujoco
 
@@ -601,11 +603,12 @@ def _collision_spheres(m: Any, d: Any, geoms: list[int], carrier: dict[int, int]
         R_wb = d.xmat[body].reshape(3, 3)
         R_bg = R_wb.T @ d.geom_xmat[g].reshape(3, 3)
         p_bg = R_wb.T @ (d.geom_xpos[g] - d.xpos[body])
-        for c, r in _geom_spheres(int(m.geom_type[g]), m.geom_size[g]):
+        for c, r in _geom_spheres(int(m.geom_type[g]), m.geom_size[g], fine=fine):
             spheres.append({
                 "body": mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body),
                 "center": [round(float(v), 5) for v in p_bg + R_bg @ c],
-                "radius": round(float(r), 5),
+                # Rounded up, with room for the centre's rounding, so the cover stays conservative.
+                "radius": math.ceil((float(r) + 1e-5) * 1e5) / 1e5,
                 "geom": mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g),
             })
     return spheres
@@ -643,13 +646,15 @@ def _is_descendant(m: Any, body: int, ancestor: int) -> bool:
     return False
 
 
-def _geom_spheres(gtype: int, size: np.ndarray) -> list[tuple[np.ndarray, float]]:
+def _geom_spheres(gtype: int, size: np.ndarray, *, fine: bool = True) -> list[tuple[np.ndarray, float]]:
     """Return (centre in the geom frame, radius) of spheres whose union covers the geom.
 
     Covers are conservative (never smaller than the geom) and tight to a few millimetres on the
     arm and hand: a capsule of radius r gets spheres at spacing s <= r (thin finger capsules 2r) with
-    radius hypot(r, s / 2); a box is cut into cells, one layer across its thinnest side and cells half
-    that size along the others, each covered by the sphere through its corners.
+    radius hypot(r, s / 2) (the end spheres too: one of radius r alone would leave the side next to
+    the cap uncovered); a box is cut into cells, one layer across its thinnest side, each covered
+    by the sphere through its corners. ``fine`` halves the cells along the other sides of boxes at
+    least 3 cm thick (palms), where a cube cell's sphere would stand out by a centimetre.
     """
     import mujoco
 
@@ -666,11 +671,12 @@ def _geom_spheres(gtype: int, size: np.ndarray) -> list[tuple[np.ndarray, float]
         n = max(1, math.ceil(2 * h / spacing))
         s = 2 * h / n
         rad = math.hypot(r, s / 2)
-        return [(np.array([0.0, 0.0, -h + i * s]), r if i in (0, n) else rad) for i in range(n + 1)]
+        return [(np.array([0.0, 0.0, -h + i * s]), rad) for i in range(n + 1)]
     if gtype == mujoco.mjtGeom.mjGEOM_BOX:
         half = np.asarray(size[:3], dtype=float)
         thin = int(np.argmin(half))
-        target = [max(float(half[thin]), 0.008)] * 3
+        in_plane = 1.0 if fine and half[thin] >= 0.015 else 2.0
+        target = [max(in_plane * float(half[thin]), 0.008)] * 3
         target[thin] = 2.0 * float(half[thin])
         counts = [max(1, math.ceil(2 * float(e) / t - 1e-9)) for e, t in zip(half, target)]
         steps = [2 * float(e) / c for e, c in zip(half, counts)]
@@ -734,7 +740,9 @@ def build_description(configuration: str = "default") -> dict[str, Any]:
         "collision_exclude": [list(pair) for pair in collision_excludes(configuration)],
         "static_geoms": [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in static_geoms]
         + ["table_top"] + [f"table_leg{i}" for i in range(4)],
-        "static_collision_spheres": _collision_spheres(m, d, static_geoms, {g: torso for g in static_geoms}),
+        "static_collision_spheres": _collision_spheres(
+            m, d, static_geoms, {g: torso for g in static_geoms}, fine=False
+        ),
     }
 
 

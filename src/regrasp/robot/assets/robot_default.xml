@@ -31,9 +31,9 @@
       <geom name="chest_plate" type="box" pos="0.076 0 1.05" size="0.004 0.11 0.09" mass="0.5" rgba="0.95 0.55 0.12 1" contype="0" conaffinity="0" />
       <geom name="neck" type="cylinder" pos="-0.02 0 1.205" size="0.035 0.035" mass="0.8" rgba="0.22 0.23 0.26 1" />
       <geom name="head" type="box" pos="-0.01 0 1.32" size="0.08 0.085 0.08" mass="2.5" rgba="0.82 0.83 0.86 1" />
-      <geom name="kinect" type="box" pos="0.075 0 1.4" quat="0.887011 0 0.461749 0" size="0.022 0.125 0.018" mass="0.9" rgba="0.08 0.08 0.09 1" />
-      <camera name="head_rgbd" mode="fixed" pos="0.09 0 1.4" xyaxes="0 -1 0 0.819152 0 0.573576" resolution="480 270" sensorsize="0.0048 0.0027" focalpixel="265 265" principalpixel="0 0" />
-      <site name="head_rgbd_optical" pos="0.09 0 1.4" quat="0.212631 -0.67438 0.67438 -0.212631" size="0.01" rgba="0 0 1 0.5" group="4" />
+      <geom name="kinect" type="box" pos="0.075 0 1.4" quat="0.887010833 0 0.461748613 0" size="0.022 0.125 0.018" mass="0.9" rgba="0.08 0.08 0.09 1" />
+      <camera name="head_rgbd" mode="fixed" pos="0.09 0 1.4" xyaxes="0 -1 0 0.819152044 0 0.573576436" resolution="480 270" sensorsize="0.0048 0.0027" focalpixel="265 265" principalpixel="0 0" />
+      <site name="head_rgbd_optical" pos="0.09 0 1.4" quat="0.21263111 -0.674379723 0.674379723 -0.21263111" size="0.01" rgba="0 0 1 0.5" group="4" />
       <body name="left_shoulder_pitch_link" pos="0 0.25 1.1" gravcomp="1">
         <joint name="left_shoulder_pitch" type="hinge" axis="-0 -1 -0" range="-1 3" armature="0.12" damping="6" />
         <geom name="left_shoulder_housing" type="capsule" fromto="0 -0.075 0 0 -0.01 0" size="0.055" mass="0.9" rgba="0.22 0.23 0.26 1" />
@@ -58,7 +58,7 @@
                   <body name="left_wrist_roll_link" pos="0 0 0" gravcomp="1">
                     <joint name="left_wrist_roll" type="hinge" axis="-0 -1 -0" range="-0.8 0.8" armature="0.03" damping="1.5" />
                     <geom name="left_flange" type="cylinder" pos="0 0 -0.034" size="0.034 0.006" mass="0.15" rgba="0.95 0.55 0.12 1" contype="0" conaffinity="0" />
-                    <body name="left_palm" pos="0 0 -0.04" quat="0 -0.707107 0.707107 -0" gravcomp="1">
+                    <body name="left_palm" pos="0 0 -0.04" quat="0 -0.707106781 0.707106781 -0" gravcomp="1">
                       <site name="left_ee" size="0.006" rgba="1 0 0 0.5" group="4" />
                       <geom name="left_gripper_palm" type="box" pos="0 0 0.0445" size="0.058 0.066 0.0405" mass="1.3" rgba="0.20 0.45 0.75 1" />
                       <site name="left_grasp" pos="0 0 0.13" size="0.008" rgba="0 1 0 0.6" group="4" />
@@ -141,11 +141,11 @@
                   <body name="right_wrist_roll_link" pos="0 0 0" gravcomp="1">
                     <joint name="right_wrist_roll" type="hinge" axis="0 -1 0" range="-0.8 0.8" armature="0.03" damping="1.5" />
                     <geom name="right_flange" type="cylinder" pos="0 0 -0.034" size="0.034 0.006" mass="0.15" rgba="0.95 0.55 0.12 1" contype="0" conaffinity="0" />
-                    <body name="right_palm" pos="0 0 -0.04" quat="0 0.707107 0.707107 0" gravcomp="1">
+                    <body name="right_palm" pos="0 0 -0.04" quat="0 0.707106781 0.707106781 0" gravcomp="1">
                       <site name="right_ee" size="0.006" rgba="1 0 0 0.5" group="4" />
                       <geom name="right_svh_wrist" type="cylinder" pos="0 0 0.008" size="0.033 0.008" mass="0.15" rgba="0.22 0.23 0.26 1" />
                       <geom name="right_svh_palm" type="box" pos="0 0 0.058" size="0.016 0.044 0.042" mass="0.55" rgba="0.30 0.32 0.36 1" condim="4" friction="1.0 0.01 0.001" />
-                      <site name="right_grasp" pos="0.038 0.029 0.112" quat="0 0.707107 0 0.707107" size="0.008" rgba="0 1 0 0.6" group="4" />
+                      <site name="right_grasp" pos="0.038 0.029 0.112" quat="0 0.707106781 0 0.707106781" size="0.008" rgba="0 1 0 0.6" group="4" />
                       <body name="right_index_1" pos="0 0.029 0.1" gravcomp="1">
                         <joint name="right_index_1" type="hinge" axis="0 1 0" range="0 1.45" armature="0.0005" damping="0.03" stiffness="0.01" />
                         <geom name="right_index_1" type="capsule" fromto="0 0 0 0 0 0.04145" size="0.0085" mass="0.03" rgba="0.82 0.83 0.86 1" condim="4" friction="1.0 0.01 0.001" />
@@ -200,8 +200,8 @@
                       </body>
                       <body name="right_thumb_opposition" pos="0.004 0.036 0.026" gravcomp="1">
                         <joint name="right_thumb_opposition" type="hinge" axis="0 0 -1" range="0 1.6" armature="0.001" damping="0.05" />
-                        <geom name="right_thumb_metacarpal" type="capsule" fromto="0 0 0 0 0.0245134 0.0205692" size="0.0115" mass="0.06" rgba="0.82 0.83 0.86 1" />
-                        <body name="right_thumb_1" pos="0 0.0245134 0.0205692" quat="0.906308 -0.422618 -0 -0" gravcomp="1">
+                        <geom name="right_thumb_metacarpal" type="capsule" fromto="0 0 0 0 0.0245134222 0.0205692035" size="0.0115" mass="0.06" rgba="0.82 0.83 0.86 1" />
+                        <body name="right_thumb_1" pos="0 0.0245134222 0.0205692035" quat="0.906307787 -0.422618262 -0 -0" gravcomp="1">
                           <joint name="right_thumb_1" type="hinge" axis="0 1 0" range="0 1.2" armature="0.0005" damping="0.03" stiffness="0.01" />
                           <geom name="right_thumb_1" type="capsule" fromto="0 0 0 0 0 0.03915" size="0.0095" mass="0.03" rgba="0.82 0.83 0.86 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="right_thumb_2" pos="0 0 0.042" gravcomp="1">
