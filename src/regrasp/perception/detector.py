@@ -30,7 +30,7 @@ from regrasp.perception.frame import RGBDFrame
 from regrasp.perception.targets import egocentric_rotation, grid_to_image
 from regrasp.perception.voting import VotingConfig, hough_vote
 
-__all__ = ["DetectorConfig", "Detection", "Detector", "DEFAULT_WEIGHTS", "CanonicalModel"]
+__all__ = ["DetectorConfig", "Detection", "DetectorBase", "Detector", "DEFAULT_WEIGHTS", "CanonicalModel"]
 
 #: The shipped network (trained by ``regrasp perception train``; the record sits beside it as JSON).
 DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "regrasp_net.safetensors"
@@ -104,7 +104,47 @@ class CanonicalModel:
         return cls(category=category, T_centre_obj=T, target=RegistrationTarget(np.asarray(pts), voxel=0.003))
 
 
-class Detector:
+class DetectorBase:
+    """What every detector shares: canonical models, ICP refinement, ``detect_one``.
+
+    Subclasses implement :meth:`detect`.
+    """
+
+    config: DetectorConfig
+    _canonical: dict[str, CanonicalModel]
+
+    def detect(self, frame: RGBDFrame, category: str, *, rng: np.random.Generator | None = None) -> list[Detection]:
+        """Return the detected instances of ``category``, best first."""
+        raise NotImplementedError
+
+    def canonical(self, category: str) -> CanonicalModel:
+        """Return (building on first use) the canonical model of ``category``."""
+        if category not in self._canonical:
+            from regrasp.objects.category import get_category
+
+            self._canonical[category] = CanonicalModel.from_mesh(category, get_category(category).canonical.mesh)
+        return self._canonical[category]
+
+    def detect_one(self, frame: RGBDFrame, category: str, **kwargs: Any) -> Detection:
+        """Return the best detection of ``category``; NoDetectionError when there is none."""
+        found = self.detect(frame, category, **kwargs)
+        if not found:
+            raise NoDetectionError(f"{category} in the camera frame", expected="at least one detection", got="none",
+                                   hint="is the object in view and lit?")
+        return found[0]
+
+    def _refine(
+        self, points_world: np.ndarray, model: CanonicalModel, T_world_obj: np.ndarray
+    ) -> tuple[np.ndarray, float]:
+        cfg = self.config
+        kwargs = dict(T_init=invert(T_world_obj), max_correspondence_distance=cfg.icp_max_distance,
+                      final_distance=cfg.icp_final_distance, voxel=cfg.icp_voxel, inlier_distance=0.006)
+        hyp = cube_rotations() if cfg.multi_hypothesis else np.eye(3)[None]
+        result = register_multi(points_world, model.target, hypotheses=hyp, **kwargs)  # type: ignore[arg-type]
+        return invert(result.T_target_source), result.inlier_fraction
+
+
+class Detector(DetectorBase):
     """Runs the network, voting, pose estimation and ICP on RGB-D frames.
 
     Args:
@@ -131,14 +171,6 @@ class Detector:
         self._canonical = dict(canonical or {})
         self._torch = torch
         torch.set_num_threads(self.config.threads)
-
-    def canonical(self, category: str) -> CanonicalModel:
-        """Return (building on first use) the canonical model of ``category``."""
-        if category not in self._canonical:
-            from regrasp.objects.category import get_category
-
-            self._canonical[category] = CanonicalModel.from_mesh(category, get_category(category).canonical.mesh)
-        return self._canonical[category]
 
     def predict(self, frame: RGBDFrame) -> dict[str, np.ndarray]:
         """Return the network's dense outputs for the frame as numpy arrays on the 1/4 grid.
@@ -218,14 +250,6 @@ class Detector:
         detections.sort(key=lambda d: -d.score * d.mask.sum())
         return detections
 
-    def detect_one(self, frame: RGBDFrame, category: str, **kwargs: Any) -> Detection:
-        """Return the best detection of ``category``; NoDetectionError when there is none."""
-        found = self.detect(frame, category, **kwargs)
-        if not found:
-            raise NoDetectionError(f"{category} in the camera frame", expected="at least one detection", got="none",
-                                   hint="is the object in view and lit?")
-        return found[0]
-
     @staticmethod
     def _full_mask(cells: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
         full = np.repeat(np.repeat(cells, 4, axis=0), 4, axis=1)
@@ -233,13 +257,3 @@ class Detector:
         h, w = min(shape[0], full.shape[0]), min(shape[1], full.shape[1])
         out[:h, :w] = full[:h, :w]
         return out
-
-    def _refine(
-        self, points_world: np.ndarray, model: CanonicalModel, T_world_obj: np.ndarray
-    ) -> tuple[np.ndarray, float]:
-        cfg = self.config
-        kwargs = dict(T_init=invert(T_world_obj), max_correspondence_distance=cfg.icp_max_distance,
-                      final_distance=cfg.icp_final_distance, voxel=cfg.icp_voxel, inlier_distance=0.006)
-        hyp = cube_rotations() if cfg.multi_hypothesis else np.eye(3)[None]
-        result = register_multi(points_world, model.target, hypotheses=hyp, **kwargs)  # type: ignore[arg-type]
-        return invert(result.T_target_source), result.inlier_fraction
