@@ -12,6 +12,10 @@ from regrasp.config import add_config_arguments, config_from_namespace
 #: Benchmark name -> module (each has Config, DESCRIPTION and run(config) -> dict).
 BENCHMARKS: dict[str, str] = {
     "cpd": "regrasp.bench.cpd",
+    "icp": "regrasp.bench.icp",
+    "ik": "regrasp.bench.ik",
+    "collision": "regrasp.bench.collision",
+    "perception": "regrasp.bench.perception",
 }
 
 

@@ -1,0 +1,221 @@
+"""``regrasp bench perception``: segmentation and 6D pose on held-out synthetic scenes of novel instances.
+
+Scenes are rendered like the training data (head camera, procedural backgrounds, distractors, Kinect v2
+depth noise), but with novel instances from test seeds, lying on the table as in the pipeline. Every
+visible instance (>= ``min_visible_px`` pixels) is a ground-truth object; detections of its category
+are matched to it by mask IoU >= 0.5.
+
+Definitions:
+
+- ``miou``: semantic mean IoU over the categories (network argmax against the ground-truth class map),
+  accumulated over all scenes; for the classical baseline, which cannot tell categories apart, the
+  IoU of its object masks against all objects;
+- ``detection_rate``: matched ground-truth objects / all ground-truth objects;
+- ``pos_err_mm``: distance between the estimated and the true centre of the object's bounding box
+  (the canonical model's box centre placed by the estimated pose) — the origin of a novel instance is
+  not comparable across shapes of different size, its centre is;
+- ``rot_err_deg``: geodesic angle between estimated and true object rotation;
+- ``inhand_*``: in-hand refinement of an object displaced in the hand by up to 3 cm / 25 degrees,
+  seen at the observation pose ~0.6 m in front of the head camera with a box standing in for the
+  hand, refined against the instance's true mesh (the registered mesh of the pipeline; this isolates
+  the in-hand ICP);
+- ``segment_pose_s``: network + voting + pose per frame; ``icp_s``: ICP per detection.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from regrasp.config import option
+
+DESCRIPTION = "segmentation, 6D pose and in-hand refinement on held-out synthetic scenes (perception issue)"
+
+CATEGORIES = ("spray_bottle", "watering_can", "mug")
+
+
+@dataclass(frozen=True)
+class Config:
+    """Benchmark size and inputs."""
+
+    scenes: int = option(200, "Held-out scenes.")
+    inhand: int = option(60, "In-hand refinement cases.")
+    instances_per_category: int = option(20, "Novel instances per category (test seeds from --seed).")
+    seed: int = option(10_000, "First test seed of the instances; scenes use (seed, i).")
+    weights: str = option("", "Network weights (default: the shipped model).")
+    min_visible_px: int = option(300, "Smaller ground-truth objects (occluded, cut off) are not counted.")
+    baseline: bool = option(True, "Also run the classical baseline.")
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = np.logical_or(a, b).sum()
+    return float(np.logical_and(a, b).sum() / union) if union else 0.0
+
+
+def _summary(rows: list[dict[str, float]], n_gt: int, inter: np.ndarray, union: np.ndarray,
+             seg_s: list[float], icp_s: list[float]) -> dict[str, Any]:
+    from regrasp.bench.common import percentile
+
+    pos = [r["pos_mm"] for r in rows]
+    rot = [r["rot_deg"] for r in rows]
+    per_class = inter / np.maximum(union, 1)
+    return {
+        "miou": float(np.mean(per_class)),
+        "iou_per_category": {c: float(v) for c, v in zip(CATEGORIES, per_class)},
+        "detection_rate": len(rows) / max(n_gt, 1),
+        "n_objects": n_gt,
+        "pos_err_mm_median": percentile(pos, 50),
+        "rot_err_deg_median": percentile(rot, 50),
+        "pos_err_mm_p90": percentile(pos, 90),
+        "rot_err_deg_p90": percentile(rot, 90),
+        "segment_pose_s_median": percentile(seg_s, 50),
+        "icp_s_median": percentile(icp_s, 50),
+    }
+
+
+def _evaluate(detector: Any, scenes: list[Any], *, min_px: int, use_network: bool) -> dict[str, Any]:
+    from regrasp.perception.frame import RGBDFrame
+
+    rows: list[dict[str, float]] = []
+    inter = np.zeros(len(CATEGORIES))
+    union = np.zeros(len(CATEGORIES))
+    seg_s: list[float] = []
+    icp_s: list[float] = []
+    n_gt = 0
+    for sc in scenes:
+        frame = RGBDFrame(sc.rgb, sc.depth, sc.intrinsics, sc.T_world_cam)
+        gt_class = np.zeros(sc.intrinsics.shape, dtype=np.int64)
+        for index, c in enumerate(sc.class_ids):
+            gt_class[sc.instance_map == index] = c
+        predicted = np.zeros_like(gt_class)
+        for ci, category in enumerate(CATEGORIES, start=1):
+            t0 = time.perf_counter()
+            dets = detector.detect(frame, category)
+            seg_s.append(sum(d.timings["network"] + d.timings["voting"] + d.timings["pose"] for d in dets[:1])
+                         if dets else time.perf_counter() - t0)
+            icp_s.extend(d.timings["icp"] for d in dets)
+            for d in dets:
+                predicted[d.mask & (predicted == 0)] = ci
+            used: set[int] = set()
+            for k in np.nonzero(sc.class_ids == ci)[0]:
+                gt_mask = sc.instance_map == k
+                if gt_mask.sum() < min_px:
+                    continue
+                n_gt += 1
+                ious = [(_iou(d.mask, gt_mask), j) for j, d in enumerate(dets) if j not in used]
+                if not ious or max(ious)[0] < 0.5:
+                    continue
+                j = int(max(ious)[1])
+                used.add(j)
+                model = detector.canonical(category)
+                T_true = sc.T_world_cam @ sc.T_cam_centre[k] @ sc.T_centre_obj[k]
+                centre_true = (sc.T_world_cam @ sc.T_cam_centre[k])[:3, 3]
+                centre_est = (dets[j].T_world_obj @ np.linalg.inv(model.T_centre_obj))[:3, 3]
+                R_rel = dets[j].T_world_obj[:3, :3].T @ T_true[:3, :3]
+                rows.append({
+                    "pos_mm": float(np.linalg.norm(centre_est - centre_true) * 1e3),
+                    "rot_deg": float(np.degrees(Rotation.from_matrix(R_rel).magnitude())),
+                })
+        if use_network and hasattr(detector, "predict"):
+            # Semantic IoU of the network itself (argmax, upsampled), independent of voting.
+            labels = np.argmax(detector.predict(frame)["prob"], axis=0)
+            full = np.repeat(np.repeat(labels, 4, axis=0), 4, axis=1)[: gt_class.shape[0], : gt_class.shape[1]]
+            predicted = full
+        if use_network:
+            for ci in range(1, len(CATEGORIES) + 1):
+                inter[ci - 1] += np.logical_and(predicted == ci, gt_class == ci).sum()
+                union[ci - 1] += np.logical_or(predicted == ci, gt_class == ci).sum()
+        else:
+            # A detector that cannot classify: its IoU is that of objects against everything else.
+            inter += np.logical_and(predicted > 0, gt_class > 0).sum()
+            union += np.logical_or(predicted > 0, gt_class > 0).sum()
+    return _summary(rows, n_gt, inter, union, seg_s, icp_s)
+
+
+def _inhand_cases(config: Config, instances: list[Any]) -> dict[str, Any]:
+    from regrasp.bench.common import percentile
+    from regrasp.perception.frame import RGBDFrame
+    from regrasp.perception.inhand import refine_in_hand
+    from regrasp.perception.noise import apply_depth_noise
+    from regrasp.perception.synth import DEFAULT_HEAD_CAMERA, centre_offset
+    from regrasp.sim.render import MeshRenderer, RenderMesh
+
+    cam = DEFAULT_HEAD_CAMERA
+    T_world_cam = cam.T_world_cam()
+    K = cam.intrinsics
+    pos, rot, times = [], [], []
+    rng = np.random.default_rng([config.seed, 999])
+    for i in range(config.inhand):
+        inst = instances[i % len(instances)]
+        c = centre_offset(inst.mesh)
+        # Expected pose: object centre 0.6 m along the optical axis, random orientation.
+        T_exp = np.eye(4)
+        T_exp[:3, :3] = Rotation.random(random_state=int(rng.integers(2**31))).as_matrix()
+        centre_world = T_world_cam[:3, :3] @ np.array([0.0, 0.0, 0.6]) + T_world_cam[:3, 3]
+        T_exp[:3, 3] = centre_world - T_exp[:3, :3] @ c
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        R_d = Rotation.from_rotvec(np.radians(rng.uniform(0, 25)) * axis).as_matrix()
+        d = rng.normal(size=3)
+        d *= rng.uniform(0, 0.03) / np.linalg.norm(d)
+        T_true = np.eye(4)
+        T_true[:3, :3] = R_d @ T_exp[:3, :3]
+        T_true[:3, 3] = centre_world + d - T_true[:3, :3] @ c
+        # The hand: a box against the object's side, at the expected grasp (below its centre).
+        hand = trimesh.creation.box(extents=(0.09, 0.11, 0.10))
+        T_hand = np.eye(4)
+        T_hand[:3, :3] = T_exp[:3, :3]
+        T_hand[:3, 3] = centre_world - np.array([0.0, 0.0, 0.5 * float(inst.mesh.extents.min()) + 0.05])
+        with MeshRenderer(K, meshes=[RenderMesh(inst.mesh, T_true), RenderMesh(hand, T_hand)]) as r:
+            out = r.render(T_world_cam, rgb=True, segmentation=False)
+        depth = apply_depth_noise(out.depth, K, rng)
+        frame = RGBDFrame(out.rgb, depth, K, T_world_cam)
+        pts, _ = trimesh.sample.sample_surface_even(inst.mesh, 4000, seed=i)
+        t0 = time.perf_counter()
+        try:
+            res = refine_in_hand(frame, np.asarray(pts), T_exp, T_hand)
+        except Exception:  # counted as a failure: the error is the displacement itself
+            res = None
+        times.append(time.perf_counter() - t0)
+        T_est = T_exp if res is None else res.T_world_obj
+        centre_err = (T_est[:3, :3] @ c + T_est[:3, 3]) - (T_true[:3, :3] @ c + T_true[:3, 3])
+        pos.append(float(np.linalg.norm(centre_err)) * 1e3)
+        rot.append(float(np.degrees(Rotation.from_matrix(T_est[:3, :3].T @ T_true[:3, :3]).magnitude())))
+    return {
+        "inhand_pos_err_mm_median": percentile(pos, 50),
+        "inhand_rot_err_deg_median": percentile(rot, 50),
+        "inhand_pos_err_mm_p90": percentile(pos, 90),
+        "inhand_rot_err_deg_p90": percentile(rot, 90),
+        "inhand_s_median": percentile(times, 50),
+    }
+
+
+def run(config: Config) -> dict[str, Any]:
+    """Render the scenes, run the detector(s) and return the figures."""
+    from regrasp.objects.category import get_category
+    from regrasp.perception.classical import ClassicalDetector
+    from regrasp.perception.detector import Detector
+    from regrasp.perception.synth import SynthConfig, render_scene
+    from regrasp.progress import track
+
+    instances = [get_category(c).generate(config.seed + i) for c in CATEGORIES
+                 for i in range(config.instances_per_category)]
+    synth = SynthConfig(on_table_fraction=1.0, max_objects=3)
+    scenes = [render_scene(np.random.default_rng([config.seed, i]), instances, ("background", *CATEGORIES),
+                           config=synth) for i in track(range(config.scenes), "rendering scenes")]
+    result: dict[str, Any] = {"n_scenes": len(scenes), "notes": __doc__.split("Definitions:")[1].strip()}
+    detector = Detector(config.weights or None)
+    result.update(_evaluate(detector, list(track(scenes, "network detector")), min_px=config.min_visible_px,
+                            use_network=True))
+    result.update(_inhand_cases(config, instances))
+    result["weights"] = {k: v for k, v in detector.metadata.items() if k != "config"}
+    if config.baseline:
+        classical = ClassicalDetector(canonical=detector._canonical)
+        result["baseline_classical"] = _evaluate(classical, list(track(scenes, "classical baseline")),
+                                                 min_px=config.min_visible_px, use_network=False)
+    return result
