@@ -47,6 +47,18 @@ def register(sub: Any) -> None:
     add_config_arguments(t, TrainConfig)
     t.set_defaults(func=_train)
 
+    s = psub.add_parser(
+        "show", help="picture of detections: masks, voted centres, object axes",
+        description="Detect objects in a scene (a file from `perception synth`, or a new held-out scene of "
+                    "novel instances rendered from --seed) and draw masks, centres and estimated axes.",
+    )
+    s.add_argument("--scene", type=Path, default=None, help="scene npz (default: render a held-out scene)")
+    s.add_argument("--seed", type=int, default=10_000, help="seed of the rendered scene and its novel instances")
+    s.add_argument("--weights", type=Path, default=None, help="network weights (default: the shipped model)")
+    s.add_argument("--classical", action="store_true", help="use the classical baseline instead of the network")
+    s.add_argument("--out", type=Path, required=True, help="PNG to write")
+    s.set_defaults(func=_show)
+
 
 def _synth_worker(job: tuple[int, int, str, tuple[str, ...], Any]) -> str:
     index, seed, out_dir, categories, config = job
@@ -118,4 +130,33 @@ def _train(args: argparse.Namespace) -> int:
         result = train(paths, args.out, config=config, command=command, progress=report)
     print(f"wrote {result.weights} ({result.n_scenes} scenes, {result.steps} steps, {result.seconds:.0f} s)")
     print("final losses: " + ", ".join(f"{k} {v:.4f}" for k, v in result.final_losses.items()))
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from regrasp.objects.category import get_category
+    from regrasp.perception.classical import ClassicalDetector
+    from regrasp.perception.detector import Detector
+    from regrasp.perception.frame import RGBDFrame
+    from regrasp.perception.overlay import draw_detections
+    from regrasp.perception.synth import SynthConfig, load_scene, render_scene
+
+    if args.scene is not None:
+        scene = load_scene(args.scene)
+    else:
+        instances = [get_category(c).generate(args.seed + i) for c in DEFAULT_CLASSES for i in range(3)]
+        scene = render_scene(np.random.default_rng(args.seed), instances, ("background", *DEFAULT_CLASSES),
+                             config=SynthConfig(on_table_fraction=1.0, max_objects=3))
+    frame = RGBDFrame(scene.rgb, scene.depth, scene.intrinsics, scene.T_world_cam)
+    detector = ClassicalDetector() if args.classical else Detector(args.weights)
+    found = []
+    for c in sorted({scene.class_names[i] for i in scene.class_ids}):
+        found.extend(detector.detect(frame, c))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    draw_detections(frame, found).save(args.out)
+    for det in found:
+        print(f"{det.category}: score {det.score:.2f}, {det.mask.sum()} px, ICP inliers {det.icp_inlier_fraction:.2f}")
+    print(f"wrote {args.out}")
     return 0
