@@ -25,6 +25,7 @@ from regrasp.errors import RegraspError
 _GROUPS: tuple[str, ...] = (
     "regrasp.objects.cli",
     "regrasp.perception.cli",
+    "regrasp.robot.cli",
     "regrasp.bench.cli",
 )
 

@@ -12,6 +12,7 @@
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.92 0.92 0.92" rgb2="0.82 0.82 0.84" width="256" height="256" />
     <material name="floor" texture="grid" texrepeat="8 8" />
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.78 0.84 0.9" rgb2="0.35 0.4 0.48" width="64" height="64" />
   </asset>
   <default>
     <geom friction="0.9 0.01 0.0005" solref="0.005 1" solimp="0.95 0.99 0.001" />
