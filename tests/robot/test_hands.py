@@ -235,3 +235,14 @@ def test_commands_come_from_the_description() -> None:
         hand.apply(d, {"no_such_actuator": 0.0})
     with pytest.raises(UnknownNameError):
         hand.command("wave")
+
+
+def test_open_gripper_reaches_its_stated_opening() -> None:
+    robot, d, hand = _free_hand("supportive")
+    for _ in range(400):
+        mujoco.mj_step(robot.model, d)
+    T_gw = np.linalg.inv(hand.T_world_grasp(d))
+    tips = hand.fingertip_positions(d) @ T_gw[:3, :3].T + T_gw[:3, 3]
+    # Fingertip pads: C on -x, A and B on +x of the grasp frame; the opening between them.
+    assert tips[0, 0] < 0 < tips[1, 0] and tips[2, 0] > 0
+    assert tips[1:, 0].min() - tips[0, 0] >= hand.description.max_opening

@@ -24,6 +24,9 @@ Frames (world = robot base: x forward, y left, z up; the origin on the floor bel
   normal of the five-finger hand, y = z x x (the thumb side of a right hand);
 * grasp frames follow DESIGN.md (origin at the grasp centre, +z approach, +x closing direction).
 
+Sites: frames planning uses (flange, grasp, camera optical frame) are in group 4, fingertips in
+group 5; both groups are hidden in MuJoCo's default view.
+
 Run ``python -m regrasp.robot.mjcf_builder`` to rewrite the files under ``assets/``; a test checks that
 the committed files are what this module writes.
 """
@@ -314,7 +317,7 @@ def _gripper(palm: ET.Element, side: str) -> _Parts:
             if k == 3:
                 site = p + f"finger_{f}_tip"
                 _el(b, "site", name=site, pos=(inward * 0.010, 0, 0.75 * length), size=0.005, rgba="1 1 0 0.6",
-                    group="4")
+                    group="5")
                 tips.append(site)
             body_pos = (0, 0, length)
             parent = b
@@ -395,7 +398,7 @@ def _svh(palm: ET.Element, side: str) -> _Parts:
                 friction="1.0 0.01 0.001")
             if k == 3:
                 site = p + f"{f}_tip"
-                _el(b, "site", name=site, pos=(0.5 * r, 0, length - r), size=0.004, rgba="1 1 0 0.6", group="4")
+                _el(b, "site", name=site, pos=(0.5 * r, 0, length - r), size=0.004, rgba="1 1 0 0.6", group="5")
                 tips.append(site)
             pos = (0, 0, length)
             parent = b
@@ -420,7 +423,7 @@ def _svh(palm: ET.Element, side: str) -> _Parts:
             mass=0.03, rgba=_DARK_RGBA if k == 2 else _ROBOT_RGBA, condim="4", friction="1.0 0.01 0.001")
         if k == 2:
             site = p + "thumb_tip"
-            _el(b, "site", name=site, pos=(0.5 * r, 0, length - r), size=0.004, rgba="1 1 0 0.6", group="4")
+            _el(b, "site", name=site, pos=(0.5 * r, 0, length - r), size=0.004, rgba="1 1 0 0.6", group="5")
             tips.insert(0, site)
         pos, quat, parent = (0, 0, length), None, b
     tendons = [

@@ -73,7 +73,7 @@
                           <body name="left_index_3" pos="0 0 0.026" gravcomp="1">
                             <joint name="left_index_3" type="hinge" axis="-0 1 -0" range="0 1.3" armature="0.0005" damping="0.03" stiffness="0.1" />
                             <geom name="left_index_3" type="capsule" fromto="0 0 0 0 0 0.019654" size="0.00782" mass="0.02" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
-                            <site name="left_index_tip" pos="0.00391 0 0.01418" size="0.004" rgba="1 1 0 0.6" group="4" />
+                            <site name="left_index_tip" pos="0.00391 0 0.01418" size="0.004" rgba="1 1 0 0.6" group="5" />
                           </body>
                         </body>
                       </body>
@@ -86,7 +86,7 @@
                           <body name="left_middle_3" pos="0 0 0.028" gravcomp="1">
                             <joint name="left_middle_3" type="hinge" axis="-0 1 -0" range="0 1.3" armature="0.0005" damping="0.03" stiffness="0.1" />
                             <geom name="left_middle_3" type="capsule" fromto="0 0 0 0 0 0.020654" size="0.00782" mass="0.02" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
-                            <site name="left_middle_tip" pos="0.00391 0 0.01518" size="0.004" rgba="1 1 0 0.6" group="4" />
+                            <site name="left_middle_tip" pos="0.00391 0 0.01518" size="0.004" rgba="1 1 0 0.6" group="5" />
                           </body>
                         </body>
                       </body>
@@ -99,7 +99,7 @@
                           <body name="left_ring_3" pos="0 0 0.026" gravcomp="1">
                             <joint name="left_ring_3" type="hinge" axis="-0 1 -0" range="0 1.3" armature="0.0005" damping="0.03" stiffness="0.1" />
                             <geom name="left_ring_3" type="capsule" fromto="0 0 0 0 0 0.019654" size="0.00782" mass="0.02" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
-                            <site name="left_ring_tip" pos="0.00391 0 0.01418" size="0.004" rgba="1 1 0 0.6" group="4" />
+                            <site name="left_ring_tip" pos="0.00391 0 0.01418" size="0.004" rgba="1 1 0 0.6" group="5" />
                           </body>
                         </body>
                       </body>
@@ -112,7 +112,7 @@
                           <body name="left_little_3" pos="0 0 0.021" gravcomp="1">
                             <joint name="left_little_3" type="hinge" axis="-0 1 -0" range="0 1.3" armature="0.0005" damping="0.03" stiffness="0.1" />
                             <geom name="left_little_3" type="capsule" fromto="0 0 0 0 0 0.016654" size="0.00782" mass="0.02" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
-                            <site name="left_little_tip" pos="0.00391 0 0.01118" size="0.004" rgba="1 1 0 0.6" group="4" />
+                            <site name="left_little_tip" pos="0.00391 0 0.01118" size="0.004" rgba="1 1 0 0.6" group="5" />
                           </body>
                         </body>
                       </body>
@@ -125,7 +125,7 @@
                           <body name="left_thumb_2" pos="0 0 0.042" gravcomp="1">
                             <joint name="left_thumb_2" type="hinge" axis="-0 1 -0" range="0 1.3" armature="0.0005" damping="0.03" stiffness="0.08" />
                             <geom name="left_thumb_2" type="capsule" fromto="0 0 0 0 0 0.0293" size="0.009" mass="0.03" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
-                            <site name="left_thumb_tip" pos="0.0045 0 0.023" size="0.004" rgba="1 1 0 0.6" group="4" />
+                            <site name="left_thumb_tip" pos="0.0045 0 0.023" size="0.004" rgba="1 1 0 0.6" group="5" />
                           </body>
                         </body>
                       </body>
@@ -174,7 +174,7 @@
                           <body name="right_finger_c_3" pos="0 0 0.04" gravcomp="1">
                             <joint name="right_finger_c_3" type="hinge" axis="0 1 0" range="0 1" armature="0.002" damping="0.1" stiffness="0.35" />
                             <geom name="right_finger_c_3" type="box" pos="0 0 0.015" size="0.01 0.017 0.015" mass="0.06" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
-                            <site name="right_finger_c_tip" pos="0.01 0 0.0225" size="0.005" rgba="1 1 0 0.6" group="4" />
+                            <site name="right_finger_c_tip" pos="0.01 0 0.0225" size="0.005" rgba="1 1 0 0.6" group="5" />
                           </body>
                         </body>
                       </body>
@@ -190,7 +190,7 @@
                             <body name="right_finger_a_3" pos="0 0 0.04" gravcomp="1">
                               <joint name="right_finger_a_3" type="hinge" axis="0 -1 0" range="0 1" armature="0.002" damping="0.1" stiffness="0.35" />
                               <geom name="right_finger_a_3" type="box" pos="0 0 0.015" size="0.01 0.017 0.015" mass="0.06" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
-                              <site name="right_finger_a_tip" pos="-0.01 0 0.0225" size="0.005" rgba="1 1 0 0.6" group="4" />
+                              <site name="right_finger_a_tip" pos="-0.01 0 0.0225" size="0.005" rgba="1 1 0 0.6" group="5" />
                             </body>
                           </body>
                         </body>
@@ -207,7 +207,7 @@
                             <body name="right_finger_b_3" pos="0 0 0.04" gravcomp="1">
                               <joint name="right_finger_b_3" type="hinge" axis="0 -1 0" range="0 1" armature="0.002" damping="0.1" stiffness="0.35" />
                               <geom name="right_finger_b_3" type="box" pos="0 0 0.015" size="0.01 0.017 0.015" mass="0.06" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
-                              <site name="right_finger_b_tip" pos="-0.01 0 0.0225" size="0.005" rgba="1 1 0 0.6" group="4" />
+                              <site name="right_finger_b_tip" pos="-0.01 0 0.0225" size="0.005" rgba="1 1 0 0.6" group="5" />
                             </body>
                           </body>
                         </body>
