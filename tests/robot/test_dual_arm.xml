@@ -17,13 +17,13 @@
       <!-- left arm -->
       <body name="l_shoulder" pos="0 0.22 0.25" quat="0.9659258 0.2588190 0 0">
         <joint name="l_j1" type="hinge" axis="0 1 0" range="-3.0 1.2"/>
-        <geom name="l_shoulder" type="sphere" size="0.05"/>
+        <geom name="l_shoulder" type="sphere" size="0.035"/>
         <body name="l_upper0" pos="0 0.02 0">
           <joint name="l_j2" type="hinge" axis="1 0 0" range="-0.2 2.4" pos="0 -0.02 0"/>
           <inertial pos="0 0 0" mass="0.2" diaginertia="2e-4 2e-4 2e-4"/>
           <body name="l_upper">
             <joint name="l_j3" type="hinge" axis="0 0 1" range="-2.0 2.0" ref="0.3"/>
-            <geom name="l_upper" type="capsule" fromto="0 0 -0.04 0 0 -0.28" size="0.045"/>
+            <geom name="l_upper" type="capsule" fromto="0 0 -0.09 0 0 -0.28" size="0.045"/>
             <body name="l_fore" pos="0 0 -0.30">
               <joint name="l_j4" type="hinge" axis="0 1 0" range="-2.4 0.0"/>
               <geom name="l_fore" type="capsule" fromto="0 0 -0.04 0 0 -0.24" size="0.04"/>
@@ -51,13 +51,13 @@
       <!-- right arm (mirror image) -->
       <body name="r_shoulder" pos="0 -0.22 0.25" quat="0.9659258 -0.2588190 0 0">
         <joint name="r_j1" type="hinge" axis="0 1 0" range="-3.0 1.2"/>
-        <geom name="r_shoulder" type="sphere" size="0.05"/>
+        <geom name="r_shoulder" type="sphere" size="0.035"/>
         <body name="r_upper0" pos="0 -0.02 0">
           <joint name="r_j2" type="hinge" axis="1 0 0" range="-2.4 0.2" pos="0 0.02 0"/>
           <inertial pos="0 0 0" mass="0.2" diaginertia="2e-4 2e-4 2e-4"/>
           <body name="r_upper">
             <joint name="r_j3" type="hinge" axis="0 0 1" range="-2.0 2.0" ref="-0.3"/>
-            <geom name="r_upper" type="capsule" fromto="0 0 -0.04 0 0 -0.28" size="0.045"/>
+            <geom name="r_upper" type="capsule" fromto="0 0 -0.09 0 0 -0.28" size="0.045"/>
             <body name="r_fore" pos="0 0 -0.30">
               <joint name="r_j4" type="hinge" axis="0 1 0" range="-2.4 0.0"/>
               <geom name="r_fore" type="capsule" fromto="0 0 -0.04 0 0 -0.24" size="0.04"/>

@@ -171,16 +171,21 @@ class _SeedTable:
     """
 
     def __init__(self, kin: ArmKinematics, size: int, rotation_weight: float) -> None:
-        self.q = kin.random_configurations(size, np.random.default_rng(0))  # fixed: results stay reproducible
-        self.weight = rotation_weight / math.sqrt(2.0)  # |R1 - R2|_F ~ sqrt(2) * angle for small angles
+        # A fixed stream of its own (reproducible, and not the stream of a caller's small integer seed).
+        self.q = kin.random_configurations(size, np.random.default_rng([0x7AB1E5EED, size]))
+        self.weight = rotation_weight / math.sqrt(2.0)  # two columns: |dx|^2 + |dz|^2 <= 2 angle^2
         self.tree = cKDTree(self._features(kin.forward(self.q)))
 
     def _features(self, T: FloatArray) -> FloatArray:
-        return np.concatenate([T[:, :3, 3], self.weight * T[:, :3, :3].reshape(-1, 9)], axis=1)
+        # Position and two rotation columns (they fix the third): a 9-D point per pose.
+        return np.concatenate([T[:, :3, 3], self.weight * T[:, :3, 0], self.weight * T[:, :3, 2]], axis=1)
 
     def nearest(self, T: FloatArray, k: int) -> FloatArray:
-        """Return (B, k, n) table configurations whose tip poses are nearest each target T: (B, 4, 4)."""
-        _, index = self.tree.query(self._features(T), k=k)
+        """Return (B, k, n) table configurations whose tip poses are near each target T: (B, 4, 4).
+
+        The search is approximate (within 1.5 times the true k-th distance); a seed only needs to be close.
+        """
+        _, index = self.tree.query(self._features(T), k=k, eps=0.5, workers=-1)
         return self.q[np.asarray(index).reshape(len(T), k)]
 
 
