@@ -246,3 +246,28 @@ def test_open_gripper_reaches_its_stated_opening() -> None:
     # Fingertip pads: C on -x, A and B on +x of the grasp frame; the opening between them.
     assert tips[0, 0] < 0 < tips[1, 0] and tips[2, 0] > 0
     assert tips[1:, 0].min() - tips[0, 0] >= hand.description.max_opening
+
+
+@pytest.mark.parametrize("width", [0.03, 0.06, 0.09])
+def test_gripper_preshapes_to_a_requested_width(width: float) -> None:
+    robot, d, hand = _free_hand("supportive")
+    hand.preshape_for_width(d, width, margin=0.0)
+    for _ in range(500):
+        mujoco.mj_step(robot.model, d)
+    # Measure the opening in the grasp plane from the proximal phalanges' inner pad faces.
+    T = hand.T_world_grasp(d)
+    o, R = T[:3, 3], T[:3, :3]
+    p = hand.side + "_"
+    x_at_plane = {}
+    for f, inward in (("a", -1.0), ("b", -1.0), ("c", 1.0)):
+        g = d.geom(p + f"finger_{f}_1")
+        Rg = g.xmat.reshape(3, 3)
+        p0 = g.xpos + inward * robot.model.geom(p + f"finger_{f}_1").size[0] * Rg[:, 0]
+        s = (o - p0) @ R[:, 2] / (Rg[:, 2] @ R[:, 2])
+        x_at_plane[f] = (p0 + s * Rg[:, 2] - o) @ R[:, 0]
+    opening = min(x_at_plane["a"], x_at_plane["b"]) - x_at_plane["c"]
+    assert opening == pytest.approx(width, abs=0.004)
+    with pytest.raises(ConfigError):
+        hand.preshape_for_width(d, 0.5)
+    with pytest.raises(KinematicsError):
+        Hand(robot, "functional").preshape_for_width(d, 0.05)

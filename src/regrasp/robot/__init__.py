@@ -10,6 +10,7 @@ from regrasp.robot.description import (
     CameraDescription,
     CollisionSphere,
     HandDescription,
+    HandOpening,
     RobotDescription,
     load_description,
 )
@@ -23,6 +24,7 @@ __all__ = [
     "CollisionSphere",
     "DEFAULT_DESCRIPTION",
     "HandDescription",
+    "HandOpening",
     "Hand",
     "RobotDescription",
     "RobotModel",

@@ -34,6 +34,9 @@ JSON fields (all names refer to elements of the MJCF; lengths in metres, angles 
       index_actuator   str    optional: the actuator that moves the index finger alone
       fingertip_sites  [str]  one site per finger tip (thumb first for a five-finger hand)
       max_opening      float  largest object width the hand can close on
+      opening          optional {actuators: [str], targets: [float], widths: [float]}: driving
+                       those actuators to a target opens the hand to that width in the grasp plane
+                       (z_g = 0); widths strictly decreasing with the targets (preshape to a width)
     camera:
       name             str    MJCF camera (its intrinsics: resolution, focalpixel, principalpixel)
       optical_site     str    site whose frame is the camera's OpenCV optical frame
@@ -66,6 +69,7 @@ __all__ = [
     "HAND_TYPES",
     "CollisionSphere",
     "HandDescription",
+    "HandOpening",
     "ArmDescription",
     "CameraDescription",
     "RobotDescription",
@@ -87,6 +91,20 @@ class CollisionSphere:
 
 
 @dataclass(frozen=True)
+class HandOpening:
+    """Opening width in the grasp plane against the target of ``actuators``: (K,) each, widths decreasing."""
+
+    actuators: tuple[str, ...]
+    targets: tuple[float, ...]
+    widths: tuple[float, ...]
+
+    def target_for(self, width: float) -> float:
+        """Return the actuator target that opens the hand to ``width`` (clipped to the table's range)."""
+        # np.interp wants increasing abscissae: the widths decrease with the targets.
+        return float(np.interp(width, self.widths[::-1], self.targets[::-1]))
+
+
+@dataclass(frozen=True)
 class HandDescription:
     """A hand: its actuators and the targets that open, preshape and close it."""
 
@@ -100,6 +118,7 @@ class HandDescription:
     max_opening: float
     modes: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
     index_actuator: str | None = None
+    opening: HandOpening | None = None
 
 
 @dataclass(frozen=True)
@@ -350,6 +369,20 @@ def _hand(r: _Reader) -> HandDescription:
                                     got=repr(hand_type))
     modes_raw = r.get("modes", dict, default={})
     modes = {name: r.child("modes").targets(name) for name in modes_raw}
+    opening = None
+    if "opening" in r.data:
+        o = r.child("opening")
+        targets, widths = o.floats("targets"), o.floats("widths")
+        if len(targets) != len(widths) or len(targets) < 2 or not np.all(np.diff(widths) < 0):
+            raise RobotDescriptionError(f"{r.source}: {r.path}.opening",
+                                        expected="at least two targets and as many strictly decreasing widths",
+                                        got=f"{len(targets)} targets, widths {list(widths)[:6]}")
+        opening_acts = o.names("actuators")
+        stray_acts = [a for a in opening_acts if a not in actuators]
+        if stray_acts:
+            raise RobotDescriptionError(f"{r.source}: {r.path}.opening.actuators",
+                                        expected=f"actuators among {list(actuators)}", got=f"{stray_acts}")
+        opening = HandOpening(opening_acts, targets, widths)
     hand = HandDescription(
         type=hand_type,
         palm_body=r.get("palm_body", str),
@@ -361,6 +394,7 @@ def _hand(r: _Reader) -> HandDescription:
         max_opening=r.positive("max_opening"),
         modes=modes,
         index_actuator=r.get("index_actuator", str, default=None),
+        opening=opening,
     )
     commands = {"open": hand.open, "preshape": hand.preshape, "close": hand.close,
                 **{f"modes.{k}": v for k, v in modes.items()}}

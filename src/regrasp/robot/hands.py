@@ -91,6 +91,29 @@ class Hand:
         """Command the hand's pre-grasp shape (fingers half way, thumb opposed)."""
         self.apply(data, "preshape")
 
+    def preshape_for_width(self, data: Any, width: float, *, margin: float = 0.01) -> float:
+        """Command the preshape with the hand opened to ``width + margin`` in the grasp plane.
+
+        Uses the description's opening table; widths beyond it open the hand fully (the fingertips
+        open wider than the grasp plane, up to ``max_opening``). Returns the finger target used.
+
+        Raises:
+            KinematicsError: the hand's description has no opening table.
+            ConfigError: ``width`` not finite, not positive, or wider than ``max_opening``.
+        """
+        opening = self.description.opening
+        if opening is None:
+            raise KinematicsError(f"hand on arm {self.side!r}", expected="an opening table in its description",
+                                  got="none")
+        if not (np.isfinite(width) and 0.0 < width <= self.description.max_opening):
+            raise ConfigError("grasp width", expected=f"a width in (0, {self.description.max_opening:.3f}] m",
+                              got=repr(width))
+        if not (np.isfinite(margin) and margin >= 0.0):
+            raise ConfigError("width margin", expected="a finite margin >= 0", got=repr(margin))
+        target = opening.target_for(width + margin)
+        self.apply(data, {**self.command("preshape"), **{a: target for a in opening.actuators}})
+        return target
+
     def close(self, data: Any) -> None:
         """Command the hand closed (the servos squeeze with their force limit on what they touch)."""
         self.apply(data, "close")

@@ -274,7 +274,7 @@ GRIPPER_FINGER_Y = 0.037
 #: Flexion ranges of the three phalanx joints (negative proximal flexion opens the hand wide).
 GRIPPER_JOINT_RANGES = ((-0.35, 1.25), (0.0, 1.55), (0.0, 1.0))
 #: Return springs (N m / rad) of the three phalanx joints: proximal weakest, so it moves first.
-GRIPPER_SPRINGS = (0.02, 0.25, 0.35)
+GRIPPER_SPRINGS = (0.01, 0.4, 0.5)
 GRIPPER_SCISSOR_RANGE = (-0.30, 0.30)
 GRIPPER_GRASP_Z = GRIPPER_PALM_TOP + 0.045
 #: Tendon force limit per finger (N m on each joint): about 30 N at the proximal pad.
@@ -308,7 +308,7 @@ def _gripper(palm: ET.Element, side: str) -> _Parts:
         joints = []
         for k, (length, rng, spring) in enumerate(zip(GRIPPER_PHALANGES, GRIPPER_JOINT_RANGES, GRIPPER_SPRINGS), 1):
             b = _body(parent, p + f"finger_{f}_{k}", pos=body_pos)
-            _joint(b, p + f"finger_{f}_{k}", axis, *rng, armature=0.002, damping=0.1, stiffness=spring)
+            _joint(b, p + f"finger_{f}_{k}", axis, *rng, armature=0.002, damping=0.03, stiffness=spring)
             joints.append(p + f"finger_{f}_{k}")
             # Flat, wide phalanges with the pad on the inner face (two contact lines on a cylinder).
             _el(b, "geom", name=p + f"finger_{f}_{k}", type="box", pos=(0, 0, length / 2),
@@ -697,6 +697,45 @@ def _geom_spheres(gtype: int, size: np.ndarray, *, fine: bool = True) -> list[tu
     raise ValueError(f"no sphere cover for geom type {gtype}")
 
 
+def _gripper_opening_table(xml: str, side: str, n: int = 17) -> dict[str, Any]:
+    """Finger-drive targets and the opening they give in the grasp plane (z_g = 0), fingers straight.
+
+    In free space the tendon moves the proximal joints alone (the distal springs hold the rest
+    straight), so a target t puts each finger at q1 = t. The opening is the distance along x_g
+    between finger C's inner pad face and those of A and B where they cross the grasp plane.
+    """
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    p = f"{side}_"
+    grasp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, p + "grasp")
+    lo = GRIPPER_JOINT_RANGES[0][0]
+    targets = np.linspace(lo, 0.6, n)
+    widths = []
+    for t in targets:
+        for f in "abc":
+            d.joint(p + f"finger_{f}_1").qpos[0] = t
+        mujoco.mj_kinematics(m, d)
+        o = d.site_xpos[grasp]
+        R = d.site_xmat[grasp].reshape(3, 3)
+        x_at_plane = {}
+        for f in "abc":
+            g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, p + f"finger_{f}_1")
+            Rg = d.geom_xmat[g].reshape(3, 3)
+            toward_centre = 1.0 if f == "c" else -1.0
+            p0 = d.geom_xpos[g] + toward_centre * m.geom_size[g][0] * Rg[:, 0]
+            direction = Rg[:, 2]
+            s = float((o - p0) @ R[:, 2]) / float(direction @ R[:, 2])
+            x_at_plane[f] = float((p0 + s * direction - o) @ R[:, 0])
+        widths.append(max(0.0, min(x_at_plane["a"], x_at_plane["b"]) - x_at_plane["c"]))
+    return {
+        "actuators": [p + f"finger_{f}" for f in "abc"],
+        "targets": [round(float(t), 5) for t in targets],
+        "widths": [round(w, 5) for w in widths],
+    }
+
+
 def build_description(configuration: str = "default") -> dict[str, Any]:
     """Return the robot description dictionary of ``configuration`` (see regrasp.robot.description)."""
     import mujoco
@@ -714,6 +753,8 @@ def build_description(configuration: str = "default") -> dict[str, Any]:
         parts = _gripper(palm, side) if hand == "gripper" else _svh(palm, side)
         hand_desc = dict(parts.hand)
         hand_desc["fingertip_sites"] = parts.fingertips
+        if hand == "gripper":
+            hand_desc["opening"] = _gripper_opening_table(xml, side)
         arms[side] = {
             "role": "functional" if side == functional else "supportive",
             "joints": [p + name for name, *_ in _ARM_JOINTS],

@@ -64,13 +64,13 @@
                       <geom name="left_gripper_palm" type="box" pos="0 0 0.0445" size="0.058 0.066 0.0405" mass="1.3" rgba="0.20 0.45 0.75 1" />
                       <site name="left_grasp" pos="0 0 0.13" size="0.008" rgba="0 1 0 0.6" group="4" />
                       <body name="left_finger_c_1" pos="-0.05 0 0.085" gravcomp="1">
-                        <joint name="left_finger_c_1" type="hinge" axis="-0 1 -0" range="-0.35 1.25" armature="0.002" damping="0.1" stiffness="0.02" />
+                        <joint name="left_finger_c_1" type="hinge" axis="-0 1 -0" range="-0.35 1.25" armature="0.002" damping="0.03" stiffness="0.01" />
                         <geom name="left_finger_c_1" type="box" pos="0 0 0.0275" size="0.01 0.017 0.0275" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                         <body name="left_finger_c_2" pos="0 0 0.055" gravcomp="1">
-                          <joint name="left_finger_c_2" type="hinge" axis="-0 1 -0" range="0 1.55" armature="0.002" damping="0.1" stiffness="0.25" />
+                          <joint name="left_finger_c_2" type="hinge" axis="-0 1 -0" range="0 1.55" armature="0.002" damping="0.03" stiffness="0.4" />
                           <geom name="left_finger_c_2" type="box" pos="0 0 0.02" size="0.01 0.017 0.02" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="left_finger_c_3" pos="0 0 0.04" gravcomp="1">
-                            <joint name="left_finger_c_3" type="hinge" axis="-0 1 -0" range="0 1" armature="0.002" damping="0.1" stiffness="0.35" />
+                            <joint name="left_finger_c_3" type="hinge" axis="-0 1 -0" range="0 1" armature="0.002" damping="0.03" stiffness="0.5" />
                             <geom name="left_finger_c_3" type="box" pos="0 0 0.015" size="0.01 0.017 0.015" mass="0.06" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                             <site name="left_finger_c_tip" pos="0.01 0 0.0225" size="0.005" rgba="1 1 0 0.6" group="5" />
                           </body>
@@ -80,13 +80,13 @@
                         <joint name="left_finger_a_scissor" type="hinge" axis="-0 -0 -1" range="-0.3 0.3" armature="0.002" damping="0.2" />
                         <geom name="left_finger_a_knuckle" type="cylinder" size="0.016 0.006" pos="0 0 0.003" mass="0.05" rgba="0.22 0.23 0.26 1" contype="0" conaffinity="0" />
                         <body name="left_finger_a_1" pos="0 0 0" gravcomp="1">
-                          <joint name="left_finger_a_1" type="hinge" axis="-0 -1 -0" range="-0.35 1.25" armature="0.002" damping="0.1" stiffness="0.02" />
+                          <joint name="left_finger_a_1" type="hinge" axis="-0 -1 -0" range="-0.35 1.25" armature="0.002" damping="0.03" stiffness="0.01" />
                           <geom name="left_finger_a_1" type="box" pos="0 0 0.0275" size="0.01 0.017 0.0275" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="left_finger_a_2" pos="0 0 0.055" gravcomp="1">
-                            <joint name="left_finger_a_2" type="hinge" axis="-0 -1 -0" range="0 1.55" armature="0.002" damping="0.1" stiffness="0.25" />
+                            <joint name="left_finger_a_2" type="hinge" axis="-0 -1 -0" range="0 1.55" armature="0.002" damping="0.03" stiffness="0.4" />
                             <geom name="left_finger_a_2" type="box" pos="0 0 0.02" size="0.01 0.017 0.02" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                             <body name="left_finger_a_3" pos="0 0 0.04" gravcomp="1">
-                              <joint name="left_finger_a_3" type="hinge" axis="-0 -1 -0" range="0 1" armature="0.002" damping="0.1" stiffness="0.35" />
+                              <joint name="left_finger_a_3" type="hinge" axis="-0 -1 -0" range="0 1" armature="0.002" damping="0.03" stiffness="0.5" />
                               <geom name="left_finger_a_3" type="box" pos="0 0 0.015" size="0.01 0.017 0.015" mass="0.06" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                               <site name="left_finger_a_tip" pos="-0.01 0 0.0225" size="0.005" rgba="1 1 0 0.6" group="5" />
                             </body>
@@ -97,13 +97,13 @@
                         <joint name="left_finger_b_scissor" type="hinge" axis="-0 -0 -1" range="-0.3 0.3" armature="0.002" damping="0.2" />
                         <geom name="left_finger_b_knuckle" type="cylinder" size="0.016 0.006" pos="0 0 0.003" mass="0.05" rgba="0.22 0.23 0.26 1" contype="0" conaffinity="0" />
                         <body name="left_finger_b_1" pos="0 0 0" gravcomp="1">
-                          <joint name="left_finger_b_1" type="hinge" axis="-0 -1 -0" range="-0.35 1.25" armature="0.002" damping="0.1" stiffness="0.02" />
+                          <joint name="left_finger_b_1" type="hinge" axis="-0 -1 -0" range="-0.35 1.25" armature="0.002" damping="0.03" stiffness="0.01" />
                           <geom name="left_finger_b_1" type="box" pos="0 0 0.0275" size="0.01 0.017 0.0275" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="left_finger_b_2" pos="0 0 0.055" gravcomp="1">
-                            <joint name="left_finger_b_2" type="hinge" axis="-0 -1 -0" range="0 1.55" armature="0.002" damping="0.1" stiffness="0.25" />
+                            <joint name="left_finger_b_2" type="hinge" axis="-0 -1 -0" range="0 1.55" armature="0.002" damping="0.03" stiffness="0.4" />
                             <geom name="left_finger_b_2" type="box" pos="0 0 0.02" size="0.01 0.017 0.02" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                             <body name="left_finger_b_3" pos="0 0 0.04" gravcomp="1">
-                              <joint name="left_finger_b_3" type="hinge" axis="-0 -1 -0" range="0 1" armature="0.002" damping="0.1" stiffness="0.35" />
+                              <joint name="left_finger_b_3" type="hinge" axis="-0 -1 -0" range="0 1" armature="0.002" damping="0.03" stiffness="0.5" />
                               <geom name="left_finger_b_3" type="box" pos="0 0 0.015" size="0.01 0.017 0.015" mass="0.06" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                               <site name="left_finger_b_tip" pos="-0.01 0 0.0225" size="0.005" rgba="1 1 0 0.6" group="5" />
                             </body>
