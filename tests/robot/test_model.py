@@ -32,8 +32,9 @@ def robot(request: pytest.FixtureRequest) -> RobotModel:
 
 
 def test_public_api() -> None:
-    for name in ("RobotModel", "RobotDescription", "ArmDescription", "HandDescription", "CollisionSphere",
-                 "CameraDescription", "Hand", "load_description", "DEFAULT_DESCRIPTION", "SWAPPED_DESCRIPTION"):
+    for name in ("RobotModel", "RobotDescription", "ArmDescription", "HandDescription", "HandOpening",
+                 "CollisionSphere", "CameraDescription", "Hand", "load_description", "DEFAULT_DESCRIPTION",
+                 "SWAPPED_DESCRIPTION"):
         assert name in robot_pkg.__all__ and hasattr(robot_pkg, name)
 
 
@@ -313,6 +314,7 @@ def test_description_with_joints_out_of_chain_order_is_rejected(tmp_path: Path) 
         (lambda d: d["arms"]["left"]["collision_spheres"][0].update(radius=-1.0), "radius"),
         (lambda d: d["camera"].update(R_mjcam_opencv=[[1, 0, 0], [0, 1, 0], [0, 0, 2]]), "rotation"),
         (lambda d: d.update(mjcf="missing.xml"), "MJCF"),
+        (lambda d: d["arms"]["left"]["hand"]["opening"].update(widths=[0.1] * 17), "decreasing"),
     ],
 )
 def test_malformed_descriptions_raise_typed_errors(tmp_path: Path, edit, needle: str) -> None:
