@@ -153,3 +153,44 @@ def test_bad_inputs_raise_typed_errors(part_samples, target):
         icp.icp_point_to_point(good, np.full((10, 3), np.inf))
     with pytest.raises(ValueError):  # InputError is a ValueError
         icp.register(good, target, max_correspondence_distance=-1.0)
+
+
+def test_back_face_culling_keeps_a_thin_wall_on_its_seen_side():
+    # A 4 mm slab seen from above: started 4.5 mm low, plain ICP snaps the top-face view onto the
+    # bottom face; matching only surfaces that face the camera keeps it on the top.
+    import trimesh
+
+    slab = trimesh.creation.box((0.12, 0.10, 0.004))
+    pts, faces = trimesh.sample.sample_surface(slab, 20000, seed=3)
+    target = icp.RegistrationTarget(pts, normals=slab.face_normals[faces], voxel=0.002, view_directions=24)
+    assert target.has_views
+    rng = np.random.default_rng(8)
+    src = np.c_[rng.uniform(-0.05, 0.05, (2000, 2)), np.full(2000, 0.002)]
+    T_init = pose_from_rotvec([0.0, 0.0, 0.0], [0.0, 0.0, -0.0045])
+    camera = np.array([0.0, 0.0, 0.6])  # in the source frame (here the same as the target frame)
+    kwargs = dict(T_init=T_init, max_correspondence_distance=0.01, final_distance=0.003)
+    plain = icp.register(src, target, **kwargs)
+    culled = icp.register(src, target, viewpoint=camera, **kwargs)
+    assert abs(plain.T_target_source[2, 3] + 0.004) < 0.0005  # on the bottom face
+    assert abs(culled.T_target_source[2, 3]) < 0.0005  # on the top face
+    # the culled view from above holds the top face and the rims, not the bottom
+    top = target.surface_facing(camera)
+    interior = (np.abs(top.points[:, 0]) < 0.055) & (np.abs(top.points[:, 1]) < 0.045)
+    assert np.all(top.points[interior, 2] > 0.0019)
+    seen = icp.fit_score(np.eye(4), src, target, inlier_distance=0.0025, viewpoint=camera)
+    below = icp.fit_score(T_init, src, target, inlier_distance=0.0025, viewpoint=camera)
+    assert seen[0] > 0.99 and below[0] < 0.1  # only points near the rims still fit
+
+
+def test_culled_registration_recovers_the_part(part, part_samples):
+    import trimesh
+
+    pts, faces = trimesh.sample.sample_surface(part, 12000, seed=9)
+    target = icp.RegistrationTarget(pts, normals=part.face_normals[faces], voxel=0.003, view_directions=32)
+    rng = np.random.default_rng(10)
+    src = view(part, rng, noise=0.001)
+    res = icp.register(src, target, T_init=perturbed(T_OBJ_CAM, 25.0, 0.02, rng), viewpoint=np.zeros(3))
+    err = object_error(res.T_target_source, T_OBJ_CAM)
+    assert err.rot_deg < 1.0 and err.trans_m < 0.002, err
+    with pytest.raises(ShapeError):
+        icp.RegistrationTarget(pts, normals=part.face_normals[faces][:10])

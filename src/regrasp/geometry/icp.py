@@ -86,50 +86,130 @@ def _method(name: str) -> str:
     return METHODS[name]
 
 
+@dataclass(frozen=True)
+class _Surface:
+    """A target point set ready for small_gicp (normals, covariances, k-d tree) and for scoring."""
+
+    cloud: small_gicp.PointCloud
+    tree: small_gicp.KdTree
+    kdtree: cKDTree
+    points: FloatArray
+
+
+def _surface(points: FloatArray, num_threads: int) -> _Surface:
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    cloud = small_gicp.PointCloud(pts)
+    tree = small_gicp.KdTree(cloud, num_threads=num_threads)
+    small_gicp.estimate_normals_covariances(cloud, tree, num_neighbors=_NEIGHBOURS, num_threads=num_threads)
+    return _Surface(cloud=cloud, tree=tree, kdtree=cKDTree(pts), points=pts)
+
+
+def _fibonacci_sphere(n: int) -> FloatArray:
+    """Return n nearly evenly spread unit vectors (n, 3) (golden-angle spiral)."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
 class RegistrationTarget:
-    """A target cloud prepared once (downsampled, normals and covariances, k-d tree) for many registrations.
+    """A target prepared once (downsampled, normals and covariances, k-d trees) for many registrations.
+
+    With outward ``normals`` (a mesh's, for samples of its surface) the target also keeps, for
+    ``view_directions`` directions spread over the sphere, the subset of points whose surface faces
+    that direction (back faces culled, with ``view_margin_deg`` of slack). A registration given the
+    camera position (``viewpoint``) then matches the observed points only against surfaces that
+    face the camera under the current pose estimate, which removes the local minima where a view
+    of one side of a thin wall (a mug's) or a flipped shape snaps onto the side facing away.
 
     Args:
         points: (M, 3) target points, e.g. samples of the model surface, M >= 10.
-        voxel: downsampling voxel edge (m); 0 keeps every point.
+        normals: optional (M, 3) outward surface normals of the points.
+        voxel: downsampling voxel edge (m); 0 keeps every point. With normals one point per voxel
+            is kept (so it keeps its normal); without, the voxel centroid.
+        view_directions: number of culled views prepared (only with normals).
+        view_margin_deg: a point stays in a view when its normal is less than 90 + this many
+            degrees away from the view direction (slack for pose error and perspective).
         num_threads: threads for the preparation.
 
     Attributes:
         points: (M', 3) the prepared (downsampled) points.
         centroid: (3,) their mean, the default pivot of :func:`register_multi`.
+        rms_radius: RMS distance (m) of the points from the centroid (the target's size).
+        has_views: whether back-face culled views are available.
     """
 
-    def __init__(self, points: object, *, voxel: float = 0.003, num_threads: int = 1) -> None:
+    def __init__(
+        self,
+        points: object,
+        *,
+        normals: object | None = None,
+        voxel: float = 0.003,
+        view_directions: int = 96,
+        view_margin_deg: float = 30.0,
+        num_threads: int = 1,
+    ) -> None:
         p = check_points("target points", points, min_points=MIN_POINTS)
         if not (np.isfinite(voxel) and voxel >= 0.0):
             raise InputError("voxel", expected="a voxel size >= 0 (0 = no downsampling)", got=str(voxel))
-        if voxel > 0.0:
-            cloud, tree = small_gicp.preprocess_points(
-                p, downsampling_resolution=float(voxel), num_neighbors=_NEIGHBOURS, num_threads=num_threads
-            )
-        else:
-            cloud = small_gicp.PointCloud(p)
-            tree = small_gicp.KdTree(cloud, num_threads=num_threads)
-            small_gicp.estimate_normals_covariances(cloud, tree, num_neighbors=_NEIGHBOURS, num_threads=num_threads)
-        if cloud.size() < MIN_POINTS:
+        n: FloatArray | None = None
+        if normals is not None:
+            n = check_array("target normals", normals, (p.shape[0], 3))
+            lengths = np.linalg.norm(n, axis=1)
+            if np.any(lengths < 1e-9):
+                bad = int(np.sum(lengths < 1e-9))
+                raise InputError("target normals", expected="non-zero normals", got=f"{bad} zero vectors")
+            n = n / lengths[:, None]
+        if voxel > 0.0 and n is not None:
+            keys = np.floor(p / voxel).astype(np.int64)
+            _, first = np.unique(keys, axis=0, return_index=True)
+            first.sort()
+            p, n = p[first], n[first]
+        elif voxel > 0.0:
+            p = np.asarray(small_gicp.voxelgrid_sampling(p, float(voxel), num_threads=num_threads).points())[:, :3]
+        if p.shape[0] < MIN_POINTS:
             raise TooFewPointsError(
                 "target points", expected=f"at least {MIN_POINTS} points after {voxel} m voxels",
-                got=f"{cloud.size()}", hint="use a smaller voxel",
+                got=f"{p.shape[0]}", hint="use a smaller voxel",
             )
-        self.cloud = cloud
-        self.tree = tree
         self.voxel = float(voxel)
-        self.points: FloatArray = np.ascontiguousarray(np.asarray(cloud.points())[:, :3])
+        self.full = _surface(p, num_threads)
+        self.points: FloatArray = self.full.points
+        self.normals: FloatArray | None = n
         self.centroid: FloatArray = self.points.mean(axis=0)
-        self._kdtree = cKDTree(self.points)
+        self.rms_radius = float(np.sqrt(np.mean(np.sum((self.points - self.centroid) ** 2, axis=1))))
+        self.directions: FloatArray = np.zeros((0, 3))
+        self._views: list[_Surface] = []
+        if n is not None and view_directions > 0:
+            cos_limit = -np.sin(np.radians(float(view_margin_deg)))
+            self.directions = _fibonacci_sphere(int(view_directions))
+            for d in self.directions:
+                keep = n @ d > cos_limit
+                self._views.append(_surface(p[keep], num_threads) if np.count_nonzero(keep) >= MIN_POINTS
+                                   else self.full)
+
+    @property
+    def has_views(self) -> bool:
+        return bool(self._views)
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
 
+    def surface_facing(self, viewpoint: FloatArray | None) -> _Surface:
+        """Return the prepared surface seen from ``viewpoint`` (3,) in the target frame (all of it if None)."""
+        if viewpoint is None or not self._views:
+            return self.full
+        d = viewpoint - self.centroid
+        norm = float(np.linalg.norm(d))
+        if norm < 1e-9:
+            return self.full
+        return self._views[int(np.argmax(self.directions @ (d / norm)))]
+
     def distances(self, points: object) -> FloatArray:
         """Return the distance (N,) of each point (N, 3), given in the target frame, to its nearest target point."""
         p = check_points("points", points, min_points=0)
-        d, _ = self._kdtree.query(p, k=1)
+        d, _ = self.full.kdtree.query(p, k=1)
         return np.asarray(d, dtype=float)
 
 
@@ -167,23 +247,40 @@ def _prepare_source(
 
 
 def fit_score(
-    T_target_source: object, source: object, target: RegistrationTarget | object, *, inlier_distance: float
+    T_target_source: object,
+    source: object,
+    target: RegistrationTarget | object,
+    *,
+    inlier_distance: float,
+    viewpoint: object | None = None,
 ) -> tuple[float, float]:
     """Return (inlier fraction, inlier RMS distance in m) of source points (N, 3) under a pose.
 
-    The fraction counts source points within ``inlier_distance`` of the target; the RMS is over those
-    points (``inf`` when there are none).
+    The fraction counts source points within ``inlier_distance`` of the target (of its surfaces that
+    face ``viewpoint``, the camera position (3,) in the source frame, when given and the target has
+    normals); the RMS is over those points (``inf`` when there are none).
     """
     T = check_pose("T_target_source", T_target_source)
     p = check_points("source", source)
-    return _score(T, p, _as_target(target), _positive("inlier_distance", inlier_distance))
+    vp = None if viewpoint is None else check_array("viewpoint", viewpoint, (3,))
+    return _score(T, p, _as_target(target), _positive("inlier_distance", inlier_distance), vp)
+
+
+def _facing(target: RegistrationTarget, T: FloatArray, viewpoint: FloatArray | None) -> _Surface:
+    if viewpoint is None:
+        return target.full
+    return target.surface_facing(T[:3, :3] @ viewpoint + T[:3, 3])
 
 
 def _score(
-    T: FloatArray, source_pts: FloatArray, target: RegistrationTarget, inlier_distance: float
+    T: FloatArray,
+    source_pts: FloatArray,
+    target: RegistrationTarget,
+    inlier_distance: float,
+    viewpoint: FloatArray | None = None,
 ) -> tuple[float, float]:
     moved = source_pts @ T[:3, :3].T + T[:3, 3]
-    d, _ = target._kdtree.query(moved, k=1, distance_upper_bound=inlier_distance)
+    d, _ = _facing(target, T, viewpoint).kdtree.query(moved, k=1, distance_upper_bound=inlier_distance)
     inl = np.isfinite(d)
     frac = float(np.mean(inl))
     rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if np.any(inl) else float("inf")
@@ -210,12 +307,15 @@ def _align(
     distances: list[float],
     max_iterations: int,
     num_threads: int,
+    viewpoint: FloatArray | None = None,
 ) -> tuple[Pose, int, bool]:
     iterations = 0
     converged = False
     for dist in distances:
+        # The culled view is re-chosen at every stage from the current pose estimate.
+        surface = _facing(target, T, viewpoint)
         res = small_gicp.align(
-            target.cloud, source.cloud, target.tree, init_T_target_source=T, registration_type=method,
+            surface.cloud, source.cloud, surface.tree, init_T_target_source=T, registration_type=method,
             max_correspondence_distance=dist, num_threads=num_threads, max_iterations=max_iterations,
         )
         if res.num_inliers < 6:
@@ -253,6 +353,7 @@ def register(
     inlier_distance: float = 0.004,
     voxel: float = 0.004,
     max_iterations: int = 30,
+    viewpoint: object | None = None,
     num_threads: int = 1,
 ) -> IcpResult:
     """Return the rigid pose aligning ``source`` (N, 3) to ``target``, refined from ``T_init``.
@@ -271,6 +372,9 @@ def register(
         inlier_distance: distance (m) within which a source point counts as fitting (the score).
         voxel: source downsampling voxel (m); 0 keeps every point.
         max_iterations: iteration cap per stage.
+        viewpoint: (3,) camera position in the source frame (the origin for camera-frame points).
+            With a target prepared with normals, only target surfaces facing the camera under the
+            current estimate are matched and scored (see :class:`RegistrationTarget`).
         num_threads: threads for small_gicp.
 
     Raises:
@@ -284,10 +388,11 @@ def register(
     tgt = _as_target(target)
     fine = _prepare_source(src, vox, num_threads)
     distances = _schedule(dmax, _positive("final_distance", final_distance), robust=robust)
+    vp = None if viewpoint is None else check_array("viewpoint", viewpoint, (3,))
     T, n_iter, converged = _align(
-        tgt, fine, T0, method=kind, distances=distances, max_iterations=iters, num_threads=num_threads
+        tgt, fine, T0, method=kind, distances=distances, max_iterations=iters, num_threads=num_threads, viewpoint=vp
     )
-    frac, rmse = _score(T, fine.points, tgt, _positive("inlier_distance", inlier_distance))
+    frac, rmse = _score(T, fine.points, tgt, _positive("inlier_distance", inlier_distance), vp)
     return IcpResult(T_target_source=T, rmse=rmse, inlier_fraction=frac, iterations=n_iter, converged=converged)
 
 
@@ -313,8 +418,10 @@ def register_multi(
     coarse_voxel: float = 0.01,
     coarse_points: int = 120,
     coarse_iterations: int = 6,
+    coarse_distance: float | None = None,
     top_k: int = 3,
     max_iterations: int = 30,
+    viewpoint: object | None = None,
     num_threads: int = 1,
 ) -> IcpResult:
     """Return the best of several registrations started from rotated copies of ``T_init``.
@@ -334,7 +441,10 @@ def register_multi(
         coarse_voxel: source voxel (m) for the ranking stage.
         coarse_points: at most this many source points in the ranking stage (its cost is
             hypotheses x iterations x points).
-        coarse_iterations: ICP iterations per hypothesis in the ranking stage.
+        coarse_iterations: ICP iterations per hypothesis and stage in the ranking stage.
+        coarse_distance: first rejection distance (m) of the ranking stage; None = the larger of
+            ``max_correspondence_distance`` and half the target's RMS radius (a hypothesis is up to
+            ~45 degrees off, which moves a large object's far points by a good part of its size).
         top_k: hypotheses refined in full.
         Other arguments: as :func:`register`.
 
@@ -358,6 +468,7 @@ def register_multi(
     inl = _positive("inlier_distance", inlier_distance)
     final = _positive("final_distance", final_distance)
     cvox = _positive("coarse_voxel", coarse_voxel)
+    vp = None if viewpoint is None else check_array("viewpoint", viewpoint, (3,))
 
     fine = _prepare_source(src, vox, num_threads)
     try:
@@ -376,7 +487,11 @@ def register_multi(
     # Ranking stage: a short robust ICP per hypothesis on the coarse cloud. Its inlier distance is
     # looser because coarse voxels move points off the surface by up to half a voxel.
     coarse_inl = max(inl, 0.5 * cvox)
-    coarse_dist = [dmax, max(dmax / 2.0, coarse_inl)]
+    if coarse_distance is None:
+        cdist = max(dmax, 0.5 * tgt.rms_radius)
+    else:
+        cdist = _positive("coarse_distance", coarse_distance)
+    coarse_dist = [cdist, max(cdist / 2.0, coarse_inl), max(cdist / 4.0, coarse_inl)]
     ranked: list[tuple[tuple[float, float], int, Pose]] = []
     for k in range(R.shape[0]):
         Tk: Pose = np.eye(4)
@@ -384,9 +499,9 @@ def register_multi(
         Tk[:3, 3] = R[k] @ (T0[:3, 3] - c) + c
         Tk, _, _ = _align(
             tgt, coarse, Tk, method=kind, distances=coarse_dist, max_iterations=int(coarse_iterations),
-            num_threads=num_threads,
+            num_threads=num_threads, viewpoint=vp,
         )
-        ranked.append((_score(Tk, coarse.points, tgt, coarse_inl), k, Tk))
+        ranked.append((_score(Tk, coarse.points, tgt, coarse_inl, vp), k, Tk))
     ranked.sort(key=lambda item: (-item[0][0], item[0][1]))
 
     # Refinement: full schedule from the best coarse poses, skipping near-duplicates (several
@@ -401,9 +516,10 @@ def register_multi(
             continue
         refined.append(Tk)
         T, n_iter, converged = _align(
-            tgt, fine, Tk, method=kind, distances=fine_dist, max_iterations=iters, num_threads=num_threads
+            tgt, fine, Tk, method=kind, distances=fine_dist, max_iterations=iters, num_threads=num_threads,
+            viewpoint=vp,
         )
-        score = _score(T, fine.points, tgt, inl)
+        score = _score(T, fine.points, tgt, inl, vp)
         cand = IcpResult(T, score[1], score[0], n_iter, converged, hypothesis=k)
         if best is None or _better(score, (best.inlier_fraction, best.rmse), tie=0.01):
             best = cand
