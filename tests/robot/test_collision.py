@@ -198,3 +198,18 @@ def test_never_colliding_pairs_are_within_one_arm(arms):
     pairs = never_colliding_pairs(MODEL, arms, np.random.default_rng(4), samples=100)
     for a, b in pairs:
         assert a[0] == b[0]  # test model geoms are named l_* / r_*: same side
+
+
+def test_exact_distance_of_primitive_fields_and_fallback_for_edt():
+    # Two boxes meeting at a crease: trilinear interpolation may underestimate there, exact does not.
+    A, B = np.eye(4), np.eye(4)
+    B[:3, 3] = [0.1, 0.0, 0.1]
+    half = np.array([0.1, 0.1, 0.05])
+    fld = DistanceField.from_boxes([(A, half), (B, half)], bounds=[[-0.4] * 3, [0.4] * 3], voxel_size=0.02)
+    rng = np.random.default_rng(5)
+    p = rng.uniform(-0.35, 0.35, (2000, 3))
+    exact = np.minimum(geom_signed_distance(BOX, half, p), geom_signed_distance(BOX, half, p - B[:3, 3]))
+    np.testing.assert_allclose(fld.exact_distance(p), exact, atol=1e-12)
+    assert np.abs(fld.distance(p) - exact).max() > 1e-4  # the grid alone is not exact at 2 cm voxels
+    edt = DistanceField.from_points(p[:10], bounds=[[-0.4] * 3, [0.4] * 3], voxel_size=0.02)
+    np.testing.assert_array_equal(edt.exact_distance(p[:50]), edt.distance(p[:50]))

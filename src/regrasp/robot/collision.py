@@ -220,20 +220,22 @@ class GeomSpheres:
 
 def spheres_from_mujoco_geoms(
     model: mujoco.MjModel, body_names: Iterable[str], *, tolerance: float = 0.004,
+    capsule_tolerance: float = 0.001,
 ) -> list[GeomSpheres]:
     """Return sphere covers of every colliding geom (contype or conaffinity set) of the named bodies.
 
     Each cover contains its geom and protrudes at most ``tolerance`` beyond it: spheres are exact,
-    capsules get spheres along their axis, boxes and cylinders a greedy cover (see
-    :func:`_cover_solid`); meshes and ellipsoids are covered through their bounding box. Planes are
-    not covered (they belong in a :class:`DistanceField`).
+    capsules get spheres along their axis (within ``capsule_tolerance``: tight capsule covers are
+    cheap, a few more spheres), boxes and cylinders a greedy cover (see :func:`_cover_solid`; their
+    sphere count grows fast as the tolerance shrinks); meshes and ellipsoids are covered through their
+    bounding box. Planes are not covered (they belong in a :class:`DistanceField`).
 
     Raises:
         UnknownNameError: a body the model does not have.
-        ConfigError: tolerance not > 0.
+        ConfigError: a tolerance not > 0.
     """
-    if not tolerance > 0:
-        raise ConfigError("tolerance", expected="> 0", got=repr(tolerance))
+    if not (tolerance > 0 and capsule_tolerance > 0):
+        raise ConfigError("tolerance", expected="> 0", got=f"{tolerance}, capsule {capsule_tolerance}")
     out: list[GeomSpheres] = []
     cache: dict[tuple[int, tuple[float, ...]], tuple[FloatArray, FloatArray]] = {}
     for name in body_names:
@@ -249,7 +251,7 @@ def spheres_from_mujoco_geoms(
                 if gtype == _SPHERE:
                     cache[key] = (np.zeros((1, 3)), np.array([size[0]]))
                 elif gtype == _CAPSULE:
-                    cache[key] = _cover_capsule(float(size[0]), float(size[1]), tolerance)
+                    cache[key] = _cover_capsule(float(size[0]), float(size[1]), capsule_tolerance)
                 else:
                     cache[key] = _cover_solid(gtype, size, tolerance)
             c, r = cache[key]
@@ -268,11 +270,16 @@ class DistanceField:
     """A signed distance field on a regular voxel grid (m; negative inside obstacles).
 
     values: (nx, ny, nz) distances at the voxel centres ``origin + voxel_size * (i, j, k)``.
+    shapes: the primitives written in with :meth:`with_shapes` (kept for :meth:`exact_distance`).
+    rasterised: whether some content came from an occupancy grid or point cloud (EDT), which has no
+        exact form.
     """
 
     origin: FloatArray
     voxel_size: float
     values: FloatArray
+    shapes: tuple[tuple[int, FloatArray, FloatArray], ...] = ()
+    rasterised: bool = False
 
     @staticmethod
     def _grid(bounds: object, voxel_size: float) -> tuple[FloatArray, tuple[int, int, int]]:
@@ -312,11 +319,11 @@ class DistanceField:
         o = check_array("origin", origin, (3,))
         half = 0.5 * voxel_size
         if not occ.any():
-            return cls(o, float(voxel_size), np.full(occ.shape, _FAR))
+            return cls(o, float(voxel_size), np.full(occ.shape, _FAR), rasterised=True)
         outside = ndimage.distance_transform_edt(~occ, sampling=voxel_size)
         inside = ndimage.distance_transform_edt(occ, sampling=voxel_size) if not occ.all() else np.full(occ.shape, _FAR)
         values = np.where(occ, -(inside - half), outside - half)
-        return cls(o, float(voxel_size), np.minimum(values, _FAR))
+        return cls(o, float(voxel_size), np.minimum(values, _FAR), rasterised=True)
 
     @classmethod
     def from_points(cls, points: object, *, bounds: object, voxel_size: float) -> DistanceField:
@@ -380,14 +387,31 @@ class DistanceField:
             d = geom_signed_distance(gtype, size, local.reshape(-1, 3)).reshape([len(a) for a in axes])
             block = (slice(lo_idx[0], hi_idx[0] + 1), slice(lo_idx[1], hi_idx[1] + 1), slice(lo_idx[2], hi_idx[2] + 1))
             values[block] = np.minimum(values[block], d)
-        return replace(self, values=values)
+        return replace(self, values=values, shapes=(*self.shapes, *shapes))
 
     def union(self, other: DistanceField) -> DistanceField:
         """Return the field of both fields' obstacles (same grid required)."""
         if other.values.shape != self.values.shape or not np.allclose(other.origin, self.origin) \
                 or other.voxel_size != self.voxel_size:
             raise ShapeError("other field", expected="the same grid", got=f"shape {other.values.shape}")
-        return replace(self, values=np.minimum(self.values, other.values))
+        return replace(self, values=np.minimum(self.values, other.values), shapes=(*self.shapes, *other.shapes),
+                       rasterised=self.rasterised or other.rasterised)
+
+    def exact_distance(self, points: FloatArray) -> FloatArray:
+        """Return (N,) distances at points (N, 3): exact for a field made of primitives only.
+
+        The grid's trilinear interpolation underestimates the distance near the creases where shapes
+        meet (the minimum of two distance functions is not smooth there) by up to a few millimetres at
+        1 cm voxels; the exact value removes those false alarms where it matters, at contact. Fields
+        with EDT content fall back to :meth:`distance`.
+        """
+        if self.rasterised or not self.shapes:
+            return self._lookup(points)
+        out = np.full(len(points), np.inf)
+        for gtype, size, T in self.shapes:
+            local = (points - T[:3, 3]) @ T[:3, :3]
+            np.minimum(out, geom_signed_distance(gtype, size, local), out=out)
+        return out
 
     def distance(self, points: object) -> FloatArray:
         """Return (...,) trilinearly interpolated signed distances at points (..., 3).
@@ -461,6 +485,17 @@ def mujoco_may_collide(model: mujoco.MjModel, g1: int, g2: int) -> bool:
 # ---------------------------------------------------------------------------------------------- model
 
 
+class _Hierarchy(NamedTuple):
+    link_arm: np.ndarray  # (L,) arm of each link that carries clusters
+    link_link: np.ndarray  # (L,) link index in that arm
+    link_center: FloatArray  # (L, 3) in the link frame
+    link_radius: FloatArray  # (L,)
+    field_links: tuple[np.ndarray, ...]  # per field: the links checked against it
+    field_link_clusters: tuple[np.ndarray, ...]  # per field: (links, M) their clusters, -1 padded
+    link_pairs: np.ndarray  # (LP, 2) link pairs with cluster pairs
+    link_pair_table: np.ndarray  # (LP, M) indices into pairs, -1 padded
+
+
 class CollisionResult(NamedTuple):
     """Per-configuration verdicts.
 
@@ -513,6 +548,7 @@ class CollisionModel:
         *,
         qpos: object | None = None,
         tolerance: float = 0.004,
+        capsule_tolerance: float = 0.001,
         voxel_size: float = 0.01,
         bounds: object | None = None,
         disabled_pairs: Iterable[tuple[str, str]] = (),
@@ -526,7 +562,8 @@ class CollisionModel:
             arms: name -> kinematics of each arm (all with the same base frame, e.g. the world).
             qpos: (nq,) configuration of everything that is not an arm joint (the hands' fingers);
                 default the model's qpos0. Geoms below an arm's last chain body are carried rigidly.
-            tolerance: how far a sphere cover may stick out of its geom (m).
+            tolerance, capsule_tolerance: how far a sphere cover may stick out of its geom (m), see
+                :func:`spheres_from_mujoco_geoms`.
             voxel_size, bounds: the static field's grid; bounds (2, 3) default to the arms' reach.
             disabled_pairs: pairs of moving geoms never to check (e.g. from :func:`never_colliding_pairs`);
                 the static world is always checked.
@@ -577,7 +614,7 @@ class CollisionModel:
         moving_bodies = [b for b in range(model.nbody) if carrier[b] is not None]
         covers = spheres_from_mujoco_geoms(
             model, [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in moving_bodies],
-            tolerance=tolerance,
+            tolerance=tolerance, capsule_tolerance=capsule_tolerance,
         )
         name_to_geom = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}": g
                         for g in range(model.ngeom)}
@@ -739,15 +776,18 @@ class CollisionModel:
         """
         frames = self._frames(q)
         B = next(iter(frames)).shape[0]
+        h = self._hierarchy
         clearance = np.full(B, np.inf)
         cpos = self._positions(frames, self.cluster_arm, self.cluster_link, self.cluster_center)  # (B, G, 3)
-        for fld, clusters in zip(self.fields, self.field_clusters):
-            coarse = fld._lookup(cpos[:, clusters].reshape(-1, 3)).reshape(B, -1) - self.cluster_radius[clusters]
-            clearance = self._refine(clearance, coarse, functools.partial(self._field_fine, frames, fld, clusters))
-        if len(self.pairs):
-            i, j = self.pairs[:, 0], self.pairs[:, 1]
-            gap = np.linalg.norm(cpos[:, i] - cpos[:, j], axis=2) - self.cluster_radius[i] - self.cluster_radius[j]
-            clearance = self._refine(clearance, gap, functools.partial(self._pairs_fine, frames, i, j))
+        lpos = self._positions(frames, h.link_arm, h.link_link, h.link_center)  # (B, L, 3)
+        # Three levels, each refined only below the margin: links, clusters (geoms), spheres.
+        for fld, links, table in zip(self.fields, h.field_links, h.field_link_clusters):
+            coarse = fld._lookup(lpos[:, links].reshape(-1, 3)).reshape(B, -1) - h.link_radius[links]
+            clearance = self._refine(clearance, coarse, functools.partial(self._field_links, frames, cpos, fld, table))
+        if len(h.link_pairs):
+            li, lj = h.link_pairs[:, 0], h.link_pairs[:, 1]
+            gap = np.linalg.norm(lpos[:, li] - lpos[:, lj], axis=2) - h.link_radius[li] - h.link_radius[lj]
+            clearance = self._refine(clearance, gap, functools.partial(self._pair_links, frames, cpos))
         return CollisionResult(clearance < 0.0, clearance)
 
     def _refine(self, clearance: FloatArray, coarse: FloatArray,
@@ -799,13 +839,78 @@ class CollisionModel:
                 out[sel] = np.einsum("rij,rj->ri", T[:, :3, :3], local[sel]) + T[:, :3, 3]
         return out
 
-    def _field_fine(self, frames: list[FloatArray], fld: DistanceField, clusters: np.ndarray, b_idx: np.ndarray,
-                    c_idx: np.ndarray) -> FloatArray:
-        return self._cluster_field(frames, fld, b_idx, clusters[c_idx])
+    @functools.cached_property
+    def _hierarchy(self) -> _Hierarchy:
+        """Bounding spheres per link (over its clusters) and the tables from links to clusters."""
+        keys = sorted({(int(a), int(k)) for a, k in zip(self.cluster_arm, self.cluster_link)})
+        index = {key: i for i, key in enumerate(keys)}
+        cluster_lid = np.array([index[(int(a), int(k))] for a, k in zip(self.cluster_arm, self.cluster_link)],
+                               dtype=np.int64)
+        L = len(keys)
+        center = np.zeros((L, 3))
+        radius = np.zeros(L)
+        for i in range(L):
+            m = cluster_lid == i
+            pts, r = self.cluster_center[m], self.cluster_radius[m]
+            mid = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+            center[i] = mid
+            radius[i] = np.max(np.linalg.norm(pts - mid, axis=1) + r)
 
-    def _pairs_fine(self, frames: list[FloatArray], i: np.ndarray, j: np.ndarray, b_idx: np.ndarray,
-                    p_idx: np.ndarray) -> FloatArray:
-        return self._cluster_pairs(frames, b_idx, i[p_idx], j[p_idx])
+        def padded(groups: list[list[int]]) -> np.ndarray:
+            width = max((len(g) for g in groups), default=1)
+            out = np.full((len(groups), max(width, 1)), -1, dtype=np.int64)
+            for row, g in enumerate(groups):
+                out[row, : len(g)] = g
+            return out
+
+        field_links, field_tables = [], []
+        for clusters in self.field_clusters:
+            lids = sorted({int(cluster_lid[c]) for c in clusters})
+            field_links.append(np.array(lids, dtype=np.int64))
+            field_tables.append(padded([[int(c) for c in clusters if cluster_lid[c] == lid] for lid in lids]))
+        pair_lids = np.sort(cluster_lid[self.pairs], axis=1) if len(self.pairs) else np.zeros((0, 2), np.int64)
+        link_pairs = sorted({(int(a), int(b)) for a, b in pair_lids})
+        pair_table = padded([list(np.flatnonzero((pair_lids[:, 0] == a) & (pair_lids[:, 1] == b)))
+                             for a, b in link_pairs])
+        return _Hierarchy(
+            link_arm=np.array([k[0] for k in keys], dtype=np.int64), link_link=np.array([k[1] for k in keys],
+                                                                                        dtype=np.int64),
+            link_center=center, link_radius=radius, field_links=tuple(field_links),
+            field_link_clusters=tuple(field_tables), link_pairs=np.array(link_pairs, dtype=np.int64).reshape(-1, 2),
+            link_pair_table=pair_table,
+        )
+
+    def _field_links(self, frames: list[FloatArray], cpos: FloatArray, fld: DistanceField, table: np.ndarray,
+                     b_idx: np.ndarray, l_idx: np.ndarray) -> FloatArray:
+        """Refine (config, link) field candidates over the link's clusters, then spheres."""
+        clusters = table[l_idx]  # (C, M)
+        valid = clusters >= 0
+        coarse = np.full(clusters.shape, np.inf)
+        rows = np.broadcast_to(b_idx[:, None], clusters.shape)[valid]
+        cl = clusters[valid]
+        coarse[valid] = fld._lookup(cpos[rows, cl]) - self.cluster_radius[cl]
+
+        def fine(r: np.ndarray, m: np.ndarray) -> FloatArray:
+            return self._cluster_field(frames, fld, b_idx[r], clusters[r, m])
+
+        return self._refine(np.full(len(b_idx), np.inf), coarse, fine)
+
+    def _pair_links(self, frames: list[FloatArray], cpos: FloatArray, b_idx: np.ndarray,
+                    lp_idx: np.ndarray) -> FloatArray:
+        """Refine (config, link pair) candidates over their cluster pairs, then sphere pairs."""
+        pairs = self._hierarchy.link_pair_table[lp_idx]  # (C, M) indices into self.pairs
+        valid = pairs >= 0
+        coarse = np.full(pairs.shape, np.inf)
+        rows = np.broadcast_to(b_idx[:, None], pairs.shape)[valid]
+        ci, cj = self.pairs[pairs[valid], 0], self.pairs[pairs[valid], 1]
+        coarse[valid] = (np.linalg.norm(cpos[rows, ci] - cpos[rows, cj], axis=1)
+                         - self.cluster_radius[ci] - self.cluster_radius[cj])
+
+        def fine(r: np.ndarray, m: np.ndarray) -> FloatArray:
+            p = pairs[r, m]
+            return self._cluster_pairs(frames, b_idx[r], self.pairs[p, 0], self.pairs[p, 1])
+
+        return self._refine(np.full(len(b_idx), np.inf), coarse, fine)
 
     def _cluster_field(self, frames: list[FloatArray], fld: DistanceField, b_idx: np.ndarray,
                        clusters: np.ndarray) -> FloatArray:
@@ -816,7 +921,7 @@ class CollisionModel:
         s = table[valid]
         pos = self._positions(frames, self.sphere_arm[s], self.sphere_link[s], self.sphere_center[s], rows)
         gap = np.full(table.shape, np.inf)
-        gap[valid] = fld._lookup(pos) - self.sphere_radius[s]
+        gap[valid] = fld.exact_distance(pos) - self.sphere_radius[s]
         return gap.min(axis=1)
 
     def _cluster_pairs(self, frames: list[FloatArray], b_idx: np.ndarray, ci: np.ndarray,
