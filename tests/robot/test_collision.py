@@ -179,7 +179,11 @@ def test_attached_sphere_and_point_cloud(arms, model):
     tip = arms["l"].forward(q0["l"])[0]
     # A big held sphere at the left tip reaches the right arm's hand region only if large enough.
     held = model.with_attached_sphere("l", [0.0, 0.0, 0.0], 0.05)
-    assert not held.check(q0).colliding[0]
+    assert not held.check(q0).colliding[0]  # it overlaps its own hand, which holds it
+    tip_r = arms["r"].forward(q0["r"])[0, :3, 3]
+    gap = np.linalg.norm(tip[:3, 3] - tip_r)
+    big = model.with_attached_sphere("l", [0.0, 0.0, 0.0], gap)  # reaches the other hand
+    assert big.check(q0).colliding[0]
     # A point cloud right at the left tip: the hand collides with it.
     cloud = tip[:3, 3] + np.random.default_rng(3).normal(0, 0.01, (200, 3))
     assert model.with_points(cloud).check(q0).colliding[0]

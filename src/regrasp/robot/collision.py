@@ -5,17 +5,22 @@ for everything that moves.
   distance field on a voxel grid, :class:`DistanceField` (metres, negative inside obstacles), looked up
   with trilinear interpolation. Point clouds and occupancy grids go through
   ``scipy.ndimage.distance_transform_edt``; primitive shapes (boxes, capsules, ... from the MJCF) are
-  written into the grid as their exact signed distance, which is what an EDT of a perfectly fine
-  rasterisation would give, without its half-voxel error.
+  written into the grid as their exact signed distance (what an EDT of an infinitely fine
+  rasterisation would give, without its half-voxel error), and a field made of primitives only also
+  answers exactly (:meth:`DistanceField.exact_distance`), which the sphere-level stage uses.
 * Arms, hands and a held object are unions of spheres carried by the links of the arms' kinematic
   chains (:func:`spheres_from_mujoco_geoms` covers MuJoCo collision geoms conservatively: the union of
-  a geom's spheres contains the geom and sticks out of it by at most ``tolerance``). Hand geoms below
-  the last link are carried rigidly in the hand's configuration given at build time.
+  a geom's spheres contains the geom and sticks out of it by at most a tolerance). Hand geoms below
+  the last link are carried rigidly in the hand configuration given at build time.
 * :class:`CollisionModel` checks a batch of configurations of all arms at once: spheres against the
-  field(s), and sphere pairs between links (arm-arm, and within one arm), grouped per geom so that
-  only geom pairs whose bounding spheres come close are checked sphere by sphere. Which pairs are
-  checked follows MuJoCo's own contact filter (contype/conaffinity, welded and parent-child bodies,
-  ``<exclude>``), so the verdict means what MuJoCo's contacts mean.
+  field(s), and sphere pairs between links (arm-arm, and within one arm). Three levels of bounding
+  spheres (link, geom cluster, sphere) are refined only where they come within a margin. Which pairs
+  are checked follows MuJoCo's own contact filter (contype/conaffinity, welded and parent-child bodies,
+  ``<exclude>``), so the verdict means what MuJoCo's contacts mean; within one arm, pairs that never
+  touch over random configurations can be left out (:func:`never_colliding_pairs`).
+
+Being conservative, the model may report a collision where MuJoCo finds a gap smaller than the cover
+tolerance; it never misses a penetration deeper than the tolerance.
 """
 
 from __future__ import annotations
@@ -964,7 +969,8 @@ def never_colliding_pairs(
         data.qpos[:] = base
         for name, kin in arms.items():
             data.qpos[adr[name]] = kin.random_configurations(1, rng)[0]
-        mujoco.mj_forward(model, data)
+        mujoco.mj_kinematics(model, data)  # the contact pass needs poses only
+        mujoco.mj_collision(model, data)
         n = data.ncon
         if n:
             dist = data.contact.dist[:n]
