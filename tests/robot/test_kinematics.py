@@ -158,3 +158,22 @@ def test_bad_configurations_raise_typed_errors():
     assert list(arm.within_limits(np.stack([arm.lower, arm.upper + 0.1]))) == [True, False]
     with pytest.raises(KinematicsError):
         arm.require_within_limits(np.stack([arm.upper + 0.1]))
+
+
+def test_public_api_of_kinematics_ik_collision_cost():
+    import regrasp.robot.collision as collision
+    import regrasp.robot.cost as cost
+    import regrasp.robot.ik as ik
+    import regrasp.robot.kinematics as kinematics
+
+    expected = {
+        kinematics: {"ArmKinematics", "ChainState", "SoaChain", "quat_wxyz_to_matrix"},
+        ik: {"IkConfig", "IkResult", "solve_ik", "rotation_log", "pose_errors"},
+        collision: {"DistanceField", "GeomSpheres", "CollisionResult", "CollisionModel", "spheres_from_mujoco_geoms",
+                    "geom_signed_distance", "mujoco_may_collide", "never_colliding_pairs"},
+        cost: {"joint_limit_proximity", "joint_limit_cost"},
+    }
+    for module, names in expected.items():
+        assert names <= set(module.__all__), module.__name__
+        for name in names:
+            assert hasattr(module, name), f"{module.__name__}.{name}"
