@@ -76,3 +76,22 @@ def test_bad_field_input():
         DeformationField(np.zeros((2, 3)), np.zeros((3, 3)), 0.1)
     with pytest.raises(ShapeError):
         _field().warp_pose(np.zeros((4, 4)))
+
+
+def test_public_api_names_exist():
+    import regrasp.shape as shape
+
+    for name in shape.__all__:
+        assert hasattr(shape, name), name
+    for name in ("cpd_nonrigid", "cpd_rigid", "cpd_affine", "DeformationField", "ShapeSpace", "register", "ShapeFit"):
+        assert name in shape.__all__
+
+
+def test_affine_part_of_a_field_enters_displacement_and_jacobian():
+    rng = np.random.default_rng(4)
+    L = rng.normal(0, 0.1, (3, 3))
+    f = DeformationField(rng.normal(size=(5, 3)) * 0.05, np.zeros((5, 3)), 0.05, L, np.array([0.01, 0.0, -0.02]))
+    x = rng.normal(size=(4, 3))
+    np.testing.assert_allclose(f.displacement(x), x @ L.T + [0.01, 0.0, -0.02], atol=1e-15)
+    np.testing.assert_allclose(f.jacobian(x), np.broadcast_to(L, (4, 3, 3)), atol=1e-15)
+    np.testing.assert_array_equal(f.from_parameters(f.parameters()).displacement(x), f.displacement(x))

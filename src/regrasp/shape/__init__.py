@@ -7,17 +7,27 @@ by searching that space, and the same field carries the canonical functional gra
 
 from regrasp.shape.cpd import NonRigidCpdConfig, NonRigidCpdResult, cpd_nonrigid
 from regrasp.shape.field import DeformationField, gaussian_kernel, polar_rotation
+from regrasp.shape.register import FunctionalTransfer, RegistrationConfig, ShapeFit, register
 from regrasp.shape.rigid_cpd import AffineCpdResult, RigidCpdResult, cpd_affine, cpd_rigid
+from regrasp.shape.space import SHAPE_SPACE_VERSION, ShapeSpace, ShapeSpaceConfig, cache_dir
 
 __all__ = [
+    "SHAPE_SPACE_VERSION",
     "AffineCpdResult",
     "DeformationField",
+    "FunctionalTransfer",
     "NonRigidCpdConfig",
     "NonRigidCpdResult",
+    "RegistrationConfig",
     "RigidCpdResult",
+    "ShapeFit",
+    "ShapeSpace",
+    "ShapeSpaceConfig",
+    "cache_dir",
     "cpd_affine",
     "cpd_nonrigid",
     "cpd_rigid",
     "gaussian_kernel",
     "polar_rotation",
+    "register",
 ]

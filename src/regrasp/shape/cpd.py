@@ -34,6 +34,7 @@ from regrasp.config import option
 from regrasp.errors import ConfigError, RegistrationError
 from regrasp.shape.em import DEFAULT_CHUNK, SIGMA2_FLOOR, expectation, initial_sigma2
 from regrasp.shape.field import DeformationField, gaussian_kernel
+from regrasp.shape.rigid_cpd import cpd_affine, cpd_rigid
 from regrasp.typing import check_points
 
 __all__ = ["NonRigidCpdConfig", "NonRigidCpdResult", "cpd_nonrigid", "farthest_point_indices", "MIN_POINTS"]
@@ -60,6 +61,10 @@ class NonRigidCpdConfig:
     landmarks: int | None = option(
         300, "Nystrom landmarks for the low-rank kernel (None: the exact M x M kernel)."
     )
+    prealign: str = option(
+        "none", "Pre-alignment fitted first and kept as the field's affine part (scale: per-axis scaling).",
+        choices=("none", "rigid", "scale", "affine"),
+    )
     chunk: int = option(DEFAULT_CHUNK, "Target points per E-step chunk (memory M x chunk float32).", cli=False)
     sigma2: float | None = option(None, "Initial variance (None: CPD's default from the data).", cli=False)
 
@@ -76,6 +81,8 @@ class NonRigidCpdConfig:
             raise ConfigError("max_iterations", expected=">= 1", got=repr(self.max_iterations))
         if self.landmarks is not None and self.landmarks < 1:
             raise ConfigError("landmarks", expected=">= 1 or None", got=repr(self.landmarks))
+        if self.prealign not in ("none", "rigid", "scale", "affine"):
+            raise ConfigError("prealign", expected="none, rigid, scale or affine", got=repr(self.prealign))
         if self.chunk < 1:
             raise ConfigError("chunk", expected=">= 1", got=repr(self.chunk))
         if self.sigma2 is not None and not self.sigma2 > 0.0:
@@ -112,7 +119,7 @@ def farthest_point_indices(points: npt.NDArray[np.float64], count: int) -> npt.N
 class _LowRank(NamedTuple):
     U: npt.NDArray[np.float64]  # (M, k): G ~ U U^T
     to_coeffs: npt.NDArray[np.float64]  # (L, k): C = to_coeffs @ (U^T W)
-    centres: npt.NDArray[np.float64]  # (L, 3) landmarks
+    landmark_index: npt.NDArray[np.intp]  # (L,) landmark indices into the moving points
 
 
 def _nystrom(moving: npt.NDArray[np.float64], landmarks: int, beta: float) -> _LowRank:
@@ -121,7 +128,7 @@ def _nystrom(moving: npt.NDArray[np.float64], landmarks: int, beta: float) -> _L
     evals, evecs = np.linalg.eigh(gaussian_kernel(centres, centres, beta))
     keep = evals > RANK_RTOL * evals[-1]
     to_coeffs = evecs[:, keep] / np.sqrt(evals[keep])
-    return _LowRank(gaussian_kernel(moving, centres, beta) @ to_coeffs, to_coeffs, centres)
+    return _LowRank(gaussian_kernel(moving, centres, beta) @ to_coeffs, to_coeffs, idx)
 
 
 def cpd_nonrigid(
@@ -145,6 +152,19 @@ def cpd_nonrigid(
     X32 = Xc.astype(np.float32)
     sigma2 = cfg.sigma2 if cfg.sigma2 is not None else initial_sigma2(Xc, Yc)
     m = Y.shape[0]
+    # Pre-alignment: the non-rigid part then only explains what the affine map leaves (and starts from
+    # the pre-alignment's variance rather than the much larger initial one).
+    B, t = np.eye(3), np.zeros(3)
+    if cfg.prealign in ("scale", "affine"):
+        aff = cpd_affine(Y, X, w=cfg.w, tolerance=cfg.tolerance, max_iterations=cfg.max_iterations,
+                         diagonal=cfg.prealign == "scale", chunk=cfg.chunk)
+        B, t, sigma2 = aff.matrix_b, aff.translation, aff.sigma2 if cfg.sigma2 is None else sigma2
+    if cfg.prealign == "rigid" or (cfg.prealign != "none" and np.linalg.det(B) <= 0.0):
+        # A mirror-symmetric object can pull the affine fit into a reflection, which would turn every
+        # carried pose inside out: fall back to the best proper similarity.
+        rig = cpd_rigid(Y, X, w=cfg.w, tolerance=cfg.tolerance, max_iterations=cfg.max_iterations, chunk=cfg.chunk)
+        B, t, sigma2 = rig.scale * rig.rotation, rig.translation, rig.sigma2 if cfg.sigma2 is None else sigma2
+    base = Yc @ B.T + (t + B @ origin - origin)  # the pre-aligned moving points, centred coordinates
     radius2 = float(np.mean(np.sum((Yc - Yc.mean(axis=0)) ** 2, axis=1)))
     if not radius2 > SIGMA2_FLOOR:
         raise RegistrationError("moving points", expected="a spatial extent", got="all points coincide")
@@ -153,7 +173,7 @@ def cpd_nonrigid(
     # Exact CPD works on the full kernel G; the low-rank form only ever needs its factor U.
     G = gaussian_kernel(Yc, Yc, cfg.beta) if low is None else np.zeros((0, 0))
     W = np.zeros_like(Yc) if low is None else np.zeros((low.U.shape[1], 3))  # W, or U^T W when low-rank
-    moved = Yc.copy()
+    moved = base.copy()
     previous = np.inf
     converged = False
     iterations = 0
@@ -166,7 +186,7 @@ def cpd_nonrigid(
                 hint="pre-align with cpd_rigid or raise w",
             )
         s = lam * sigma2
-        rhs = post.PX - post.P1[:, None] * Yc
+        rhs = post.PX - post.P1[:, None] * base
         if low is None:
             W = np.linalg.solve(post.P1[:, None] * G + s * np.eye(m), rhs)
             motion = G @ W
@@ -178,7 +198,7 @@ def cpd_nonrigid(
             W = scipy.linalg.cho_solve(scipy.linalg.cho_factor(A), low.U.T @ rhs)
             motion = low.U @ W
             regulariser = float(np.sum(W * W))
-        moved = Yc + motion
+        moved = base + motion
         xPx = float(post.Pt1 @ np.sum(Xc * Xc, axis=1))
         yPy = float(post.P1 @ np.sum(moved * moved, axis=1))
         trPXY = float(np.sum(moved * post.PX))
@@ -189,9 +209,11 @@ def cpd_nonrigid(
         if change < cfg.tolerance or sigma2 <= SIGMA2_FLOOR:
             converged = True
             break
+    linear, offset = B - np.eye(3), t
     if low is None:
-        field = DeformationField(Y, W, cfg.beta)
+        field = DeformationField(Y, W, cfg.beta, linear, offset)
     else:
-        field = DeformationField(low.centres + origin, low.to_coeffs @ W, cfg.beta)
+        # Centres taken from the input itself, bit for bit, so equal inputs give fields on equal centres.
+        field = DeformationField(Y[low.landmark_index], low.to_coeffs @ W, cfg.beta, linear, offset)
     _log.debug("non-rigid CPD: %d iterations, sigma2 %.3g, converged %s", iterations, sigma2, converged)
     return NonRigidCpdResult(field, moved + origin, float(sigma2), iterations, converged)

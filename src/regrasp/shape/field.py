@@ -9,7 +9,7 @@ kind of object either way.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -41,17 +41,26 @@ def polar_rotation(matrices: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]
 
 @dataclass(frozen=True)
 class DeformationField:
-    """Displacement D(x) = sum_i coefficients[i] * exp(-|x - centres[i]|^2 / (2 beta^2)).
+    """Displacement D(x) = L x + o + sum_i coefficients[i] * exp(-|x - centres[i]|^2 / (2 beta^2)).
+
+    The affine part (``linear`` L, ``offset`` o; zero unless CPD was pre-aligned affinely) carries the
+    gross size and proportion differences of a category, which the kernel part would only reach with a
+    very wide kernel; CPD's regulariser penalises the kernel part only. D is linear in (L, o, W), so
+    fields on the same centres and width can be averaged and spanned by PCA.
 
     Attributes:
         centres: (K, 3) float64 kernel centres, in the frame of the moving (canonical) points.
         coefficients: (K, 3) float64 weights (CPD's W on those centres).
         beta: kernel width in metres.
+        linear: (3, 3) float64 L (the affine map minus the identity).
+        offset: (3,) float64 o.
     """
 
     centres: npt.NDArray[np.float64]
     coefficients: npt.NDArray[np.float64]
     beta: float
+    linear: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros((3, 3)))
+    offset: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
 
     def __post_init__(self) -> None:
         centres = check_points("centres", self.centres)
@@ -61,6 +70,8 @@ class DeformationField:
         object.__setattr__(self, "centres", centres)
         object.__setattr__(self, "coefficients", coeffs)
         object.__setattr__(self, "beta", float(self.beta))
+        object.__setattr__(self, "linear", check_array("linear", self.linear, (3, 3)))
+        object.__setattr__(self, "offset", check_array("offset", self.offset, (3,)))
 
     @classmethod
     def identity(cls, centres: npt.NDArray[np.float64], beta: float) -> DeformationField:
@@ -68,9 +79,14 @@ class DeformationField:
         c = check_points("centres", centres)
         return cls(c, np.zeros_like(c), beta)
 
-    def with_coefficients(self, coefficients: npt.NDArray[np.float64]) -> DeformationField:
-        """Return the field on the same centres and width with other coefficients (K, 3)."""
-        return DeformationField(self.centres, coefficients, self.beta)
+    def parameters(self) -> npt.NDArray[np.float64]:
+        """Return (L, o, W) flattened: (12 + 3K,) float64; D is linear in it (see :meth:`from_parameters`)."""
+        return np.concatenate([self.linear.ravel(), self.offset, self.coefficients.ravel()])
+
+    def from_parameters(self, params: npt.NDArray[np.float64]) -> DeformationField:
+        """Return the field on the same centres and width with flattened parameters (12 + 3K,)."""
+        p = check_array("params", params, (12 + 3 * self.centres.shape[0],))
+        return DeformationField(self.centres, p[12:].reshape(-1, 3), self.beta, p[:9].reshape(3, 3), p[9:12])
 
     def kernel(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Return G(points, centres): (N, K) float64 (the matrix that maps coefficients to displacements)."""
@@ -82,7 +98,7 @@ class DeformationField:
         out = np.zeros_like(q)
         for s in range(0, q.shape[0], _BLOCK):
             out[s : s + _BLOCK] = gaussian_kernel(q[s : s + _BLOCK], self.centres, self.beta) @ self.coefficients
-        return out
+        return out + q @ self.linear.T + self.offset
 
     def apply(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Return points + D(points): (N, 3) float64, the warped points."""
@@ -93,7 +109,7 @@ class DeformationField:
         """Return dD/dx at each query point: (N, 3, 3) float64 with J[n, a, b] = dD_a / dx_b.
 
         From d/dx exp(-|x - c|^2 / 2b^2) = -(x - c) / b^2 * exp(...):
-        J_ab = -(D_a x_b - sum_i g_i C_ia c_ib) / b^2.
+        J_ab = L_ab - (K_a x_b - sum_i g_i C_ia c_ib) / b^2, with K the kernel part of D.
         """
         q = check_points("points", points)
         cross = (self.coefficients[:, :, None] * self.centres[:, None, :]).reshape(-1, 9)  # (K, 9)
@@ -103,7 +119,7 @@ class DeformationField:
             g = gaussian_kernel(x, self.centres, self.beta)
             disp = g @ self.coefficients
             out[s : s + _BLOCK] = -(disp[:, :, None] * x[:, None, :] - (g @ cross).reshape(-1, 3, 3))
-        return out / (self.beta * self.beta)
+        return out / (self.beta * self.beta) + self.linear
 
     def warp_pose(self, T_src_x: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Return the pose (4, 4) carried by the field: origin warped, rotation through polar(I + dD/dx) R."""

@@ -142,9 +142,15 @@ def cpd_affine(
     w: float = 0.0,
     tolerance: float = 1e-6,
     max_iterations: int = 100,
+    diagonal: bool = False,
     chunk: int = DEFAULT_CHUNK,
 ) -> AffineCpdResult:
-    """Return the affine CPD alignment of ``moving`` (M, 3) to ``target`` (N, 3)."""
+    """Return the affine CPD alignment of ``moving`` (M, 3) to ``target`` (N, 3).
+
+    ``diagonal=True`` restricts B to an axis-aligned scaling (per-axis b_d = A_dd / (Yhat^T d(P1) Yhat)_dd):
+    instances already expressed in a common object frame differ in proportions, not in orientation, and
+    a full affine map would also fit spurious rotations and shears (or a reflection of a symmetric shape).
+    """
     Y, X = _check(moving, target, w, max_iterations)
     origin = X.mean(axis=0)
     Xc, Yc = X - origin, Y - origin
@@ -158,12 +164,20 @@ def cpd_affine(
         post = _e_step(X32, moved, sigma2, w, chunk)
         mo = _moments(post, Xc, Yc)
         yPy = mo.Yhat.T @ (post.P1[:, None] * mo.Yhat)
-        try:
-            B = np.asarray(np.linalg.solve(yPy.T, mo.A.T).T, dtype=np.float64)  # A yPy^-1
-        except np.linalg.LinAlgError:
-            raise RegistrationError(
-                "affine CPD", expected="moving points spanning 3D", got="a singular second-moment matrix"
-            ) from None
+        if diagonal:
+            diag = np.diag(yPy)
+            if not np.all(diag > 0.0):
+                raise RegistrationError(
+                    "axis-scaling CPD", expected="moving points spread along every axis", got="a flat set"
+                )
+            B = np.diag(np.diag(mo.A) / diag)
+        else:
+            try:
+                B = np.asarray(np.linalg.solve(yPy.T, mo.A.T).T, dtype=np.float64)  # A yPy^-1
+            except np.linalg.LinAlgError:
+                raise RegistrationError(
+                    "affine CPD", expected="moving points spanning 3D", got="a singular second-moment matrix"
+                ) from None
         t = mo.mu_x - B @ mo.mu_y
         objective = post.nll
         sigma2 = max((mo.xPx - float(np.trace(mo.A @ B.T))) / (post.Np * 3), SIGMA2_FLOOR)

@@ -64,3 +64,25 @@ def deformation_problem(
     truth = field.apply(moving)
     target = truth + rng.normal(0.0, noise, size=truth.shape)
     return DeformationProblem(moving, target, truth, field)
+
+
+def partial_view(
+    mesh: trimesh.Trimesh,
+    T_world_obj: npt.NDArray[np.float64],
+    camera_world: npt.NDArray[np.float64],
+    n_points: int,
+    rng: np.random.Generator,
+    *,
+    noise: float = 0.002,
+) -> npt.NDArray[np.float64]:
+    """Return about ``n_points`` world points of the side of ``mesh`` facing ``camera_world``, with noise.
+
+    A light stand-in for a rendered depth view (no occlusion by other parts, only back-face culling):
+    area-uniform samples whose face normal points toward the camera, plus isotropic Gaussian noise (m).
+    """
+    points, faces = trimesh.sample.sample_surface(mesh, 3 * n_points, seed=int(rng.integers(2**31)))
+    world = np.asarray(points) @ T_world_obj[:3, :3].T + T_world_obj[:3, 3]
+    normals = np.asarray(mesh.face_normals[faces]) @ T_world_obj[:3, :3].T
+    visible = np.sum(normals * (camera_world - world), axis=1) > 0.0
+    chosen = world[visible][:n_points]
+    return chosen + rng.normal(0.0, noise, size=chosen.shape)

@@ -1,0 +1,408 @@
+"""Shape-space registration (paper V-A, inference): latent code + local rigid transform (+ scale) to a view.
+
+The model is a fixed set of area-uniform samples of the canonical surface; under latent code z they sit at
+``offset + jac @ z`` (exact: the field is linear in z, :meth:`ShapeSpace.linear_map`). In the world they are
+``m = s R p(z) + t``. The cost for observed points o_j (partial, noisy, single view) is
+
+    (1 / N) sum_j huber_delta(d_j) / noise^2 + (weight / N) (|z|^2 + (log s / scale_prior)^2),
+    d_j^2 = r_j^T (n n^T + a (I - n n^T)) r_j,  r_j = m_c(j) - o_j,
+
+where c(j) is the closest model point and n its (warped) normal: a point-to-plane distance with a small
+point-to-point part ``a`` so that the fit neither slides freely along flat patches nor needs exact normals.
+The latent prior is the PCA's unit Gaussian. Each outer iteration re-estimates the correspondences with a
+KD-tree on the current model, then L-BFGS minimises the cost with analytic gradients over
+(rotation increment omega about the matched points' centroid, translation increment, log scale, z).
+Several rotated starts absorb a coarse pose off by tens of degrees; the best after a short rigid fit is
+refined in full.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import weakref
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+import scipy.optimize
+import trimesh
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from regrasp.config import option
+from regrasp.errors import ConfigError, InvalidPoseError, RegistrationError
+from regrasp.shape.field import DeformationField
+from regrasp.shape.space import ShapeSpace
+from regrasp.typing import check_array, check_points
+
+__all__ = ["RegistrationConfig", "ShapeFit", "FunctionalTransfer", "register", "MIN_OBSERVED_POINTS"]
+
+_log = logging.getLogger(__name__)
+
+#: Fewest observed points a registration accepts.
+MIN_OBSERVED_POINTS = 20
+# Units of the optimiser's variables, so that one unit of each moves the model by a similar amount.
+_OMEGA_UNIT = 0.1  # rad
+_SHIFT_UNIT = 0.01  # m
+_LOGS_UNIT = 0.05
+
+
+@dataclass(frozen=True)
+class RegistrationConfig:
+    """Parameters of shape-space registration."""
+
+    model_points: int = option(3000, "Area-uniform samples of the canonical surface used as the model.")
+    outer_iterations: int = option(25, "Correspondence updates (KD-tree rebuilds) of the full fit at most.")
+    inner_iterations: int = option(10, "L-BFGS iterations per correspondence update.")
+    huber: float = option(0.006, "Huber threshold of the point distances (m); farther points count linearly.")
+    noise: float = option(0.003, "Expected residual scale (m) that weighs the data against the latent prior.")
+    tangent_weight: float = option(0.1, "Weight of the point-to-point part of the point-to-plane distance.")
+    latent_weight: float = option(1.0, "Weight of the latent prior |z|^2 (1: the PCA's Gaussian).")
+    estimate_scale: bool = option(True, "Fit a global scale besides the latent code.")
+    scale_prior: float = option(0.1, "Standard deviation of log(scale) in the prior.")
+    init_angle_deg: float = option(30.0, "Rotation of the extra starts about each object axis (deg); 0: one start.")
+    refine_starts: int = option(2, "Best-ranked starts refined in full; the lowest final cost wins.")
+    init_outer_iterations: int = option(4, "Rigid correspondence updates per start before choosing the best.")
+    max_init_distance: float = option(0.1, "Refuse clouds whose median distance to the initial model exceeds this (m).")
+    max_observed: int = option(1000, "Observed points used at most (a seeded random subset beyond).")
+    init_points: int = option(300, "Observed points used to rank the rotated starts.")
+    tolerance: float = option(1e-4, "Converged when an outer step moves the model less than this (m).")
+    seed: int = option(0, "Seed of the model surface sampling.")
+
+    def __post_init__(self) -> None:
+        for name in ("huber", "noise", "scale_prior", "max_init_distance", "tolerance"):
+            if not getattr(self, name) > 0.0:
+                raise ConfigError(name, expected="a positive number", got=repr(getattr(self, name)))
+        if min(self.outer_iterations, self.inner_iterations, self.init_outer_iterations, self.refine_starts) < 1:
+            raise ConfigError("iterations", expected=">= 1")
+        if self.model_points < 100:
+            raise ConfigError("model_points", expected=">= 100", got=repr(self.model_points))
+
+
+class FunctionalTransfer(NamedTuple):
+    """The canonical functional grasp carried onto the observed instance."""
+
+    T_obj_functional: npt.NDArray[np.float64]  # (4, 4) in the fitted object frame
+    functional_point_obj: npt.NDArray[np.float64]  # (3,)
+    T_world_functional: npt.NDArray[np.float64]  # (4, 4)
+    functional_point_world: npt.NDArray[np.float64]  # (3,)
+
+
+@dataclass(frozen=True, eq=False)
+class ShapeFit:
+    """A registration result.
+
+    Attributes:
+        space: the shape space the code lives in.
+        code: (K,) latent code.
+        scale: global scale applied after the field (1 when not estimated).
+        T_world_obj: (4, 4) corrected rigid pose of the fitted object frame.
+        cost: final value of the registration cost.
+        converged: the last outer step moved the model less than the tolerance.
+        iterations: outer iterations of the final fit.
+        rms_distance: RMS point-to-plane distance of the observed points at the end (m).
+    """
+
+    space: ShapeSpace
+    code: npt.NDArray[np.float64]
+    scale: float
+    T_world_obj: npt.NDArray[np.float64]
+    cost: float
+    converged: bool
+    iterations: int
+    rms_distance: float
+
+    @property
+    def field(self) -> DeformationField:
+        """The deformation field of the code (canonical object frame -> fitted object frame, before scale)."""
+        return self.space.field(self.code)
+
+    @property
+    def mesh(self) -> trimesh.Trimesh:
+        """The canonical mesh deformed onto the instance, in the fitted object frame (same faces)."""
+        return trimesh.Trimesh(self.warp_points(self.space.vertices), self.space.faces, process=False)
+
+    def warp_points(self, p_obj: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Return canonical object-frame points (N, 3) carried into the fitted object frame: (N, 3)."""
+        return self.scale * self.field.apply(check_points("p_obj", p_obj))
+
+    def warp_pose(self, T_obj_x: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Return a canonical object-frame pose (4, 4) carried into the fitted object frame.
+
+        Position through the field; rotation through the field's local Jacobian (I + dD/dx),
+        re-orthonormalised by polar decomposition (a global scale does not rotate).
+        """
+        out = self.field.warp_pose(T_obj_x)
+        out[:3, 3] *= self.scale
+        return out
+
+    def transfer_functional(self) -> FunctionalTransfer:
+        """Return the canonical functional grasp pose and point warped onto the observed instance."""
+        T_obj = self.warp_pose(self.space.T_obj_functional)
+        point = self.warp_points(self.space.functional_point[None])[0]
+        return FunctionalTransfer(T_obj, point, self.T_world_obj @ T_obj, self.T_world_obj[:3, :3] @ point
+                                  + self.T_world_obj[:3, 3])
+
+
+class _Model(NamedTuple):
+    offset: npt.NDArray[np.float64]  # (P, 3) sample positions under the mean shape
+    jac: npt.NDArray[np.float64]  # (P, 3, K) their motion per unit of latent code
+    normals: npt.NDArray[np.float64]  # (P, 3) canonical normals
+    field_jac: npt.NDArray[np.float64]  # (P, 3, 3, K + 1) dD/dx at the samples: mean, then per code unit
+
+
+class _State(NamedTuple):
+    R: npt.NDArray[np.float64]
+    t: npt.NDArray[np.float64]
+    logs: float
+    z: npt.NDArray[np.float64]
+
+
+def _skew(v: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _left_jacobian(omega: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """SO(3) left Jacobian: Exp(omega + d) ~ Exp(J_l(omega) d) Exp(omega)."""
+    theta = float(np.linalg.norm(omega))
+    K = _skew(omega)
+    if theta < 1e-6:
+        return np.eye(3) + 0.5 * K + K @ K / 6.0
+    return (np.eye(3) + (1.0 - math.cos(theta)) / theta**2 * K
+            + (theta - math.sin(theta)) / theta**3 * K @ K)
+
+
+class _Problem:
+    """The cost of one outer iteration (fixed correspondences and normals) and its analytic gradient."""
+
+    def __init__(
+        self, obs: npt.NDArray[np.float64], p0: npt.NDArray[np.float64], E: npt.NDArray[np.float64],
+        n_world: npt.NDArray[np.float64], state: _State, pivot: npt.NDArray[np.float64],
+        cfg: RegistrationConfig, *, free_shape: bool,
+    ) -> None:
+        self.obs, self.p0, self.E, self.state, self.pivot, self.cfg = obs, p0, E, state, pivot, cfg
+        self.free_shape = free_shape
+        a = cfg.tangent_weight
+        self.metric = a * np.eye(3) + (1.0 - a) * n_world[:, :, None] * n_world[:, None, :]  # (N, 3, 3)
+        self.k = E.shape[2]
+
+    def unpack(self, x: npt.NDArray[np.float64]) -> tuple[Any, Any, float, Any]:
+        omega = x[:3] * _OMEGA_UNIT
+        shift = x[3:6] * _SHIFT_UNIT
+        if self.free_shape:
+            dlogs = x[6] * _LOGS_UNIT if self.cfg.estimate_scale else 0.0
+            z = x[7:]
+        else:
+            dlogs, z = 0.0, self.state.z
+        return omega, shift, dlogs, z
+
+    def x0(self) -> npt.NDArray[np.float64]:
+        return np.concatenate([np.zeros(7), self.state.z]) if self.free_shape else np.zeros(6)
+
+    def residuals(self, x: npt.NDArray[np.float64]) -> tuple[Any, ...]:
+        omega, shift, dlogs, z = self.unpack(x)
+        Rw = Rotation.from_rotvec(omega).as_matrix()
+        s = math.exp(self.state.logs + dlogs)
+        p = self.p0 + self.E @ z  # (N, 3) object frame
+        sp_world = s * p @ self.state.R.T  # s R p
+        a = (sp_world + self.state.t - self.pivot) @ Rw.T
+        r = a + self.pivot + shift - self.obs
+        Mr = np.einsum("nab,nb->na", self.metric, r)
+        d = np.sqrt(np.maximum(np.sum(r * Mr, axis=1), 0.0))
+        return omega, Rw, s, z, sp_world, a, Mr, d
+
+    def cost_and_grad(self, x: npt.NDArray[np.float64]) -> tuple[float, npt.NDArray[np.float64]]:
+        cfg = self.cfg
+        omega, Rw, s, z, sp_world, a, Mr, d = self.residuals(x)
+        n = self.obs.shape[0]
+        delta = cfg.huber
+        inlier = d <= delta
+        rho = np.where(inlier, 0.5 * d * d, delta * d - 0.5 * delta * delta)
+        weight = np.where(inlier, 1.0, delta / np.maximum(d, 1e-300))
+        norm = 1.0 / (n * cfg.noise**2)
+        G = (weight * norm)[:, None] * Mr  # d cost / d m_j
+        logs = self.state.logs + (x[6] * _LOGS_UNIT if self.free_shape and cfg.estimate_scale else 0.0)
+        prior = cfg.latent_weight / n
+        cost = norm * float(rho.sum())
+        grad = np.zeros_like(x)
+        grad[:3] = _left_jacobian(omega).T @ np.cross(a, G).sum(axis=0) * _OMEGA_UNIT
+        grad[3:6] = G.sum(axis=0) * _SHIFT_UNIT
+        if self.free_shape:
+            cost += prior * (float(z @ z) + (logs / cfg.scale_prior) ** 2 if cfg.estimate_scale else float(z @ z))
+            if cfg.estimate_scale:
+                grad[6] = (float(np.sum(G * (sp_world @ Rw.T))) + prior * 2.0 * logs / cfg.scale_prior**2) * _LOGS_UNIT
+            # d m / d z = Rw s R E: pull G back into the object frame once, then contract with E.
+            back = s * (G @ Rw) @ self.state.R  # (N, 3)
+            grad[7:] = np.einsum("na,nak->k", back, self.E) + prior * 2.0 * z
+        return cost, grad
+
+    def apply(self, x: npt.NDArray[np.float64]) -> _State:
+        omega, shift, dlogs, z = self.unpack(x)
+        Rw = Rotation.from_rotvec(omega).as_matrix()
+        st = self.state
+        t = Rw @ (st.t - self.pivot) + self.pivot + shift
+        return _State(Rw @ st.R, t, st.logs + dlogs, np.array(z, dtype=np.float64))
+
+
+#: Models already sampled per shape space and (model_points, seed): registering many views of one
+#: category then pays the kernel evaluations once.
+_MODELS: weakref.WeakKeyDictionary[ShapeSpace, dict[tuple[int, int], _Model]] = weakref.WeakKeyDictionary()
+
+
+def _model(space: ShapeSpace, cfg: RegistrationConfig) -> _Model:
+    cached = _MODELS.setdefault(space, {})
+    key = (cfg.model_points, cfg.seed)
+    if key in cached:
+        return cached[key]
+    mesh = space.canonical_mesh()
+    points, faces = trimesh.sample.sample_surface(mesh, cfg.model_points, seed=cfg.seed)
+    canonical = np.asarray(points, dtype=np.float64)
+    offset, jac = space.linear_map(canonical)
+    # The field's Jacobian is linear in the code as well (it is linear in the field parameters).
+    zero = DeformationField.identity(space.centres, space.beta)
+    field_jac = np.stack(
+        [zero.from_parameters(space.mean).jacobian(canonical)]
+        + [zero.from_parameters(b).jacobian(canonical) for b in space.basis],
+        axis=3,
+    )
+    model = _Model(offset, jac, np.asarray(mesh.face_normals[faces], dtype=np.float64), field_jac)
+    cached[key] = model
+    return model
+
+
+def _positions(model: _Model, state: _State, idx: npt.NDArray[np.intp]) -> npt.NDArray[np.float64]:
+    p_obj = model.offset[idx] + model.jac[idx] @ state.z
+    return math.exp(state.logs) * p_obj @ state.R.T + state.t
+
+
+def _world_model(
+    model: _Model, space: ShapeSpace, state: _State
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Return the model points and their unit normals in the world under ``state``."""
+    p_obj = model.offset + model.jac @ state.z
+    # Normals move with the field: n' ~ (I + dD/dx)^-T n.
+    J = np.eye(3) + model.field_jac @ np.concatenate([[1.0], state.z])
+    normals = np.linalg.solve(np.transpose(J, (0, 2, 1)), model.normals[:, :, None])[:, :, 0]
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    world = math.exp(state.logs) * p_obj @ state.R.T + state.t
+    return world, normals @ state.R.T
+
+
+def _fit(
+    model: _Model, space: ShapeSpace, obs: npt.NDArray[np.float64], state: _State, cfg: RegistrationConfig, *,
+    outer: int, free_shape: bool, camera: npt.NDArray[np.float64] | None,
+) -> tuple[_State, float, bool, int, float]:
+    converged, cost, rms, it = False, math.inf, math.inf, 0
+    for step in range(1, outer + 1):
+        it = step
+        world, n_world = _world_model(model, space, state)
+        keep = np.arange(world.shape[0])
+        if camera is not None:
+            # Only the side facing the camera can have produced the observed points.
+            facing = np.flatnonzero(np.sum(n_world * (camera - world), axis=1) > 0.0)
+            if facing.size >= MIN_OBSERVED_POINTS:
+                keep = facing
+        _, nearest = cKDTree(world[keep]).query(obs)
+        idx = keep[nearest]
+        pivot = world[idx].mean(axis=0)
+        problem = _Problem(
+            obs, model.offset[idx], model.jac[idx], n_world[idx], state, pivot, cfg, free_shape=free_shape
+        )
+        res = scipy.optimize.minimize(
+            problem.cost_and_grad, problem.x0(), jac=True, method="L-BFGS-B",
+            options={"maxiter": cfg.inner_iterations},
+        )
+        new_state = problem.apply(res.x)
+        cost = float(res.fun)
+        rms = float(np.sqrt(np.mean(problem.residuals(res.x)[-1] ** 2)))
+        motion = _positions(model, new_state, idx) - world[idx]
+        state = new_state
+        if float(np.max(np.linalg.norm(motion, axis=1))) < cfg.tolerance:
+            converged = True
+            break
+    return state, cost, converged, it, rms
+
+
+def _starts(angle_deg: float, centre_obj: npt.NDArray[np.float64]) -> list[npt.NDArray[np.float64]]:
+    """Return object-frame motions (4, 4): identity, then ``angle`` about 14 axes through ``centre_obj``.
+
+    The axes are the 6 coordinate directions and the 8 cube diagonals, so any misalignment up to about
+    ``angle`` lies within roughly half of it from one start.
+    """
+    out = [np.eye(4)]
+    if angle_deg <= 0.0:
+        return out
+    axes = [*np.eye(3), *-np.eye(3)]
+    axes += [np.array([a, b, c]) / math.sqrt(3.0) for a in (1, -1) for b in (1, -1) for c in (1, -1)]
+    for axis in axes:
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_rotvec(math.radians(angle_deg) * axis).as_matrix()
+        T[:3, 3] = centre_obj - T[:3, :3] @ centre_obj
+        out.append(T)
+    return out
+
+
+def register(
+    space: ShapeSpace,
+    observed_world: npt.NDArray[np.float64],
+    T_world_obj_init: npt.NDArray[np.float64],
+    *,
+    config: RegistrationConfig | None = None,
+    camera_position: npt.NDArray[np.float64] | None = None,
+) -> ShapeFit:
+    """Return the shape-space fit of ``space``'s model to observed points (N, 3) in the world.
+
+    Args:
+        T_world_obj_init: (4, 4) coarse pose of the object frame (pose estimation, ICP).
+        camera_position: (3,) world position of the camera that saw the points; when given, only
+            model points facing it are matched (a single view never sees the far side).
+
+    Raises:
+        TooFewPointsError, ShapeError, NonFiniteError: bad points.
+        InvalidPoseError: the initial pose is not a rigid transform.
+        RegistrationError: the cloud is far from the model at the initial pose.
+    """
+    cfg = config or RegistrationConfig()
+    obs = check_points("observed_world", observed_world, min_points=MIN_OBSERVED_POINTS)
+    T0 = check_array("T_world_obj_init", T_world_obj_init, (4, 4))
+    R0 = T0[:3, :3]
+    if not (np.allclose(T0[3], (0, 0, 0, 1)) and np.allclose(R0.T @ R0, np.eye(3), atol=1e-6)
+            and np.linalg.det(R0) > 0):
+        raise InvalidPoseError("T_world_obj_init", expected="a rigid 4x4 transform", got="a non-rigid matrix")
+    camera = None if camera_position is None else check_array("camera_position", camera_position, (3,))
+    model = _model(space, cfg)
+    k = space.latent_size
+    world = model.offset @ R0.T + T0[:3, 3]
+    median = float(np.median(cKDTree(world).query(obs)[0]))
+    if median > cfg.max_init_distance:
+        raise RegistrationError(
+            "observed points", expected=f"within {cfg.max_init_distance:.3f} m of the model at the initial pose",
+            got=f"median distance {median:.3f} m", hint="check the coarse pose and the segmentation",
+        )
+    rng = np.random.default_rng(cfg.seed)
+    if obs.shape[0] > cfg.max_observed:
+        obs = obs[rng.choice(obs.shape[0], cfg.max_observed, replace=False)]
+    few = obs[rng.choice(obs.shape[0], min(cfg.init_points, obs.shape[0]), replace=False)]
+    centre = model.offset.mean(axis=0)
+    candidates = []
+    for motion in _starts(cfg.init_angle_deg, centre):
+        T = T0 @ motion
+        start = _State(T[:3, :3], T[:3, 3], 0.0, np.zeros(k))
+        state, cost, _, _, _ = _fit(model, space, few, start, cfg, outer=cfg.init_outer_iterations,
+                                    free_shape=False, camera=camera)
+        candidates.append((cost, state))
+    candidates.sort(key=lambda c: c[0])
+    # Refine the best few in full (shape and scale free): the rigid ranking of a nearly symmetric object
+    # can be close, and the deformation decides between them.
+    fits = [
+        _fit(model, space, obs, start, cfg, outer=cfg.outer_iterations, free_shape=True, camera=camera)
+        for _, start in candidates[: cfg.refine_starts]
+    ]
+    state, cost, converged, iterations, rms = min(fits, key=lambda f: f[1])
+    T = np.eye(4)
+    T[:3, :3] = state.R
+    T[:3, 3] = state.t
+    _log.debug("shape registration: cost %.4g after %d iterations (converged %s)", cost, iterations, converged)
+    return ShapeFit(space, state.z, float(math.exp(state.logs)), T, cost, converged, iterations, rms)
