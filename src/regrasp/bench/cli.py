@@ -12,6 +12,7 @@ from regrasp.config import add_config_arguments, config_from_namespace
 #: Benchmark name -> module (each has Config, DESCRIPTION and run(config) -> dict).
 BENCHMARKS: dict[str, str] = {
     "cpd": "regrasp.bench.cpd",
+    "shape": "regrasp.bench.shape",
     "icp": "regrasp.bench.icp",
     "ik": "regrasp.bench.ik",
     "collision": "regrasp.bench.collision",
