@@ -149,7 +149,7 @@ def test_verdicts_agree_with_mujoco_and_miss_nothing_deep(arms, model):
         depth[b] = -data.contact.dist[: data.ncon].min() if data.ncon else -1.0
     mj = depth > 0
     assert 0.05 < mj.mean() < 0.95  # the sample has both verdicts
-    assert np.mean(mj == res.colliding) >= 0.97
+    assert np.mean(mj == res.colliding) >= 0.99
     assert not np.any(mj & ~res.colliding & (depth > 0.01))
     # Clearance agrees in sign with the verdict, and penetration depths are of the same size.
     assert np.array_equal(res.colliding, res.clearance < 0)
@@ -217,3 +217,51 @@ def test_exact_distance_of_primitive_fields_and_fallback_for_edt():
     assert np.abs(fld.distance(p) - exact).max() > 1e-4  # the grid alone is not exact at 2 cm voxels
     edt = DistanceField.from_points(p[:10], bounds=[[-0.4] * 3, [0.4] * 3], voxel_size=0.02)
     np.testing.assert_array_equal(edt.exact_distance(p[:50]), edt.distance(p[:50]))
+
+
+def test_exact_stage_primitives_against_brute_force():
+    from regrasp.robot.collision import _boxes_overlap, _segment_clearance
+
+    rng = np.random.default_rng(6)
+    n = 200
+
+    def poses(k: int) -> np.ndarray:
+        from scipy.spatial.transform import Rotation
+
+        T = np.tile(np.eye(4), (k, 1, 1))
+        T[:, :3, :3] = Rotation.random(k, random_state=7).as_matrix()
+        T[:, :3, 3] = rng.uniform(-0.15, 0.15, (k, 3))
+        return T
+
+    Ta, Tb = poses(n), poses(n)
+    Tb[:, :3, :3] = Tb[::-1, :3, :3]
+    ha, hb = rng.uniform(0.02, 0.08, (n, 3)), rng.uniform(0.02, 0.08, (n, 3))
+    # Boxes overlap iff some point of a dense sample of A lies inside B (up to the sample's resolution).
+    g = np.linspace(-1, 1, 15)
+    unit = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    got = _boxes_overlap(Ta, ha, Tb, hb)
+    for k in range(n):
+        pts = (unit * ha[k]) @ Ta[k, :3, :3].T + Ta[k, :3, 3]
+        d = geom_signed_distance(BOX, hb[k], (pts - Tb[k, :3, 3]) @ Tb[k, :3, :3]).min()
+        if abs(d) > 0.01:  # far from touching: the sample's verdict is reliable
+            assert got[k] == (d < 0), k
+    # Capsule against a box: the ternary search matches a dense scan along the segment.
+    size = np.column_stack([rng.uniform(0.01, 0.04, n), rng.uniform(0.0, 0.1, n), np.zeros(n)])
+    types = np.full(n, CAPSULE)
+    clear = _segment_clearance(Ta, size, types, BOX, Tb, hb)
+    t = np.linspace(-1, 1, 2001)
+    for k in range(0, n, 10):
+        pts = Ta[k, :3, 3] + (t * size[k, 1])[:, None] * Ta[k, :3, 2]
+        brute = geom_signed_distance(BOX, hb[k], (pts - Tb[k, :3, 3]) @ Tb[k, :3, :3]).min() - size[k, 0]
+        assert clear[k] == pytest.approx(brute, abs=1e-4)
+
+
+def test_narrowphase_only_removes_false_alarms(arms, model):
+    from dataclasses import replace
+
+    rng = np.random.default_rng(8)
+    q = {s: k.random_configurations(300, rng) for s, k in arms.items()}
+    exact = model.check(q)
+    spheres = replace(model, narrowphase=False).check(q)
+    assert not np.any(exact.colliding & ~spheres.colliding)  # the exact stage never adds a collision
+    assert np.all(exact.clearance >= spheres.clearance - 1e-9)

@@ -56,5 +56,5 @@ def test_collision_model_agrees_with_mujoco(robot):
         mujoco.mj_collision(model, data)
         depth[b] = -data.contact.dist[: data.ncon].min() if data.ncon else -1.0
     mj = depth > 0
-    assert np.mean(mj == res.colliding) >= 0.97
+    assert np.mean(mj == res.colliding) >= 0.99
     assert not np.any(mj & ~res.colliding & (depth > 0.01))

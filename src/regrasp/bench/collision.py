@@ -6,7 +6,8 @@ near-contact ones: further random configurations whose MuJoCo signed distance (t
 contact, on either side. The hands stay in the model's reference (open) configuration, as in the sphere
 model. MuJoCo's verdict: ``mj_kinematics`` + ``mj_collision`` (the contact pass of ``mj_forward``) and
 any contact with ``dist < 0``. Agreement is also given per
-band of MuJoCo's signed distance, since a conservative cover must disagree within its tolerance. The
+band of MuJoCo's signed distance, since a conservative cover alone must disagree within its tolerance;
+``spheres_only`` gives the figures of the sphere model without its exact stage. The
 sphere model's "never in contact" calibration of within-arm pairs runs on its own random
 configurations (another seed).
 """
@@ -14,7 +15,7 @@ configurations (another seed).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -123,6 +124,9 @@ def run(config: Config) -> dict[str, Any]:
 
     elapsed, res_rand = median_time(lambda: cm.check(q_rand), repeats=config.repeats, warmup=1)
     res_near = cm.check(q_near)
+    spheres_only = replace(cm, narrowphase=False)  # the pure sphere model, for comparison
+    elapsed_spheres, res_rand_s = median_time(lambda: spheres_only.check(q_rand), repeats=config.repeats, warmup=1)
+    res_near_s = spheres_only.check(q_near)
     plain = _MujocoOracle(model, arms, reach=0.0)  # the model's own margins (0): the usual contact pass
     t1 = time.perf_counter()
     plain.distances(q_rand)
@@ -155,6 +159,7 @@ def run(config: Config) -> dict[str, Any]:
             bands[f"[{lo * 1000:g}, {hi * 1000:g}) mm"] = {
                 "configurations": int(sel.sum()), "agreement": float(np.mean((d_all[sel] < 0) == c_all[sel])),
             }
+    s_spheres = stats(d_all, np.concatenate([res_rand_s.colliding, res_near_s.colliding]))
     return {
         "robot": f"default robot ({robot.description.mjcf_path.name}), hands in their reference pose",
         "checks_per_s": config.random / elapsed,
@@ -166,7 +171,15 @@ def run(config: Config) -> dict[str, Any]:
         "near_contact": s_near,
         "near_contact_drawn": drawn,
         "agreement_by_mujoco_distance": bands,
-        "mujoco_forward_checks_per_s": mujoco_rate,
+        "spheres_only": {
+            "checks_per_s": config.random / elapsed_spheres,
+            "agreement_with_mujoco": s_spheres["agreement"],
+            "agreement_random": stats(d_rand, res_rand_s.colliding)["agreement"],
+            "agreement_near_contact": stats(d_near, res_near_s.colliding)["agreement"],
+            "missed_deep": s_spheres["missed_deep"],
+            "false_alarms": s_spheres["false_alarms"],
+        },
+        "mujoco_contact_pass_checks_per_s": mujoco_rate,
         "spheres": int(len(cm.sphere_radius)),
         "clusters": int(len(cm.cluster_radius)),
         "cluster_pairs": int(len(cm.pairs)),
@@ -176,5 +189,7 @@ def run(config: Config) -> dict[str, Any]:
         "tolerance_m": config.tolerance,
         "capsule_tolerance_m": config.capsule_tolerance,
         "voxel_size_m": config.voxel_size,
-        "note": "checks_per_s: one batched call over the random configurations; shared 2-core machine",
+        "note": ("checks_per_s: one batched call over the random configurations (spheres + EDT, exact "
+                 "primitives where the spheres report contact); MuJoCo's rate: its C contact pass, one "
+                 "configuration at a time; shared 2-core machine"),
     }

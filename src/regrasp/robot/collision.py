@@ -18,9 +18,11 @@ for everything that moves.
   are checked follows MuJoCo's own contact filter (contype/conaffinity, welded and parent-child bodies,
   ``<exclude>``), so the verdict means what MuJoCo's contacts mean; within one arm, pairs that never
   touch over random configurations can be left out (:func:`never_colliding_pairs`).
-
-Being conservative, the model may report a collision where MuJoCo finds a gap smaller than the cover
-tolerance; it never misses a penetration deeper than the tolerance.
+* Exact stage (``narrowphase``): the spheres are conservative, so "free" is final; where they report
+  contact, the gap may still be up to the cover tolerance, and the primitives' exact geometry decides
+  (segment-vs-convex minimisation for spheres and capsules, separating axes for boxes, corners for
+  half-spaces; other pairs keep the sphere verdict). Without it, the sphere model alone reports
+  collisions for gaps below its tolerance.
 """
 
 from __future__ import annotations
@@ -539,6 +541,10 @@ class CollisionModel:
     pairs: np.ndarray  # (P, 2) cluster pairs checked against each other
     margin: float = 0.02
     field_names: tuple[tuple[str, ...], ...] = field(default=())
+    #: per cluster, the primitive it covers (mujoco geom type, size, T_link_geom), for the exact stage
+    cluster_shapes: tuple[tuple[int, FloatArray, FloatArray], ...] = field(default=())
+    #: resolve sphere-level collisions with the primitives' exact geometry (see :meth:`check`)
+    narrowphase: bool = True
 
     @property
     def arm_names(self) -> tuple[str, ...]:
@@ -559,6 +565,7 @@ class CollisionModel:
         disabled_pairs: Iterable[tuple[str, str]] = (),
         margin: float = 0.02,
         max_cluster: int = 24,
+        narrowphase: bool = True,
     ) -> CollisionModel:
         """Return the sphere/field model of a MuJoCo robot and its static world.
 
@@ -574,6 +581,8 @@ class CollisionModel:
                 the static world is always checked.
             margin: below this bounding clearance a cluster is checked sphere by sphere.
             max_cluster: the most spheres per cluster.
+            narrowphase: decide configurations the spheres find colliding with the geoms' exact shapes
+                (see :meth:`check`); False gives the pure sphere model.
 
         Raises:
             RobotDescriptionError: the arms' base frames differ.
@@ -633,6 +642,7 @@ class CollisionModel:
         c_link: list[int] = []
         c_geom: list[str] = []
         c_geom_id: list[int] = []
+        c_shapes: list[tuple[int, FloatArray, FloatArray]] = []
         for cover in covers:
             g = name_to_geom[cover.geom]
             b = int(model.geom_bodyid[g])
@@ -646,6 +656,8 @@ class CollisionModel:
                 c_link.append(car[1])
                 c_geom.append(cover.geom)
                 c_geom_id.append(g)
+                gtype, gsize, T_body_geom = _shape_of(model, g)
+                c_shapes.append((gtype, gsize, T_link_body @ T_body_geom))
                 for i in chunk:
                     s_arm.append(car[0])
                     s_link.append(car[1])
@@ -693,6 +705,7 @@ class CollisionModel:
             arms, np.array(s_arm), np.array(s_link), np.array(s_center).reshape(-1, 3), np.array(s_radius),
             np.array(s_cluster), np.array(c_arm), np.array(c_link), tuple(c_geom), tuple(fields),
             tuple(field_clusters), np.array(pairs, dtype=np.int64).reshape(-1, 2), margin, tuple(field_names),
+            tuple(c_shapes), narrowphase,
         )
 
     @classmethod
@@ -701,6 +714,7 @@ class CollisionModel:
         s_radius: FloatArray, s_cluster: np.ndarray, c_arm: np.ndarray, c_link: np.ndarray,
         c_geom: tuple[str, ...], fields: tuple[DistanceField, ...], field_clusters: tuple[np.ndarray, ...],
         pairs: np.ndarray, margin: float, field_names: tuple[tuple[str, ...], ...],
+        c_shapes: tuple[tuple[int, FloatArray, FloatArray], ...] = (), narrowphase: bool = True,
     ) -> CollisionModel:
         G = len(c_arm)
         centers = np.zeros((G, 3))
@@ -720,6 +734,7 @@ class CollisionModel:
             cluster_arm=c_arm.astype(np.int64), cluster_link=c_link.astype(np.int64), cluster_center=centers,
             cluster_radius=radii, cluster_geom=c_geom, cluster_members=table, fields=fields,
             field_clusters=field_clusters, pairs=pairs, margin=margin, field_names=field_names,
+            cluster_shapes=c_shapes, narrowphase=narrowphase,
         )
 
     def with_attached_sphere(self, arm: str, center_tip: object, radius: float, *, name: str = "held_object",
@@ -749,6 +764,8 @@ class CollisionModel:
             (*self.cluster_geom, name), self.fields, tuple(np.append(fc, cid) for fc in self.field_clusters),
             np.vstack([self.pairs, np.array(new_pairs, dtype=np.int64).reshape(-1, 2)]), self.margin,
             self.field_names,
+            (*self.cluster_shapes, (_SPHERE, np.array([radius, 0.0, 0.0]), _translation(c)))
+            if len(self.cluster_shapes) == cid else (), self.narrowphase,
         )
 
     def with_points(self, points: object) -> CollisionModel:
@@ -896,7 +913,8 @@ class CollisionModel:
         coarse[valid] = fld._lookup(cpos[rows, cl]) - self.cluster_radius[cl]
 
         def fine(r: np.ndarray, m: np.ndarray) -> FloatArray:
-            return self._cluster_field(frames, fld, b_idx[r], clusters[r, m])
+            value = self._cluster_field(frames, fld, b_idx[r], clusters[r, m])
+            return self._exact_field(frames, fld, b_idx[r], clusters[r, m], value)
 
         return self._refine(np.full(len(b_idx), np.inf), coarse, fine)
 
@@ -913,9 +931,110 @@ class CollisionModel:
 
         def fine(r: np.ndarray, m: np.ndarray) -> FloatArray:
             p = pairs[r, m]
-            return self._cluster_pairs(frames, b_idx[r], self.pairs[p, 0], self.pairs[p, 1])
+            value = self._cluster_pairs(frames, b_idx[r], self.pairs[p, 0], self.pairs[p, 1])
+            return self._exact_pairs(frames, b_idx[r], self.pairs[p, 0], self.pairs[p, 1], value)
 
         return self._refine(np.full(len(b_idx), np.inf), coarse, fine)
+
+    # ---------------------------------------------------------------------------------- exact stage
+    #
+    # The spheres are conservative: a sphere-level clearance >= 0 is final. Below 0 the geoms may still
+    # be apart by up to the cover tolerance; there the primitives' exact geometry decides: a sphere or
+    # capsule (a segment with a radius) against any convex primitive by minimising the primitive's
+    # signed distance along the segment (convex in the segment parameter), a box against a box by the
+    # separating-axis test, a box against a half-space by its corners. Other combinations keep the
+    # sphere-level value.
+
+    def _geom_poses(self, frames: list[FloatArray], b_idx: np.ndarray, clusters: np.ndarray) -> FloatArray:
+        """Return (C, 4, 4) base-frame poses of the clusters' primitives."""
+        out = np.empty((len(b_idx), 4, 4))
+        T_link_geom = np.array([self.cluster_shapes[c][2] for c in clusters]).reshape(-1, 4, 4)
+        for a, F in enumerate(frames):
+            sel = self.cluster_arm[clusters] == a
+            if np.any(sel):
+                out[sel] = F[b_idx[sel], self.cluster_link[clusters[sel]]] @ T_link_geom[sel]
+        return out
+
+    def _exact_field(self, frames: list[FloatArray], fld: DistanceField, b_idx: np.ndarray, clusters: np.ndarray,
+                     value: FloatArray) -> FloatArray:
+        if not (self.narrowphase and self.cluster_shapes and fld.shapes and not fld.rasterised):
+            return value
+        todo = np.flatnonzero(value < 0.0)
+        if not len(todo):
+            return value
+        b, c = b_idx[todo], clusters[todo]
+        T = self._geom_poses(frames, b, c)
+        types = np.array([self.cluster_shapes[k][0] for k in c])
+        sizes = np.array([self.cluster_shapes[k][1][:3] for k in c]).reshape(-1, 3)
+        best = np.full(len(todo), np.inf)
+        for stype, ssize, sT in fld.shapes:
+            per = np.full(len(todo), np.nan)  # NaN: no exact rule for this combination
+            line = (types == _SPHERE) | (types == _CAPSULE)
+            n_line = int(line.sum())
+            if n_line and stype in (_BOX, _SPHERE, _CAPSULE, _CYLINDER, _PLANE):
+                per[line] = _segment_clearance(T[line], sizes[line], types[line], stype,
+                                               _rows(sT, n_line), _rows(ssize[:3], n_line))
+            box = types == _BOX
+            n_box = int(box.sum())
+            if n_box:
+                if stype == _PLANE:
+                    per[box] = _box_plane_clearance(T[box], sizes[box], sT)
+                elif stype == _BOX:
+                    overlap = _boxes_overlap(T[box], sizes[box], _rows(sT, n_box), _rows(ssize[:3], n_box))
+                    per[box] = np.where(overlap, -np.inf, 0.0)
+                elif stype in (_SPHERE, _CAPSULE):
+                    per[box] = _segment_clearance(_rows(sT, n_box), _rows(ssize[:3], n_box),
+                                                  np.full(n_box, stype), _BOX, T[box], sizes[box])
+            # -inf (boxes overlap) and NaN (no rule) fall back to the spheres against this shape.
+            fallback = ~np.isfinite(per)
+            if np.any(fallback):
+                per[fallback] = self._spheres_vs_shape(frames, b[fallback], c[fallback], stype, ssize, sT)
+            best = np.minimum(best, per)
+        out = value.copy()
+        out[todo] = best
+        return out
+
+    def _spheres_vs_shape(self, frames: list[FloatArray], b_idx: np.ndarray, clusters: np.ndarray, stype: int,
+                          ssize: FloatArray, sT: FloatArray) -> FloatArray:
+        table = self.cluster_members[clusters]
+        valid = table >= 0
+        rows = np.broadcast_to(b_idx[:, None], table.shape)[valid]
+        sph = table[valid]
+        pos = self._positions(frames, self.sphere_arm[sph], self.sphere_link[sph], self.sphere_center[sph], rows)
+        gap = np.full(table.shape, np.inf)
+        gap[valid] = geom_signed_distance(stype, ssize, (pos - sT[:3, 3]) @ sT[:3, :3]) - self.sphere_radius[sph]
+        return gap.min(axis=1)
+
+    def _exact_pairs(self, frames: list[FloatArray], b_idx: np.ndarray, ci: np.ndarray, cj: np.ndarray,
+                     value: FloatArray) -> FloatArray:
+        if not (self.narrowphase and self.cluster_shapes):
+            return value
+        todo = np.flatnonzero(value < 0.0)
+        if not len(todo):
+            return value
+        b, i, j = b_idx[todo], ci[todo], cj[todo]
+        Ti, Tj = self._geom_poses(frames, b, i), self._geom_poses(frames, b, j)
+        ti = np.array([self.cluster_shapes[k][0] for k in i])
+        tj = np.array([self.cluster_shapes[k][0] for k in j])
+        si = np.array([self.cluster_shapes[k][1][:3] for k in i]).reshape(-1, 3)
+        sj = np.array([self.cluster_shapes[k][1][:3] for k in j]).reshape(-1, 3)
+        out = value.copy()
+        line_i = (ti == _SPHERE) | (ti == _CAPSULE)
+        line_j = (tj == _SPHERE) | (tj == _CAPSULE)
+        solid = np.isin(tj, (_BOX, _SPHERE, _CAPSULE, _CYLINDER))
+        solid_i = np.isin(ti, (_BOX, _SPHERE, _CAPSULE, _CYLINDER))
+        for other in (_BOX, _SPHERE, _CAPSULE, _CYLINDER):
+            sel = line_i & (tj == other)
+            if np.any(sel):
+                out[todo[sel]] = _segment_clearance(Ti[sel], si[sel], ti[sel], other, Tj[sel], sj[sel])
+            sel = ~line_i & line_j & (ti == other) & solid_i
+            if np.any(sel):
+                out[todo[sel]] = _segment_clearance(Tj[sel], sj[sel], tj[sel], other, Ti[sel], si[sel])
+        boxes = (ti == _BOX) & (tj == _BOX) & solid
+        if np.any(boxes):
+            apart = ~_boxes_overlap(Ti[boxes], si[boxes], Tj[boxes], sj[boxes])
+            out[todo[boxes]] = np.where(apart, 0.0, value[todo[boxes]])
+        return out
 
     def _cluster_field(self, frames: list[FloatArray], fld: DistanceField, b_idx: np.ndarray,
                        clusters: np.ndarray) -> FloatArray:
@@ -997,6 +1116,86 @@ def never_colliding_pairs(
                 out.add((mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, a) or f"geom{a}",
                          mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, b) or f"geom{b}"))
     return out
+
+
+def _rows(a: FloatArray, n: int) -> FloatArray:
+    return np.broadcast_to(a, (n, *np.shape(a)))
+
+
+def _translation(p: FloatArray) -> FloatArray:
+    T = np.eye(4)
+    T[:3, 3] = p
+    return T
+
+
+def _segment_clearance(T_line: FloatArray, size_line: FloatArray, type_line: np.ndarray, other_type: int,
+                       T_other: FloatArray, size_other: FloatArray) -> FloatArray:
+    """Return (C,) exact clearances of spheres/capsules (poses T_line (C, 4, 4)) to convex primitives.
+
+    The other primitives all have type ``other_type``, poses T_other (C, 4, 4), sizes (C, 3). Their
+    signed distance is convex, so its minimum along the segment is found by ternary search;
+    subtracting the radius gives the capsule's clearance.
+    """
+    radius = size_line[:, 0]
+    half = np.where(type_line == _CAPSULE, size_line[:, 1], 0.0)
+    centre, axis = T_line[:, :3, 3], T_line[:, :3, 2]
+    R_o, t_o = T_other[:, :3, :3], T_other[:, :3, 3]
+
+    def sdf(t: FloatArray) -> FloatArray:
+        p = centre + t[:, None] * axis
+        return _sdf_rows(other_type, size_other, np.einsum("cij,ci->cj", R_o, p - t_o))
+
+    lo, hi = -half, half.copy()
+    for _ in range(40):  # (2/3)^40 ~ 1e-7 of the segment
+        m1 = lo + (hi - lo) / 3.0
+        m2 = hi - (hi - lo) / 3.0
+        left = sdf(m1) < sdf(m2)
+        hi = np.where(left, m2, hi)
+        lo = np.where(left, lo, m1)
+    return sdf(0.5 * (lo + hi)) - radius
+
+
+def _sdf_rows(gtype: int, sizes: FloatArray, local: FloatArray) -> FloatArray:
+    """Signed distances of points (C, 3) (each in its own primitive's frame) to primitives of sizes (C, 3)."""
+    p = local
+    if gtype == _SPHERE:
+        return np.linalg.norm(p, axis=1) - sizes[:, 0]
+    if gtype == _CAPSULE:
+        z = np.clip(p[:, 2], -sizes[:, 1], sizes[:, 1])
+        return np.sqrt(p[:, 0] ** 2 + p[:, 1] ** 2 + (p[:, 2] - z) ** 2) - sizes[:, 0]
+    if gtype == _PLANE:
+        return p[:, 2].copy()
+    if gtype == _CYLINDER:
+        q = np.stack([np.hypot(p[:, 0], p[:, 1]) - sizes[:, 0], np.abs(p[:, 2]) - sizes[:, 1]], axis=1)
+    else:
+        q = np.abs(p) - sizes
+    return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(np.max(q, axis=1), 0.0)
+
+
+def _box_plane_clearance(T_box: FloatArray, half: FloatArray, T_plane: FloatArray) -> FloatArray:
+    """Return (C,) the lowest corner's height above a plane (its z = 0, normal +z) for boxes (C, 4, 4)."""
+    n = T_plane[:3, 2]
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+    corners = T_box[:, None, :3, 3] + np.einsum("cij,ckj->cki", T_box[:, :3, :3], signs[None] * half[:, None, :])
+    return ((corners - T_plane[:3, 3]) @ n).min(axis=1)
+
+
+def _boxes_overlap(Ta: FloatArray, ha: FloatArray, Tb: FloatArray, hb: FloatArray) -> np.ndarray:
+    """Return (C,) bool: boxes (poses (C, 4, 4), half extents (C, 3)) intersect (separating-axis test)."""
+    A, B = Ta[:, :3, :3], Tb[:, :3, :3]
+    d = Tb[:, :3, 3] - Ta[:, :3, 3]
+    axes = [A[:, :, k] for k in range(3)] + [B[:, :, k] for k in range(3)]
+    axes += [np.cross(A[:, :, i], B[:, :, j]) for i in range(3) for j in range(3)]
+    overlap = np.ones(len(Ta), dtype=bool)
+    for L in axes:
+        norm = np.linalg.norm(L, axis=1)
+        ok = norm > 1e-9  # parallel edges give no axis
+        Ln = L / np.where(ok, norm, 1.0)[:, None]
+        ra = np.sum(ha * np.abs(np.einsum("cij,ci->cj", A, Ln)), axis=1)
+        rb = np.sum(hb * np.abs(np.einsum("cij,ci->cj", B, Ln)), axis=1)
+        separated = np.abs(np.sum(d * Ln, axis=1)) > ra + rb
+        overlap &= ~(ok & separated)
+    return overlap
 
 
 def _chunks(points: FloatArray, size: int) -> list[np.ndarray]:
