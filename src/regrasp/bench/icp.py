@@ -283,7 +283,7 @@ def run(config: Config) -> dict[str, Any]:
             "Timing: per view, source downsampling + normals + registration + scoring; the target (full-mesh "
             "samples) is prepared once per instance and not timed. Median of repeats after one warm-up.",
             "First set: register() (robust coarse-to-fine distance schedule); 180-degree set: register_multi() "
-            "(60 icosahedral hypotheses about the target centroid, 3 refined). Baseline: point-to-point ICP, "
+            "(60 icosahedral hypotheses about the target centroid, 5 refined). Baseline: point-to-point ICP, "
             "all points, fixed 3 cm pairing, 50 iterations, same views and initial guesses.",
             "The machine's two cores were shared with other jobs during the run (see load_average): timings "
             "are inflated accordingly.",

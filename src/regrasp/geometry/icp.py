@@ -308,12 +308,15 @@ def _align(
     max_iterations: int,
     num_threads: int,
     viewpoint: FloatArray | None = None,
+    cull_from: int = 1,
 ) -> tuple[Pose, int, bool]:
     iterations = 0
     converged = False
-    for dist in distances:
-        # The culled view is re-chosen at every stage from the current pose estimate.
-        surface = _facing(target, T, viewpoint)
+    for stage, dist in enumerate(distances):
+        # The culled view is re-chosen at every stage from the current pose estimate. Stages before
+        # ``cull_from`` match the whole target: with tens of degrees of error the estimated camera
+        # direction is too far off to cull by, and a culled view missing seen surfaces pulls wrong.
+        surface = _facing(target, T, viewpoint if stage >= cull_from else None)
         res = small_gicp.align(
             surface.cloud, source.cloud, surface.tree, init_T_target_source=T, registration_type=method,
             max_correspondence_distance=dist, num_threads=num_threads, max_iterations=max_iterations,
@@ -373,8 +376,9 @@ def register(
         voxel: source downsampling voxel (m); 0 keeps every point.
         max_iterations: iteration cap per stage.
         viewpoint: (3,) camera position in the source frame (the origin for camera-frame points).
-            With a target prepared with normals, only target surfaces facing the camera under the
-            current estimate are matched and scored (see :class:`RegistrationTarget`).
+            With a target prepared with normals, from the second stage on only target surfaces
+            facing the camera under the current estimate are matched, and the score counts only
+            those (see :class:`RegistrationTarget`).
         num_threads: threads for small_gicp.
 
     Raises:
@@ -419,7 +423,7 @@ def register_multi(
     coarse_points: int = 120,
     coarse_iterations: int = 6,
     coarse_distance: float | None = None,
-    top_k: int = 3,
+    top_k: int = 5,
     max_iterations: int = 30,
     viewpoint: object | None = None,
     num_threads: int = 1,
@@ -517,7 +521,7 @@ def register_multi(
         refined.append(Tk)
         T, n_iter, converged = _align(
             tgt, fine, Tk, method=kind, distances=fine_dist, max_iterations=iters, num_threads=num_threads,
-            viewpoint=vp,
+            viewpoint=vp, cull_from=0,
         )
         score = _score(T, fine.points, tgt, inl, vp)
         cand = IcpResult(T, score[1], score[0], n_iter, converged, hypothesis=k)
