@@ -129,3 +129,18 @@ def test_statistical_outliers_are_removed():
     assert len(kept) == mask.sum()
     with pytest.raises(TooFewPointsError):
         pc.remove_statistical_outliers(cloud[:5], k=10)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(8, 40), st.integers(8, 40), st.floats(20.0, 200.0), st.floats(20.0, 200.0),
+    st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(0.1, 5.0),
+)
+def test_back_projected_pixels_lie_on_their_rays(w, h, fx, fy, ax, ay, z):
+    intr = CameraIntrinsics(width=w, height=h, fx=fx, fy=fy, cx=ax * (w - 1), cy=ay * (h - 1))
+    depth = np.full((h, w), z, np.float32)
+    pts = pc.depth_to_points(depth, intr)
+    assert pts.shape == (w * h, 3)
+    np.testing.assert_allclose(pts[:, 2], np.float32(z), rtol=1e-6)
+    v, u = np.divmod(np.arange(w * h), w)
+    np.testing.assert_allclose(intr.project(pts), np.stack([u, v], axis=1), atol=1e-6 * max(w, h))

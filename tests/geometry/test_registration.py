@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from geometry_helpers import partial_view
+import trimesh
+from geometry_helpers import asymmetric_part, partial_view
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from regrasp.errors import InvalidPoseError, NonFiniteError, ShapeError, TooFewPointsError, UnknownNameError
@@ -14,6 +17,10 @@ from regrasp.geometry.transforms import compose, invert, pose_error, pose_from_r
 # The part's pose in the "camera" (source) frame: 0.7 m in front, turned.
 T_CAM_OBJ = pose_from_rotvec([0.4, -1.1, 0.3], [0.05, -0.02, 0.7])
 T_OBJ_CAM = invert(T_CAM_OBJ)
+
+# Module-level copies for the hypothesis test (function-scoped fixtures do not mix with @given).
+_PART = asymmetric_part()
+_TARGET = icp.RegistrationTarget(trimesh.sample.sample_surface(_PART, 12000, seed=7)[0], voxel=0.003)
 
 
 @pytest.fixture(scope="module")
@@ -158,8 +165,6 @@ def test_bad_inputs_raise_typed_errors(part_samples, target):
 def test_back_face_culling_keeps_a_thin_wall_on_its_seen_side():
     # A 4 mm slab seen from above: started 4.5 mm low, plain ICP snaps the top-face view onto the
     # bottom face; matching only surfaces that face the camera keeps it on the top.
-    import trimesh
-
     slab = trimesh.creation.box((0.12, 0.10, 0.004))
     pts, faces = trimesh.sample.sample_surface(slab, 20000, seed=3)
     target = icp.RegistrationTarget(pts, normals=slab.face_normals[faces], voxel=0.002, view_directions=24)
@@ -183,8 +188,6 @@ def test_back_face_culling_keeps_a_thin_wall_on_its_seen_side():
 
 
 def test_culled_registration_recovers_the_part(part, part_samples):
-    import trimesh
-
     pts, faces = trimesh.sample.sample_surface(part, 12000, seed=9)
     target = icp.RegistrationTarget(pts, normals=part.face_normals[faces], voxel=0.003, view_directions=32)
     rng = np.random.default_rng(10)
@@ -194,3 +197,15 @@ def test_culled_registration_recovers_the_part(part, part_samples):
     assert err.rot_deg < 1.0 and err.trans_m < 0.002, err
     with pytest.raises(ShapeError):
         icp.RegistrationTarget(pts, normals=part.face_normals[faces][:10])
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.floats(0.0, 20.0), st.floats(0.0, 0.02), st.integers(0, 2**16))
+def test_any_moderate_error_is_recovered(angle, shift, seed):
+    rng = np.random.default_rng(seed)
+    part = _PART
+    target = _TARGET
+    src = view(part, rng, noise=0.0005)
+    res = icp.register(src, target, T_init=perturbed(T_OBJ_CAM, angle, shift, rng))
+    err = object_error(res.T_target_source, T_OBJ_CAM)
+    assert err.rot_deg < 0.5 and err.trans_m < 0.001, err

@@ -1,4 +1,4 @@
-"""Rigid registration: robust GICP / point-to-plane ICP on small_gicp, a multi-hypothesis mode, and a
+"""Rigid registration: robust point-to-plane ICP (or GICP) on small_gicp, a multi-hypothesis mode, and a
 plain point-to-point ICP baseline.
 
 Naming follows the pose convention: the result ``T_target_source`` maps source points into the target
@@ -16,6 +16,14 @@ side: the fraction of source points within ``inlier_distance`` of the model surf
 point should lie on the model), then the RMS distance of those inliers. Model points without a
 source partner cost nothing. A 90-degree flip of an elongated shape leaves many observed points off
 the surface and loses on this score, which is how :func:`register_multi` picks the right hypothesis.
+
+Visible surfaces. Given the camera position (``viewpoint``) and a target prepared with outward
+normals, later stages match and score only target surfaces that face the camera (back-face culling,
+see :class:`RegistrationTarget`): a view of a mug's thin wall cannot snap onto the wall's far side,
+and a flipped hypothesis cannot explain the view with surfaces the camera could not have seen.
+
+Method. Point-to-plane is the default: on the rendered views of the ICP benchmark, GICP's
+plane-to-plane residual converged into wrong minima more often from 20-30 degrees of error.
 """
 
 from __future__ import annotations
