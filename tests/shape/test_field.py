@@ -95,3 +95,19 @@ def test_affine_part_of_a_field_enters_displacement_and_jacobian():
     np.testing.assert_allclose(f.displacement(x), x @ L.T + [0.01, 0.0, -0.02], atol=1e-15)
     np.testing.assert_allclose(f.jacobian(x), np.broadcast_to(L, (4, 3, 3)), atol=1e-15)
     np.testing.assert_array_equal(f.from_parameters(f.parameters()).displacement(x), f.displacement(x))
+
+
+def test_averaged_jacobian_pose_warp():
+    # A linear field has the same Jacobian everywhere: averaging over a neighbourhood changes nothing.
+    theta = 0.2
+    L = np.array([[np.cos(theta) - 1, -np.sin(theta), 0.0], [np.sin(theta), np.cos(theta) - 1, 0.0], [0.0, 0.0, 0.0]])
+    f = DeformationField(np.zeros((1, 3)), np.zeros((1, 3)), 0.05, L, np.zeros(3))
+    T = np.eye(4)
+    T[:3, 3] = [0.1, 0.0, 0.0]
+    expected = Rotation.from_rotvec([0.0, 0.0, theta]).as_matrix()
+    for radius in (0.0, 0.05):
+        np.testing.assert_allclose(f.warp_pose(T, radius=radius)[:3, :3], expected, atol=1e-12)
+    ident = DeformationField.identity(np.zeros((2, 3)), 0.05)
+    np.testing.assert_allclose(ident.warp_pose(T, radius=0.05), T, atol=1e-15)
+    with pytest.raises(ConfigError):
+        f.warp_pose(T, radius=-1.0)

@@ -77,10 +77,12 @@ def render_view(mesh: trimesh.Trimesh, rng: np.random.Generator, *, distance_m: 
         result = renderer.render(T_world_cam, rgb=False)
     depth = apply_depth_noise(result.depth, cam.intrinsics, rng)
     pts_cam = depth_to_points(depth, cam.intrinsics, mask=result.segmentation == 0)
-    return View(pts_cam @ T_world_cam[:3, :3].T + T_world_cam[:3, 3], T, T_world_cam)
+    return View(pts_cam @ T_world_cam[:3, :3].T + T_world_cam[:3, 3], T, np.asarray(T_world_cam, dtype=np.float64))
 
 
-def perturb(T: npt.NDArray[np.float64], rng: np.random.Generator, max_angle_deg: float, max_shift_m: float):  # type: ignore[no-untyped-def]
+def perturb(
+    T: npt.NDArray[np.float64], rng: np.random.Generator, max_angle_deg: float, max_shift_m: float
+) -> npt.NDArray[np.float64]:
     """Return ``T`` moved by a random rotation (about the object's centre) and shift within the bounds."""
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)

@@ -121,13 +121,25 @@ class DeformationField:
             out[s : s + _BLOCK] = -(disp[:, :, None] * x[:, None, :] - (g @ cross).reshape(-1, 3, 3))
         return out / (self.beta * self.beta) + self.linear
 
-    def warp_pose(self, T_src_x: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        """Return the pose (4, 4) carried by the field: origin warped, rotation through polar(I + dD/dx) R."""
+    def warp_pose(self, T_src_x: npt.NDArray[np.float64], *, radius: float = 0.0) -> npt.NDArray[np.float64]:
+        """Return the pose (4, 4) carried by the field: origin warped, rotation through polar(I + dD/dx) R.
+
+        ``radius`` > 0 averages the Jacobian over a 3 x 3 x 3 lattice spanning a cube of that half-width
+        around the origin: the local rotation of the field at the scale of a hand rather than at one
+        point, which is less sensitive to the field's interpolation inside the object.
+        """
         T = check_array("T_src_x", T_src_x, (4, 4))
         if not np.allclose(T[3], (0.0, 0.0, 0.0, 1.0)):
             raise ShapeError("T_src_x", expected="a homogeneous transform (last row 0 0 0 1)", got=str(T[3]))
+        if not (np.isfinite(radius) and radius >= 0.0):
+            raise ConfigError("radius", expected="a length >= 0", got=repr(radius))
         origin = T[None, :3, 3]
-        local = np.eye(3) + self.jacobian(origin)[0]
+        if radius > 0.0:
+            steps = np.array([-radius, 0.0, radius])
+            lattice = np.stack(np.meshgrid(steps, steps, steps, indexing="ij"), axis=-1).reshape(-1, 3)
+            local = np.eye(3) + self.jacobian(origin + lattice).mean(axis=0)
+        else:
+            local = np.eye(3) + self.jacobian(origin)[0]
         out = np.eye(4)
         out[:3, :3] = polar_rotation(local @ T[:3, :3])
         out[:3, 3] = self.apply(origin)[0]

@@ -53,8 +53,8 @@ _LOGS_UNIT = 0.05
 class RegistrationConfig:
     """Parameters of shape-space registration."""
 
-    model_points: int = option(3000, "Area-uniform samples of the canonical surface used as the model.")
-    outer_iterations: int = option(25, "Correspondence updates (KD-tree rebuilds) of the full fit at most.")
+    model_points: int = option(2000, "Area-uniform samples of the canonical surface used as the model.")
+    outer_iterations: int = option(20, "Correspondence updates (KD-tree rebuilds) of the full fit at most.")
     inner_iterations: int = option(10, "L-BFGS iterations per correspondence update.")
     huber: float = option(0.006, "Huber threshold of the point distances (m); farther points count linearly.")
     noise: float = option(0.003, "Expected residual scale (m) that weighs the data against the latent prior.")
@@ -64,15 +64,16 @@ class RegistrationConfig:
     scale_prior: float = option(0.1, "Standard deviation of log(scale) in the prior.")
     init_angle_deg: float = option(30.0, "Rotation of the extra starts about each object axis (deg); 0: one start.")
     refine_starts: int = option(2, "Best-ranked starts refined in full; the lowest final cost wins.")
-    init_outer_iterations: int = option(4, "Rigid correspondence updates per start before choosing the best.")
+    init_outer_iterations: int = option(3, "Rigid correspondence updates per start before choosing the best.")
     max_init_distance: float = option(0.1, "Refuse clouds whose median distance to the initial model exceeds this (m).")
-    max_observed: int = option(1000, "Observed points used at most (a seeded random subset beyond).")
+    max_observed: int = option(600, "Observed points used at most (a seeded random subset beyond).")
     init_points: int = option(300, "Observed points used to rank the rotated starts.")
-    tolerance: float = option(1e-4, "Converged when an outer step moves the model less than this (m).")
+    tolerance: float = option(2e-4, "Converged when an outer step moves the model less than this (m) ...")
+    cost_tolerance: float = option(1e-3, "... or changes the cost by less than this fraction.")
     seed: int = option(0, "Seed of the model surface sampling.")
 
     def __post_init__(self) -> None:
-        for name in ("huber", "noise", "scale_prior", "max_init_distance", "tolerance"):
+        for name in ("huber", "noise", "scale_prior", "max_init_distance", "tolerance", "cost_tolerance"):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(name, expected="a positive number", got=repr(getattr(self, name)))
         if min(self.outer_iterations, self.inner_iterations, self.init_outer_iterations, self.refine_starts) < 1:
@@ -128,19 +129,25 @@ class ShapeFit:
         """Return canonical object-frame points (N, 3) carried into the fitted object frame: (N, 3)."""
         return self.scale * self.field.apply(check_points("p_obj", p_obj))
 
-    def warp_pose(self, T_obj_x: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    def warp_pose(self, T_obj_x: npt.NDArray[np.float64], *, radius: float = 0.0) -> npt.NDArray[np.float64]:
         """Return a canonical object-frame pose (4, 4) carried into the fitted object frame.
 
         Position through the field; rotation through the field's local Jacobian (I + dD/dx),
-        re-orthonormalised by polar decomposition (a global scale does not rotate).
+        re-orthonormalised by polar decomposition (a global scale does not rotate). ``radius`` > 0
+        averages the Jacobian around the origin (:meth:`DeformationField.warp_pose`).
         """
-        out = self.field.warp_pose(T_obj_x)
+        out = self.field.warp_pose(T_obj_x, radius=radius)
         out[:3, 3] *= self.scale
         return out
 
-    def transfer_functional(self) -> FunctionalTransfer:
-        """Return the canonical functional grasp pose and point warped onto the observed instance."""
-        T_obj = self.warp_pose(self.space.T_obj_functional)
+    def transfer_functional(self, *, radius: float = 0.05) -> FunctionalTransfer:
+        """Return the canonical functional grasp pose and point warped onto the observed instance.
+
+        The rotation uses the field's Jacobian averaged over ``radius`` (m) around the grasp origin:
+        a hand spans about ten centimetres, and the field inside the object is only interpolated (on
+        rendered spray-bottle views the averaged rotation halved the median rotation error).
+        """
+        T_obj = self.warp_pose(self.space.T_obj_functional, radius=radius)
         point = self.warp_points(self.space.functional_point[None])[0]
         return FunctionalTransfer(T_obj, point, self.T_world_obj @ T_obj, self.T_world_obj[:3, :3] @ point
                                   + self.T_world_obj[:3, 3])
@@ -164,6 +171,15 @@ def _skew(v: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+def _exp_so3(omega: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Rodrigues' formula: the rotation matrix of rotation vector ``omega``."""
+    theta = float(np.linalg.norm(omega))
+    K = _skew(omega)
+    if theta < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + math.sin(theta) / theta * K + (1.0 - math.cos(theta)) / theta**2 * K @ K
+
+
 def _left_jacobian(omega: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """SO(3) left Jacobian: Exp(omega + d) ~ Exp(J_l(omega) d) Exp(omega)."""
     theta = float(np.linalg.norm(omega))
@@ -185,7 +201,8 @@ class _Problem:
         self.obs, self.p0, self.E, self.state, self.pivot, self.cfg = obs, p0, E, state, pivot, cfg
         self.free_shape = free_shape
         a = cfg.tangent_weight
-        self.metric = a * np.eye(3) + (1.0 - a) * n_world[:, :, None] * n_world[:, None, :]  # (N, 3, 3)
+        self.normals = n_world
+        self.tangent = a
         self.k = E.shape[2]
 
     def unpack(self, x: npt.NDArray[np.float64]) -> tuple[Any, Any, float, Any]:
@@ -203,13 +220,15 @@ class _Problem:
 
     def residuals(self, x: npt.NDArray[np.float64]) -> tuple[Any, ...]:
         omega, shift, dlogs, z = self.unpack(x)
-        Rw = Rotation.from_rotvec(omega).as_matrix()
+        Rw = _exp_so3(omega)
         s = math.exp(self.state.logs + dlogs)
         p = self.p0 + self.E @ z  # (N, 3) object frame
         sp_world = s * p @ self.state.R.T  # s R p
         a = (sp_world + self.state.t - self.pivot) @ Rw.T
         r = a + self.pivot + shift - self.obs
-        Mr = np.einsum("nab,nb->na", self.metric, r)
+        # M r with M = a I + (1 - a) n n^T, without forming the (N, 3, 3) matrices.
+        nr = np.sum(self.normals * r, axis=1)
+        Mr = self.tangent * r + ((1.0 - self.tangent) * nr)[:, None] * self.normals
         d = np.sqrt(np.maximum(np.sum(r * Mr, axis=1), 0.0))
         return omega, Rw, s, z, sp_world, a, Mr, d
 
@@ -227,7 +246,10 @@ class _Problem:
         prior = cfg.latent_weight / n
         cost = norm * float(rho.sum())
         grad = np.zeros_like(x)
-        grad[:3] = _left_jacobian(omega).T @ np.cross(a, G).sum(axis=0) * _OMEGA_UNIT
+        # sum_j a_j x G_j = sum over the antisymmetric part of sum_j a_j G_j^T.
+        C = a.T @ G
+        axg = np.array([C[1, 2] - C[2, 1], C[2, 0] - C[0, 2], C[0, 1] - C[1, 0]])
+        grad[:3] = _left_jacobian(omega).T @ axg * _OMEGA_UNIT
         grad[3:6] = G.sum(axis=0) * _SHIFT_UNIT
         if self.free_shape:
             cost += prior * (float(z @ z) + (logs / cfg.scale_prior) ** 2 if cfg.estimate_scale else float(z @ z))
@@ -240,7 +262,7 @@ class _Problem:
 
     def apply(self, x: npt.NDArray[np.float64]) -> _State:
         omega, shift, dlogs, z = self.unpack(x)
-        Rw = Rotation.from_rotvec(omega).as_matrix()
+        Rw = _exp_so3(omega)
         st = self.state
         t = Rw @ (st.t - self.pivot) + self.pivot + shift
         return _State(Rw @ st.R, t, st.logs + dlogs, np.array(z, dtype=np.float64))
@@ -272,22 +294,17 @@ def _model(space: ShapeSpace, cfg: RegistrationConfig) -> _Model:
     return model
 
 
-def _positions(model: _Model, state: _State, idx: npt.NDArray[np.intp]) -> npt.NDArray[np.float64]:
+def _positions(model: _Model, state: _State, idx: Any) -> npt.NDArray[np.float64]:
     p_obj = model.offset[idx] + model.jac[idx] @ state.z
     return math.exp(state.logs) * p_obj @ state.R.T + state.t
 
 
-def _world_model(
-    model: _Model, space: ShapeSpace, state: _State
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Return the model points and their unit normals in the world under ``state``."""
-    p_obj = model.offset + model.jac @ state.z
+def _normals(model: _Model, z: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Return the unit normals (P, 3) of the model samples under code ``z``, in the object frame."""
     # Normals move with the field: n' ~ (I + dD/dx)^-T n.
-    J = np.eye(3) + model.field_jac @ np.concatenate([[1.0], state.z])
+    J = np.eye(3) + model.field_jac @ np.concatenate([[1.0], z])
     normals = np.linalg.solve(np.transpose(J, (0, 2, 1)), model.normals[:, :, None])[:, :, 0]
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    world = math.exp(state.logs) * p_obj @ state.R.T + state.t
-    return world, normals @ state.R.T
+    return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
 
 
 def _fit(
@@ -295,9 +312,15 @@ def _fit(
     outer: int, free_shape: bool, camera: npt.NDArray[np.float64] | None,
 ) -> tuple[_State, float, bool, int, float]:
     converged, cost, rms, it = False, math.inf, math.inf, 0
+    normals_obj, normals_code = None, None
+    previous = math.inf
     for step in range(1, outer + 1):
         it = step
-        world, n_world = _world_model(model, space, state)
+        if normals_code is None or not np.array_equal(normals_code, state.z):
+            normals_obj, normals_code = _normals(model, state.z), state.z.copy()
+        assert normals_obj is not None  # set on the first step (internal invariant, not user input)
+        world = _positions(model, state, slice(None))
+        n_world = normals_obj @ state.R.T
         keep = np.arange(world.shape[0])
         if camera is not None:
             # Only the side facing the camera can have produced the observed points.
@@ -319,7 +342,9 @@ def _fit(
         rms = float(np.sqrt(np.mean(problem.residuals(res.x)[-1] ** 2)))
         motion = _positions(model, new_state, idx) - world[idx]
         state = new_state
-        if float(np.max(np.linalg.norm(motion, axis=1))) < cfg.tolerance:
+        settled = abs(previous - cost) <= cfg.cost_tolerance * abs(cost)
+        previous = cost
+        if float(np.max(np.linalg.norm(motion, axis=1))) < cfg.tolerance or settled:
             converged = True
             break
     return state, cost, converged, it, rms

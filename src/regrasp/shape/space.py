@@ -70,7 +70,7 @@ class ShapeSpaceConfig:
         "scale", "CPD pre-alignment kept in the field.", choices=("none", "rigid", "scale", "affine")
     )
     explained_variance: float = option(
-        0.995, "Keep the fewest components explaining this variance fraction (size alone explains ~98 %)."
+        0.999, "Keep the fewest components explaining this variance fraction (size alone explains ~98 %)."
     )
     max_components: int = option(12, "Latent size cap.")
     seed: int = option(0, "Seed of the surface sampling.")
