@@ -26,6 +26,7 @@ _GROUPS: tuple[str, ...] = (
     "regrasp.objects.cli",
     "regrasp.perception.cli",
     "regrasp.robot.cli",
+    "regrasp.shape.cli",
     "regrasp.bench.cli",
 )
 
