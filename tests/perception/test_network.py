@@ -55,6 +55,7 @@ def test_default_model_fits_the_size_budget():
 
 def test_a_few_training_steps_reduce_the_loss():
     torch.manual_seed(0)
+    torch.set_num_threads(1)  # tiny tensors: more threads only add contention
     net = RegraspNet(TINY)
     opt = torch.optim.Adam(net.parameters(), lr=3e-3)
     x, target = _toy_batch()
@@ -71,7 +72,8 @@ def test_a_few_training_steps_reduce_the_loss():
 def test_quaternion_loss_is_sign_invariant():
     x, target = _toy_batch(b=1)
     net = RegraspNet(TINY).eval()
-    out = net(x)
+    with torch.no_grad():
+        out = net(x)
     flipped = out._replace(quaternion=-out.quaternion)
     assert float(perception_loss(out, target).quaternion) == pytest.approx(
         float(perception_loss(flipped, target).quaternion))
