@@ -55,7 +55,7 @@ def _build(args: argparse.Namespace) -> int:
         space = ShapeSpace.for_category(args.category, config=config, rebuild=True)
     else:
         category = get_category(args.category)
-        bar = iter(track(range(len(category.training) + 1), f"CPD to {len(category.training)} instances"))
+        bar = iter(track(range(len(category.training)), f"CPD to {len(category.training)} instances"))
         next(bar, None)
 
         def step(done: int, total: int) -> None:
