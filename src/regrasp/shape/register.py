@@ -54,8 +54,8 @@ class RegistrationConfig:
     """Parameters of shape-space registration."""
 
     model_points: int = option(2000, "Area-uniform samples of the canonical surface used as the model.")
-    outer_iterations: int = option(20, "Correspondence updates (KD-tree rebuilds) of the full fit at most.")
-    inner_iterations: int = option(10, "L-BFGS iterations per correspondence update.")
+    outer_iterations: int = option(15, "Correspondence updates (KD-tree rebuilds) of the full fit at most.")
+    inner_iterations: int = option(5, "L-BFGS iterations per correspondence update.")
     huber: float = option(0.006, "Huber threshold of the point distances (m); farther points count linearly.")
     noise: float = option(0.003, "Expected residual scale (m) that weighs the data against the latent prior.")
     tangent_weight: float = option(0.1, "Weight of the point-to-point part of the point-to-plane distance.")
