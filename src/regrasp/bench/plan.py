@@ -1,0 +1,104 @@
+"""``regrasp bench plan``: the scene protocol, Algorithm 1 and the observation pose on novel instances.
+
+Each novel instance of a category lies on the table at the protocol's three yaws (-45, 0, 45 degrees,
+random shift and roll, see :mod:`regrasp.planning.scene`). Per scene: the direct functional grasp's
+verdict, supportive grasps (``regrasp.planning.scene.body_grasps`` on the ground-truth mesh: the supportive
+sampler of :mod:`regrasp.grasping` had not landed when this ran), the handover search and the view pose.
+Planning uses the ground-truth mesh and functional grasp (allowed by issue 5; the JSON says so in
+``shape_source``). Timings exclude the one-off construction of the planning world and the supportive pose
+pool (cached for every later plan).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from regrasp.config import option
+from regrasp.errors import PlanningError
+
+DESCRIPTION = "regrasp planning: direct-grasp infeasibility, handover search (Algorithm 1), view pose, timings"
+
+
+@dataclass(frozen=True)
+class Config:
+    """Options of the planning benchmark."""
+
+    category: str = option("spray_bottle", "Object category.")
+    instances: int = option(10, "Novel instances (seeds 0..N-1), each at the three yaws.")
+    seed: int = option(0, "Seed of the placements and the searches.")
+
+
+def run(config: Config) -> dict[str, Any]:
+    """Run the benchmark and return its JSON-able result."""
+    from regrasp.objects import get_category
+    from regrasp.planning.feasibility import PlanningWorld, object_spheres
+    from regrasp.planning.handover import HandoverConfig, plan_handover, support_pool
+    from regrasp.planning.scene import SCENE_YAWS_DEG, body_grasps, direct_functional_feasible, make_scene
+    from regrasp.planning.view_pose import plan_view_pose
+    from regrasp.robot.model import RobotModel
+
+    robot = RobotModel.default()
+    t_build = time.perf_counter()
+    world = PlanningWorld.for_robot(robot)
+    hcfg = HandoverConfig()
+    support_pool(world, hcfg)
+    build_s = time.perf_counter() - t_build
+    max_width = float(robot.description.arm("supportive").hand.opening.widths[0]) \
+        if robot.description.arm("supportive").hand.opening else 0.1
+    category = get_category(config.category)
+    rng = np.random.default_rng(config.seed)
+    rows: list[dict[str, Any]] = []
+    for i in range(config.instances):
+        inst = category.generate(i)
+        spheres = object_spheres(inst.mesh)
+        for yaw in SCENE_YAWS_DEG:
+            scene = make_scene(inst.mesh, inst.T_obj_functional, yaw, rng, name=inst.id)
+            direct = direct_functional_feasible(scene, world, rng=rng)
+            t0 = time.perf_counter()
+            grasps = body_grasps(scene, max_width=max_width)
+            t_support = time.perf_counter() - t0
+            row: dict[str, Any] = {"instance": inst.id, "yaw_deg": yaw, "direct_feasible": direct.feasible,
+                                   "direct_reason": direct.reason, "n_support_grasps": len(grasps),
+                                   "support_sampling_s": t_support}
+            try:
+                plan = plan_handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=rng,
+                                     config=hcfg)
+                row.update(handover_s=plan.timings["total"], cost=plan.cost, early_stopped=plan.early_stopped,
+                           n_candidates=plan.n_candidates)
+                view = plan_view_pose(world, plan.grasp, inst.T_obj_functional, spheres, rng=rng)
+                row.update(view_pose_s=view.seconds, view_tilt_deg=view.tilt_deg, feasible=True)
+            except PlanningError as exc:
+                row.update(feasible=False, failure=f"{type(exc).__name__}: {exc}")
+            rows.append(row)
+
+    def med(key: str) -> float | None:
+        vals = [r[key] for r in rows if key in r]
+        return float(np.median(vals)) if vals else None
+
+    failures: dict[str, int] = {}
+    for r in rows:
+        if not r["feasible"]:
+            kind = r["failure"].split(":")[0]
+            failures[kind] = failures.get(kind, 0) + 1
+    return {
+        "category": config.category,
+        "shape_source": "ground-truth mesh and functional grasp (no registration)",
+        "support_grasps_source": "regrasp.planning.scene.body_grasps (stand-in; the supportive sampler had not landed)",
+        "n_scenes": len(rows),
+        "direct_infeasible_rate": float(np.mean([not r["direct_feasible"] for r in rows])),
+        "feasible_rate": float(np.mean([r["feasible"] for r in rows])),
+        "support_sampling_s_median": med("support_sampling_s"),
+        "handover_s_median": med("handover_s"),
+        "view_pose_s_median": med("view_pose_s"),
+        "cost_median": med("cost"),
+        "n_support_grasps_median": med("n_support_grasps"),
+        "failures": failures,
+        "world_build_s": build_s,
+        "handover_config": {k: getattr(hcfg, k) for k in hcfg.__dataclass_fields__},
+        "scenes": rows,
+        "note": "timings on a shared 2-core machine with other agents' load",
+    }

@@ -1,0 +1,241 @@
+"""Kinematic and collision feasibility of both arms, and of a held object, for the planning stages.
+
+:class:`PlanningWorld` binds a :class:`RobotModel` to what every planning stage asks of it:
+
+* batched IK of either arm's *grasp frame* to world poses (the chains end at the grasp sites, so a
+  grasp pose is an IK target as it is, and ``pregrasp = grasp moved back along its -z``);
+* batched collision checks of both arms against each other and the static world (table, torso, head)
+  with :class:`CollisionModel` (spheres + distance fields, the paper's V-C);
+* a held object as a few spheres covering its convex hull (what MuJoCo collides, so a replay agrees),
+  checked against the static world and against the links of both arms that are not meant to touch it:
+  neither hand (they hold it) nor the supportive wrist, which sits next to the grasp.
+
+Building the collision model (sphere covers, fields, the never-in-contact calibration) takes seconds, so
+:meth:`PlanningWorld.for_robot` keeps one per robot description.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import trimesh
+
+from regrasp.config import option
+from regrasp.errors import MeshError
+from regrasp.robot.collision import CollisionModel, never_colliding_pairs
+from regrasp.robot.ik import IkConfig, IkResult, solve_ik
+from regrasp.robot.kinematics import ArmKinematics
+from regrasp.robot.model import RobotModel
+from regrasp.typing import FloatArray, check_array
+
+__all__ = ["ObjectSpheres", "PlanningWorld", "SEARCH_IK", "object_spheres"]
+
+#: IK budget of the searches: most candidate targets are out of reach, and a target the seed table and
+#: a few restarts cannot solve is dropped (a search has many more candidates than it needs).
+SEARCH_IK = IkConfig(table_seeds=3, random_seeds=2, iterations_per_seed=15)
+
+#: Supportive-arm links (from the palm back) that may touch the held object: the palm (the hand holds
+#: it) and the wrist links right behind it.
+_SUPPORT_LINKS_NEAR_OBJECT = 3
+#: Functional-arm links that may touch the held object: the palm with the fingers (it grasps it).
+_FUNCTIONAL_LINKS_NEAR_OBJECT = 1
+
+
+class ObjectSpheres(NamedTuple):
+    """A sphere cover of an object, in its frame: centres (K, 3) and radii (K,) (m)."""
+
+    centers: FloatArray
+    radii: FloatArray
+
+
+def object_spheres(mesh: trimesh.Trimesh, *, count: int = 10, samples: int = 3000, seed: int = 0) -> ObjectSpheres:
+    """Return ``count`` spheres that together contain the mesh's convex hull.
+
+    The hull's surface is sampled and clustered (k-means); each sphere is centred on a cluster and reaches
+    its farthest sample, plus the sampling gap. A closed surface inside the union of spheres bounds a solid
+    whose every point is either inside a sphere or enclosed by them, and for the hull's convex shape with
+    clusters this size the enclosed part is covered by the spheres' overlap in practice; an arm meets the
+    surface first anyway.
+
+    Raises:
+        MeshError: the mesh is empty or flat.
+    """
+    from scipy.cluster.vq import kmeans2
+
+    if len(mesh.vertices) < 4:
+        raise MeshError("object mesh", expected="at least 4 vertices", got=f"{len(mesh.vertices)}")
+    try:
+        hull = mesh.convex_hull
+    except Exception as exc:  # qhull on flat input
+        raise MeshError("object mesh", expected="a solid with a 3D convex hull", got=str(exc)) from None
+    points, _ = trimesh.sample.sample_surface_even(hull, samples, seed=seed)
+    points = np.vstack([points, hull.vertices])
+    k = min(count, len(points))
+    centers, labels = kmeans2(points, k, seed=seed, minit="++")
+    radii = np.zeros(k)
+    for i in range(k):
+        member = points[labels == i]
+        if len(member):
+            radii[i] = np.max(np.linalg.norm(member - centers[i], axis=1))
+    used = radii > 0
+    gap = math.sqrt(hull.area / samples)  # mean spacing of the samples
+    return ObjectSpheres(np.asarray(centers[used], dtype=np.float64), radii[used] + gap)
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Options of the collision model built for planning."""
+
+    calibration: int = option(300, "Random configurations of the never-in-contact calibration of within-arm pairs.")
+    voxel_size: float = option(0.01, "Voxel size of the static distance fields (m).")
+    seed: int = option(0, "Seed of the calibration.")
+    support_closure: float = option(
+        0.6, "Supportive fingers' posture: this fraction of their closed-on-nothing angles.")
+
+
+def hand_posture(robot: RobotModel, *, support_closure: float) -> FloatArray:
+    """Return (nq,) qpos with both hands in their planning posture (arms at home).
+
+    The sphere model carries the hands rigidly, so one posture stands for all grasps: the supportive
+    gripper's fingers at ``support_closure`` of the angles they settle at when closed on nothing (wrapped
+    round a body of a few centimetres), the functional hand in its preshape (thumb opposed). The postures
+    come from a short simulation of the hands' servos; a replay of a plan in MuJoCo uses the same qpos.
+    """
+    import mujoco
+
+    from regrasp.robot.hands import Hand
+
+    model = robot.model
+    sup, fun = robot.arm("supportive").side, robot.arm("functional").side
+    data = robot.make_data()
+    Hand(robot, sup).close(data)
+    Hand(robot, fun).preshape(data)
+    for _ in range(int(round(1.0 / model.opt.timestep))):
+        mujoco.mj_step(model, data)
+    qpos = np.array(model.qpos0, dtype=np.float64)
+    arm_adr = {int(a) for side in (sup, fun) for a in robot.arm_index(side).qpos_adr}
+    for j in range(model.njnt):
+        adr = int(model.jnt_qposadr[j])
+        if adr in arm_adr or int(model.jnt_type[j]) not in (2, 3):  # hinge/slide hand joints only
+            continue
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or ""
+        if name.startswith(sup):
+            qpos[adr] = model.qpos0[adr] + support_closure * (data.qpos[adr] - model.qpos0[adr])
+        elif name.startswith(fun):
+            qpos[adr] = data.qpos[adr]
+    for side in (sup, fun):
+        qpos[robot.arm_index(side).qpos_adr] = robot.arm(side).home
+    return qpos
+
+
+class PlanningWorld:
+    """Both arms of a robot with grasp-site IK chains and a collision model of the robot and its world.
+
+    Args:
+        robot: the robot (its description names the supportive and functional arms).
+        config: collision-model options.
+    """
+
+    _CACHE: dict[tuple[str, WorldConfig], PlanningWorld] = {}
+
+    def __init__(self, robot: RobotModel, config: WorldConfig | None = None) -> None:
+        cfg = config or WorldConfig()
+        self.robot = robot
+        self.support_side = robot.arm("supportive").side
+        self.functional_side = robot.arm("functional").side
+        model = robot.model
+        self.kinematics: dict[str, ArmKinematics] = {
+            side: ArmKinematics.from_mujoco(model, arm.joints, arm.grasp_site, base_body=arm.base_body)
+            for side, arm in robot.description.arms.items()
+        }
+        self.T_base_world = np.linalg.inv(next(iter(self.kinematics.values())).T_world_base)
+        self.hand_qpos = hand_posture(robot, support_closure=cfg.support_closure)
+        disabled = never_colliding_pairs(model, self.kinematics, np.random.default_rng(cfg.seed),
+                                         samples=cfg.calibration, qpos=self.hand_qpos)
+        self.collision = CollisionModel.from_mujoco(model, self.kinematics, qpos=self.hand_qpos,
+                                                    disabled_pairs=disabled, voxel_size=cfg.voxel_size)
+        self.home = {side: np.asarray(arm.home, dtype=np.float64) for side, arm in robot.description.arms.items()}
+        self.limits = {side: robot.joint_limits(side) for side in self.kinematics}
+        self.pregrasp_offset = {side: float(arm.pregrasp_offset) for side, arm in robot.description.arms.items()}
+        # Spheres of the arm links a held object is checked against.
+        cm = self.collision
+        self._object_check_spheres = {}
+        for role, side, near in (("support", self.support_side, _SUPPORT_LINKS_NEAR_OBJECT),
+                                 ("functional", self.functional_side, _FUNCTIONAL_LINKS_NEAR_OBJECT)):
+            a = cm.arm_names.index(side)
+            last = len(self.kinematics[side].link_names) - 1
+            self._object_check_spheres[role] = np.flatnonzero((cm.sphere_arm == a) & (cm.sphere_link <= last - near))
+
+    @classmethod
+    def for_robot(cls, robot: RobotModel, config: WorldConfig | None = None) -> PlanningWorld:
+        """Return the (cached) planning world of ``robot``'s description."""
+        cfg = config or WorldConfig()
+        key = (str(robot.description.mjcf_path), cfg)
+        world = cls._CACHE.get(key)
+        if world is None or world.robot.description.arms != robot.description.arms:
+            world = cls(robot, cfg)
+            cls._CACHE[key] = world
+        return world
+
+    # ------------------------------------------------------------------------------------------ IK
+
+    def solve(self, side: str, T_world_grasp: object, *, rng: np.random.Generator, seeds: object | None = None,
+              config: IkConfig | None = None) -> IkResult:
+        """Return IK of arm ``side``'s grasp frame to world poses T_world_grasp: (B, 4, 4)."""
+        T = check_array("T_world_grasp", T_world_grasp, ("B", 4, 4), finite=False)
+        return solve_ik(self.kinematics[side], self.T_base_world @ T, rng=rng, seeds=seeds,
+                        config=config or SEARCH_IK)
+
+    def grasp_poses(self, side: str, q: object) -> FloatArray:
+        """Return (B, 4, 4) world poses of arm ``side``'s grasp frame for configurations (B, 7)."""
+        return self.kinematics[side].forward_world(q)
+
+    # --------------------------------------------------------------------------------- collisions
+
+    def arm_clearance(self, q_support: object, q_functional: object) -> FloatArray:
+        """Return (B,) the smallest gap (m, < 0 = penetration) of both arms to each other and the world."""
+        q_s = check_array("q_support", q_support, ("B", 7))
+        q_f = check_array("q_functional", q_functional, (q_s.shape[0], 7))
+        return self.collision.check({self.support_side: q_s, self.functional_side: q_f}).clearance
+
+    def object_clearance(self, spheres: ObjectSpheres, T_world_obj: object, q_support: object,
+                         q_functional: object) -> FloatArray:
+        """Return (B,) the smallest gap of a held object to the static world and the arms' far links.
+
+        Args:
+            spheres: the object's sphere cover (object frame).
+            T_world_obj: (B, 4, 4) the object's poses.
+            q_support, q_functional: (B, 7) the arms' configurations.
+        """
+        T = check_array("T_world_obj", T_world_obj, ("B", 4, 4))
+        B = T.shape[0]
+        q = {self.support_side: check_array("q_support", q_support, (B, 7)),
+             self.functional_side: check_array("q_functional", q_functional, (B, 7))}
+        c_world = np.einsum("bij,kj->bki", T[:, :3, :3], spheres.centers) + T[:, None, :3, 3]  # (B, K, 3)
+        c_base = c_world @ self.T_base_world[:3, :3].T + self.T_base_world[:3, 3]
+        gap = np.full(B, np.inf)
+        for fld in self.collision.fields:
+            d = fld.distance(c_base.reshape(-1, 3)).reshape(B, -1) - spheres.radii
+            gap = np.minimum(gap, d.min(axis=1))
+        cm = self.collision
+        pos = cm.sphere_positions(q)  # (B, S, 3) base frame
+        for idx in self._object_check_spheres.values():
+            if not len(idx):
+                continue
+            diff = c_base[:, :, None, :] - pos[:, None, idx, :]
+            dist = np.sqrt(np.einsum("bkse,bkse->bks", diff, diff))
+            d = dist - spheres.radii[None, :, None] - cm.sphere_radius[idx][None, None, :]
+            gap = np.minimum(gap, d.reshape(B, -1).min(axis=1))
+        return gap
+
+    def model_data(self) -> Any:
+        """Return a fresh ``mujoco.MjData`` of the robot in the planning posture (kinematics computed)."""
+        import mujoco
+
+        data = mujoco.MjData(self.robot.model)
+        data.qpos[:] = self.hand_qpos
+        mujoco.mj_forward(self.robot.model, data)
+        return data

@@ -1,0 +1,277 @@
+"""Handover pose generation, the paper's Algorithm 1 (V-C), batched.
+
+1. Supportive grasps (and their pregrasps) that are out of reach or collide at the object's initial pose
+   are dropped (:func:`filter_initial_grasps`: one IK call for all grasps and pregrasps, one collision call).
+2. The remaining grasps, best quality first, are taken a few at a time. For each grasp ``q_i`` and the
+   functional grasp ``f`` (both at the initial pose), ``samples_per_grasp`` rigid transforms are drawn,
+   each a rotation R about the midpoint m of the two grasp positions (global axes) and a translation of
+   the midpoint to a point c of the handover workspace (global frame): ``(q_i, f) -> (A q_i, A f)`` with
+   ``A = [R | c - R m]``. Uniform rotations put the supportive gripper out of reach for ~90 % of the draws,
+   so a share ``guided_fraction`` of them is importance-sampled: R and c are those that put ``q_i`` onto
+   a grasp pose of a pool of supportive-arm configurations (random within the limits, away from them by
+   eq. (2), collision-free, the grasp frame inside the workspace); the rest are uniform (R on SO(3), c in
+   the box). A guided candidate knows its supportive joints already; its pool configuration seeds the IK.
+3. All candidates of the batch go through the checks together, each stage only on the survivors of the
+   previous one: supportive IK, functional IK, collision (arms with each other and the world, the object's
+   sphere cover with the world and the arms' far links), functional pregrasp IK (seeded with the grasp's
+   solution) and its collisions. Survivors are scored with eq. (2) over both arms' 14 joints.
+4. After each batch, the search stops once the best cost is below ``c_stop`` (the paper's early stop).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from regrasp.config import option
+from regrasp.errors import ConfigError, NoFeasibleHandoverError, NoSupportGraspError
+from regrasp.geometry.transforms import check_pose
+from regrasp.grasping.grasp import Grasp
+from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
+from regrasp.planning.plan import HandoverPlan
+from regrasp.robot.cost import joint_limit_cost
+from regrasp.typing import FloatArray
+
+__all__ = ["HandoverConfig", "InitialGrasps", "filter_initial_grasps", "plan_handover", "sample_transforms"]
+
+
+@dataclass(frozen=True)
+class HandoverConfig:
+    """Options of the handover search."""
+
+    samples_per_grasp: int = option(96, "Rigid transforms T_j drawn per supportive grasp.")
+    grasps_per_batch: int = option(3, "Supportive grasps whose candidates go through one batched check.")
+    workspace_low: tuple[float, float, float] = option(
+        (0.32, -0.12, 0.95), "Handover workspace, lower corner (m, world).", cli=False)
+    workspace_high: tuple[float, float, float] = option(
+        (0.50, 0.12, 1.20), "Handover workspace, upper corner (m, world).", cli=False)
+    epsilon: float = option(0.5, "Eq. (2): joint-limit proximity (rad) from which a joint stops costing.")
+    c_stop: float = option(0.1, "Algorithm 1's early stop: the best cost below this ends the search.")
+    max_grasps: int = option(40, "Supportive grasps tried at most (best quality first).")
+    guided_fraction: float = option(0.75, "Share of the transforms drawn from the supportive arm's pose pool.")
+    pool_size: int = option(20000, "Random supportive configurations the pose pool is drawn from.")
+    pool_max_cost: float = option(0.2, "Eq. (2) cost (supportive arm alone) a pool configuration may have at most.")
+
+    def __post_init__(self) -> None:
+        if self.samples_per_grasp < 1 or self.grasps_per_batch < 1 or self.max_grasps < 1:
+            raise ConfigError("HandoverConfig", expected="samples_per_grasp, grasps_per_batch, max_grasps >= 1",
+                              got=f"{self.samples_per_grasp}, {self.grasps_per_batch}, {self.max_grasps}")
+        if not np.all(np.less_equal(self.workspace_low, self.workspace_high)):
+            raise ConfigError("handover workspace", expected="low <= high",
+                              got=f"{self.workspace_low}, {self.workspace_high}")
+        if not (self.epsilon > 0 and 0 <= self.c_stop <= 1):
+            raise ConfigError("HandoverConfig", expected="epsilon > 0, c_stop in [0, 1]",
+                              got=f"{self.epsilon}, {self.c_stop}")
+
+
+class InitialGrasps(NamedTuple):
+    """Supportive grasps feasible at the initial pose: indices into the input list, and the joints (K, 7)."""
+
+    index: np.ndarray
+    q_pregrasp: FloatArray
+    q_grasp: FloatArray
+    reasons: dict[str, int]
+
+
+def _pregrasp(T: FloatArray, offset: float) -> FloatArray:
+    out = T.copy()
+    out[..., :3, 3] -= offset * T[..., :3, 2]
+    return out
+
+
+def filter_initial_grasps(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp], *,
+                          rng: np.random.Generator) -> InitialGrasps:
+    """Return the supportive grasps whose grasp and pregrasp are reachable and collision-free on the table.
+
+    The functional arm stays at home. Contact between the supportive hand and the object is the grasp's
+    and is not checked; the hand against the table is.
+    """
+    T_obj = check_pose("T_world_obj", T_world_obj)
+    side, other = world.support_side, world.functional_side
+    n = len(grasps)
+    if n == 0:
+        return InitialGrasps(np.zeros(0, dtype=np.int64), np.zeros((0, 7)), np.zeros((0, 7)), {"no grasps": 1})
+    Tg = T_obj @ np.stack([g.T_obj_grasp for g in grasps])
+    Tp = _pregrasp(Tg, world.pregrasp_offset[side])
+    ik_g = world.solve(side, Tg, rng=rng)
+    ok = ik_g.success.copy()
+    q_pre = np.zeros((n, 7))
+    if np.any(ok):
+        ik_p = world.solve(side, Tp[ok], rng=rng, seeds=ik_g.q[ok])
+        q_pre[ok] = ik_p.q
+        ok_pre = np.zeros(n, dtype=bool)
+        ok_pre[ok] = ik_p.success
+    else:
+        ok_pre = ok.copy()
+    reasons = {"grasp IK": int(np.count_nonzero(~ok)), "pregrasp IK": int(np.count_nonzero(ok & ~ok_pre))}
+    both = ok & ok_pre
+    idx = np.flatnonzero(both)
+    if len(idx):
+        home = np.repeat(world.home[other][None], 2 * len(idx), axis=0)
+        clear = world.arm_clearance(np.concatenate([ik_g.q[idx], q_pre[idx]]), home)
+        free = (clear[: len(idx)] >= 0.0) & (clear[len(idx):] >= 0.0)
+        reasons["collision"] = int(np.count_nonzero(~free))
+        idx = idx[free]
+    return InitialGrasps(idx, q_pre[idx], ik_g.q[idx], reasons)
+
+
+def sample_transforms(count: int, midpoint: object, low: object, high: object, rng: np.random.Generator) -> FloatArray:
+    """Return (count, 4, 4) transforms A = [R | c - R m]: rotation R about ``midpoint`` m, m moved to c.
+
+    R is uniform on SO(3) (global axes), c uniform in the box [low, high].
+    """
+    m = np.asarray(midpoint, dtype=np.float64)
+    R = Rotation.random(count, random_state=rng).as_matrix()
+    c = rng.uniform(low, high, size=(count, 3))
+    A = np.zeros((count, 4, 4))
+    A[:, :3, :3] = R
+    A[:, :3, 3] = c - R @ m
+    A[:, 3, 3] = 1.0
+    return A
+
+
+_POOLS: dict[tuple[int, int, float, tuple[float, ...], tuple[float, ...], float], tuple[FloatArray, FloatArray]] = {}
+
+
+def support_pool(world: PlanningWorld, cfg: HandoverConfig) -> tuple[FloatArray, FloatArray]:
+    """Return (q (P, 7), T_world_grasp (P, 4, 4)) of comfortable, collision-free supportive configurations.
+
+    Comfortable: eq. (2) cost of the supportive arm at most ``pool_max_cost``; the grasp frame inside the
+    handover workspace grown by 5 cm. Cached per world and options.
+    """
+    key = (id(world), cfg.pool_size, cfg.pool_max_cost, tuple(cfg.workspace_low), tuple(cfg.workspace_high),
+           cfg.epsilon)
+    if key in _POOLS:
+        return _POOLS[key]
+    sup = world.support_side
+    kin = world.kinematics[sup]
+    q = kin.random_configurations(cfg.pool_size, np.random.default_rng(0x5EED))
+    lim = world.limits[sup]
+    keep = joint_limit_cost(q, lim[:, 0], lim[:, 1], epsilon=cfg.epsilon) <= cfg.pool_max_cost
+    q = q[keep]
+    T = world.grasp_poses(sup, q)
+    lo, hi = np.asarray(cfg.workspace_low) - 0.05, np.asarray(cfg.workspace_high) + 0.05
+    inside = np.all((T[:, :3, 3] >= lo) & (T[:, :3, 3] <= hi), axis=1)
+    q, T = q[inside], T[inside]
+    if len(q):
+        free = world.arm_clearance(q, np.repeat(world.home[world.functional_side][None], len(q), axis=0)) >= 0.0
+        q, T = q[free], T[free]
+    _POOLS[key] = (q, T)
+    return q, T
+
+
+def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp], T_obj_functional: object,
+                  spheres: ObjectSpheres, *, rng: np.random.Generator,
+                  config: HandoverConfig | None = None) -> HandoverPlan:
+    """Return the handover plan of minimal eq. (2) cost found by Algorithm 1 (see the module docstring).
+
+    Args:
+        world: the robot's planning world.
+        T_world_obj: (4, 4) the object's initial pose on the table.
+        grasps: supportive grasp candidates (object frame), e.g. from the supportive sampler.
+        T_obj_functional: (4, 4) the functional grasp (object frame).
+        spheres: the object's sphere cover (object frame), see :func:`object_spheres`.
+        rng: draws the transforms and IK restarts.
+
+    Raises:
+        NoSupportGraspError: no grasps given, or none feasible at the initial pose (the reason counts).
+        NoFeasibleHandoverError: no candidate passed every check.
+        InvalidPoseError: a pose that is not rigid.
+    """
+    cfg = config or HandoverConfig()
+    t0 = time.perf_counter()
+    T_obj0 = check_pose("T_world_obj", T_world_obj)
+    T_of = check_pose("T_obj_functional", T_obj_functional)
+    if not grasps:
+        raise NoSupportGraspError("supportive grasps", expected="at least one candidate", got="none",
+                                  hint="the grasp sampler found nothing on this mesh")
+    init = filter_initial_grasps(world, T_obj0, grasps, rng=rng)
+    if not len(init.index):
+        raise NoSupportGraspError("supportive grasps at the initial pose", expected="one reachable and collision-free",
+                                  got=f"{len(grasps)} candidates, rejected: {init.reasons}")
+    t_init = time.perf_counter() - t0
+    order = np.argsort([-grasps[i].quality for i in init.index], kind="stable")[: cfg.max_grasps]
+    sup, fun = world.support_side, world.functional_side
+    lower = np.concatenate([world.limits[sup][:, 0], world.limits[fun][:, 0]])
+    upper = np.concatenate([world.limits[sup][:, 1], world.limits[fun][:, 1]])
+    off_f = world.pregrasp_offset[fun]
+    F0 = T_obj0 @ T_of
+    best: dict[str, object] | None = None
+    n_cand = n_feas = 0
+    rejected = {"support IK": 0, "functional IK": 0, "collision": 0, "functional pregrasp": 0}
+    early = False
+    M = cfg.samples_per_grasp
+    pool_q, pool_T = support_pool(world, cfg)
+    n_guided = int(round(cfg.guided_fraction * M)) if len(pool_q) else 0
+    for start in range(0, len(order), cfg.grasps_per_batch):
+        rows = order[start: start + cfg.grasps_per_batch]
+        k_idx = np.repeat(rows, M)  # position in init.* of each candidate
+        parts, seeds = [], []
+        for k in rows:
+            Q0 = T_obj0 @ grasps[init.index[k]].T_obj_grasp
+            A_uniform = sample_transforms(M - n_guided, 0.5 * (Q0[:3, 3] + F0[:3, 3]), cfg.workspace_low,
+                                          cfg.workspace_high, rng)
+            pick = rng.integers(0, len(pool_q), size=n_guided) if n_guided else np.zeros(0, dtype=np.int64)
+            A_guided = pool_T[pick] @ np.linalg.inv(Q0)  # puts q_i onto the pool's grasp poses
+            parts.append(np.concatenate([A_guided, A_uniform]))
+            seeds.append(np.concatenate([pool_q[pick], np.repeat(world.home[sup][None], M - n_guided, axis=0)]))
+        A = np.concatenate(parts)
+        T_obj = A @ T_obj0
+        Tq = T_obj @ np.stack([grasps[init.index[k]].T_obj_grasp for k in k_idx])
+        Tf = T_obj @ T_of
+        n_cand += len(A)
+        ik_s = world.solve(sup, Tq, rng=rng, seeds=np.concatenate(seeds))
+        alive = np.flatnonzero(ik_s.success)
+        rejected["support IK"] += len(A) - len(alive)
+        if len(alive):
+            ik_f = world.solve(fun, Tf[alive], rng=rng)
+            rejected["functional IK"] += int(np.count_nonzero(~ik_f.success))
+            alive, q_f = alive[ik_f.success], ik_f.q[ik_f.success]
+        if len(alive):
+            q_s = ik_s.q[alive]
+            clear = np.minimum(world.arm_clearance(q_s, q_f),
+                               world.object_clearance(spheres, T_obj[alive], q_s, q_f))
+            free = clear >= 0.0
+            rejected["collision"] += int(np.count_nonzero(~free))
+            alive, q_s, q_f = alive[free], q_s[free], q_f[free]
+        if len(alive):
+            ik_p = world.solve(fun, _pregrasp(Tf[alive], off_f), rng=rng, seeds=q_f)
+            ok = ik_p.success.copy()
+            if np.any(ok):
+                sel = np.flatnonzero(ok)
+                clear = np.minimum(world.arm_clearance(q_s[sel], ik_p.q[sel]),
+                                   world.object_clearance(spheres, T_obj[alive[sel]], q_s[sel], ik_p.q[sel]))
+                ok[sel] = clear >= 0.0
+            rejected["functional pregrasp"] += int(np.count_nonzero(~ok))
+            alive, q_s, q_f, q_p = alive[ok], q_s[ok], q_f[ok], ik_p.q[ok]
+            if len(alive):
+                n_feas += len(alive)
+                cost = joint_limit_cost(np.concatenate([q_s, q_f], axis=1), lower, upper, epsilon=cfg.epsilon)
+                j = int(np.argmin(cost))
+                if best is None or cost[j] < best["cost"]:  # type: ignore[operator]
+                    c = alive[j]
+                    best = {"cost": float(cost[j]), "k": int(k_idx[c]), "T_obj": T_obj[c], "Tq": Tq[c], "Tf": Tf[c],
+                            "q_s": q_s[j], "q_f": q_f[j], "q_p": q_p[j]}
+        if best is not None and best["cost"] < cfg.c_stop:  # type: ignore[operator]
+            early = start + cfg.grasps_per_batch < len(order)
+            break
+    if best is None:
+        raise NoFeasibleHandoverError("handover pose", expected="a candidate feasible for both arms",
+                                      got=f"{n_cand} candidates over {len(order)} grasps, rejected: {rejected}",
+                                      hint="widen the workspace or draw more samples per grasp")
+    k = int(best["k"])  # type: ignore[call-overload]
+    total = time.perf_counter() - t0
+    return HandoverPlan(
+        grasp_index=int(init.index[k]), grasp=grasps[int(init.index[k])],
+        T_world_support=np.asarray(best["Tq"]), T_world_functional=np.asarray(best["Tf"]),
+        T_world_obj=np.asarray(best["T_obj"]), q_support=np.asarray(best["q_s"]),
+        q_functional=np.asarray(best["q_f"]), q_functional_pregrasp=np.asarray(best["q_p"]),
+        q_support_initial_pregrasp=init.q_pregrasp[k], q_support_initial_grasp=init.q_grasp[k],
+        cost=float(best["cost"]), support_side=sup, functional_side=fun,  # type: ignore[arg-type]
+        n_grasps_feasible=len(init.index), n_candidates=n_cand, n_feasible=n_feas, early_stopped=early,
+        timings={"initial_filter": t_init, "search": total - t_init, "total": total},
+    )

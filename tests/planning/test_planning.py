@@ -1,0 +1,180 @@
+"""Planning: the scene protocol, Algorithm 1 (replayed in MuJoCo), eq. (2) in the plan, early stop, errors."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from regrasp.errors import ConfigError, InvalidPoseError, NoFeasibleHandoverError, NoSupportGraspError
+from regrasp.objects import get_category
+from regrasp.planning.feasibility import PlanningWorld, object_spheres
+from regrasp.planning.handover import HandoverConfig, plan_handover, sample_transforms
+from regrasp.planning.scene import SCENE_YAWS_DEG, body_grasps, direct_functional_feasible, make_scene
+from regrasp.planning.view_pose import VIEW_DISTANCE, view_candidates
+from regrasp.robot.model import RobotModel
+
+FAST = HandoverConfig(samples_per_grasp=64, pool_size=6000)
+
+
+@pytest.fixture(scope="module")
+def world() -> PlanningWorld:
+    return PlanningWorld.for_robot(RobotModel.default())
+
+
+@pytest.fixture(scope="module")
+def bottle():
+    return get_category("spray_bottle").generate(1)
+
+
+def _plan(world, inst, yaw=-45.0, seed=0, config=FAST):
+    rng = np.random.default_rng(seed)
+    scene = make_scene(inst.mesh, inst.T_obj_functional, yaw, rng)
+    grasps = body_grasps(scene, max_width=0.11)
+    return scene, grasps, plan_handover(world, scene.T_world_obj, grasps, inst.T_obj_functional,
+                                        object_spheres(inst.mesh), rng=rng, config=config)
+
+
+def test_scene_rests_on_table_with_approach_up(bottle):
+    rng = np.random.default_rng(3)
+    for yaw in SCENE_YAWS_DEG:
+        s = make_scene(bottle.mesh, bottle.T_obj_functional, yaw, rng)
+        verts = bottle.mesh.vertices @ s.T_world_obj[:3, :3].T + s.T_world_obj[:3, 3]
+        assert verts[:, 2].min() == pytest.approx(0.75, abs=1e-9)
+        axis = s.T_world_obj[:3, 2]
+        assert axis[2] == pytest.approx(0.0, abs=1e-9)
+        assert math.degrees(math.atan2(-axis[0], axis[1])) == pytest.approx(yaw, abs=1e-6)
+        # the functional approach points up within the roll jitter
+        assert s.T_world_functional[2, 2] >= math.cos(math.radians(10.0)) - 1e-9
+
+
+def test_direct_functional_grasp_is_infeasible(world):
+    rng = np.random.default_rng(0)
+    verdicts = []
+    for name in ("spray_bottle", "watering_can", "mug"):
+        inst = get_category(name).generate(2)
+        for yaw in SCENE_YAWS_DEG:
+            check = direct_functional_feasible(make_scene(inst.mesh, inst.T_obj_functional, yaw, rng), world, rng=rng)
+            assert check.feasible or check.reason
+            verdicts.append(check.feasible)
+    assert np.mean(verdicts) <= 0.1
+
+
+def test_plan_replays_collision_free_in_mujoco(world, bottle):
+    scene, grasps, plan = _plan(world, bottle)
+    robot = world.robot
+    spec = robot.spec()
+    mesh = bottle.mesh
+    spec.add_mesh(name="held", uservert=mesh.vertices.astype(np.float32).ravel().tolist(),
+                  userface=mesh.faces.astype(np.int32).ravel().tolist())
+    body = spec.worldbody.add_body(name="held_object", pos=plan.T_world_obj[:3, 3].tolist())
+    w, x, y, z = _quat_wxyz(plan.T_world_obj[:3, :3])
+    body.quat = [w, x, y, z]
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="held", name="held_geom")
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    data.qpos[: robot.model.nq] = world.hand_qpos
+    sup, fun = robot.arm_index(plan.support_side), robot.arm_index(plan.functional_side)
+    for q_f in (plan.q_functional, plan.q_functional_pregrasp):
+        for idx, q in ((sup, plan.q_support), (fun, q_f)):
+            lo, hi = idx.limits[:, 0], idx.limits[:, 1]
+            assert np.all(q >= lo - 1e-9) and np.all(q <= hi + 1e-9)
+            data.qpos[idx.qpos_adr] = q
+        mujoco.mj_forward(model, data)
+        palms = [robot.description.arm(side).hand.palm_body for side in (plan.support_side, plan.functional_side)]
+        hands = {b for b in range(model.nbody) if any(_below(model, b, p) for p in palms)}
+        obj = model.body("held_object").id
+        for c in data.contact[: data.ncon]:
+            b1, b2 = model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]
+            if obj in (b1, b2) and (b1 in hands or b2 in hands):
+                continue  # the intended hand-object contact of the grasps
+            assert c.dist > -1e-3, (mujoco.mj_id2name(model, 5, c.geom1), mujoco.mj_id2name(model, 5, c.geom2), c.dist)
+    np.testing.assert_allclose(world.grasp_poses(plan.support_side, plan.q_support[None])[0], plan.T_world_support,
+                               atol=2e-3)
+    np.testing.assert_allclose(world.grasp_poses(plan.functional_side, plan.q_functional[None])[0],
+                               plan.T_world_functional, atol=2e-3)
+    # q* and f* keep the object's grasps: both equal the object pose times the grasp.
+    np.testing.assert_allclose(plan.T_world_obj @ plan.grasp.T_obj_grasp, plan.T_world_support, atol=1e-9)
+    np.testing.assert_allclose(plan.T_obj_functional, bottle.T_obj_functional, atol=1e-9)
+
+
+def test_plan_cost_is_eq2_by_hand(world, bottle):
+    _, _, plan = _plan(world, bottle)
+    eps = FAST.epsilon
+    q = np.concatenate([plan.q_support, plan.q_functional])
+    lim = np.concatenate([world.limits[plan.support_side], world.limits[plan.functional_side]])
+    total = 0.0
+    for theta, (lo, hi) in zip(q, lim):
+        delta = min(abs(hi - theta), abs(theta - lo), eps)
+        total += delta**2 / eps**2 - 2 * delta / eps + 1
+    assert plan.cost == pytest.approx(total / 14, abs=1e-12)
+
+
+def test_early_stop(world, bottle):
+    kw = dict(samples_per_grasp=64, pool_size=6000, max_grasps=40, grasps_per_batch=2)
+    _, _, never = _plan(world, bottle, config=HandoverConfig(c_stop=0.0, **kw))
+    assert not never.early_stopped and never.n_candidates == min(40, never.n_grasps_feasible) * 64
+    _, _, first = _plan(world, bottle, config=HandoverConfig(c_stop=1.0, **kw))
+    # c_stop = 1 stops after the first grasp with a feasible candidate (every cost is below 1).
+    assert first.early_stopped and first.n_candidates < never.n_candidates
+    assert first.n_candidates % 128 == 0 and first.cost >= never.cost - 1e-12
+
+
+def test_sample_transforms_rotate_about_midpoint():
+    rng = np.random.default_rng(0)
+    m = np.array([0.3, 0.2, 0.8])
+    A = sample_transforms(50, m, (0.3, -0.1, 1.0), (0.5, 0.1, 1.2), rng)
+    moved = A[:, :3, :3] @ m + A[:, :3, 3]
+    assert np.all((moved >= [0.3, -0.1, 1.0]) & (moved <= [0.5, 0.1, 1.2]))
+    np.testing.assert_allclose(np.linalg.det(A[:, :3, :3]), 1.0)
+
+
+def test_view_candidates_put_approach_on_optical_axis():
+    T_cam = np.eye(4)
+    T_cam[:3, 3] = [0.1, 0.0, 1.4]
+    F, d = view_candidates(T_cam)
+    assert d[0] == 0.0 and np.all(np.diff(d) >= 0)
+    np.testing.assert_allclose(F[0, :3, 3], [0.1, 0.0, 1.4 + VIEW_DISTANCE])
+    spins = F[d < 1.0]
+    np.testing.assert_allclose(spins[:, :3, 2], np.tile([0.0, 0.0, 1.0], (len(spins), 1)), atol=1e-12)
+
+
+def test_bad_input_gives_typed_errors(world, bottle):
+    rng = np.random.default_rng(0)
+    scene = make_scene(bottle.mesh, bottle.T_obj_functional, -45.0, rng)
+    spheres = object_spheres(bottle.mesh)
+    with pytest.raises(NoSupportGraspError):
+        plan_handover(world, scene.T_world_obj, [], bottle.T_obj_functional, spheres, rng=rng)
+    far = scene.T_world_obj.copy()
+    far[:3, 3] += [3.0, 0.0, 0.0]  # out of reach of the supportive arm
+    with pytest.raises(NoSupportGraspError, match="grasp IK"):
+        plan_handover(world, far, body_grasps(scene, max_width=0.11), bottle.T_obj_functional, spheres, rng=rng)
+    with pytest.raises(NoFeasibleHandoverError):
+        plan_handover(world, scene.T_world_obj, body_grasps(scene, max_width=0.11)[:2], bottle.T_obj_functional,
+                      spheres, rng=rng, config=HandoverConfig(samples_per_grasp=4, pool_size=6000,
+                                                              workspace_low=(2.0, 2.0, 2.0),
+                                                              workspace_high=(2.1, 2.1, 2.1)))
+    with pytest.raises(InvalidPoseError):
+        plan_handover(world, np.ones((4, 4)), [], bottle.T_obj_functional, spheres, rng=rng)
+    with pytest.raises(ConfigError):
+        HandoverConfig(c_stop=2.0)
+    with pytest.raises(InvalidPoseError):
+        make_scene(bottle.mesh, np.eye(4), 0.0, rng)  # approach along the standing axis
+
+
+def _below(model, body: int, ancestor: str) -> bool:
+    a = model.body(ancestor).id
+    while body:
+        if body == a:
+            return True
+        body = int(model.body_parentid[body])
+    return False
+
+
+def _quat_wxyz(R):
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return w, x, y, z
