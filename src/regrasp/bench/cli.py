@@ -17,6 +17,7 @@ BENCHMARKS: dict[str, str] = {
     "ik": "regrasp.bench.ik",
     "collision": "regrasp.bench.collision",
     "perception": "regrasp.bench.perception",
+    "plan": "regrasp.bench.plan",
 }
 
 
