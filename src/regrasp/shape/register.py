@@ -33,7 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from regrasp.config import option
 from regrasp.errors import ConfigError, InvalidPoseError, RegistrationError
-from regrasp.shape.field import DeformationField
+from regrasp.shape.field import DeformationField, polar_rotation
 from regrasp.shape.space import ShapeSpace
 from regrasp.typing import check_array, check_points
 
@@ -427,7 +427,7 @@ def register(
     ]
     state, cost, converged, iterations, rms = min(fits, key=lambda f: f[1])
     T = np.eye(4)
-    T[:3, :3] = state.R
+    T[:3, :3] = polar_rotation(state.R)  # products of increments drift from orthonormal by rounding only
     T[:3, 3] = state.t
     _log.debug("shape registration: cost %.4g after %d iterations (converged %s)", cost, iterations, converged)
     return ShapeFit(space, state.z, float(math.exp(state.logs)), T, cost, converged, iterations, rms)
