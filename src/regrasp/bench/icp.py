@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from regrasp.bench.common import median_time, percentile
+from regrasp.bench.common import percentile
 from regrasp.config import option
 from regrasp.geometry import (
     RegistrationTarget,
@@ -170,13 +170,16 @@ def _errors(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
     return err.rot_deg, err.trans_m * 1000.0
 
 
-def _summary(times: list[float], errs: list[tuple[float, float]], config: Config) -> dict[str, Any]:
+def _summary(
+    times: list[float], errs: list[tuple[float, float]], cpu_times: list[float], config: Config
+) -> dict[str, Any]:
     rot = np.array([e[0] for e in errs])
     trans = np.array([e[1] for e in errs])
     ok = (rot <= config.success_rot_deg) & (trans <= config.success_trans_mm)
     return {
         "median_ms": float(np.median(times) * 1000.0),
         "p90_ms": percentile(np.array(times) * 1000.0, 90),
+        "median_cpu_ms": float(np.median(cpu_times) * 1000.0),
         "rot_err_deg_median": float(np.median(rot)),
         "trans_err_mm_median": float(np.median(trans)),
         "rot_err_deg_p90": percentile(rot, 90),
@@ -193,11 +196,19 @@ def run(config: Config) -> dict[str, Any]:
     threads = int(config.num_threads)
     vp = np.zeros(3) if config.cull else None  # the source is in the camera frame: camera at its origin
 
-    def timed(fn: Any) -> tuple[float, Any]:
-        return median_time(fn, repeats=config.repeats, warmup=1)
+    def timed(fn: Any) -> tuple[float, float, Any]:
+        """Return (median wall s, median CPU s of this process, result) after one warm-up call."""
+        result = fn()
+        wall, cpu = [], []
+        for _ in range(max(1, config.repeats)):
+            t0, c0 = time.perf_counter(), time.process_time()
+            result = fn()
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+        return float(np.median(wall)), float(np.median(cpu)), result
 
-    runs: dict[str, tuple[list[float], list[tuple[float, float]]]] = {
-        k: ([], []) for k in ("robust", "multi", "baseline_small", "baseline_large", "robust_large")
+    runs: dict[str, tuple[list[float], list[tuple[float, float]], list[float]]] = {
+        k: ([], [], []) for k in ("robust", "multi", "baseline_small", "baseline_large", "robust_large")
     }
     failures = []
     for c in cases:
@@ -212,10 +223,11 @@ def run(config: Config) -> dict[str, Any]:
                                                  num_threads=threads, viewpoint=vp),
         }
         for key, fn in jobs.items():
-            seconds, res = timed(fn)
+            seconds, cpu_seconds, res = timed(fn)
             err = _errors(res.T_target_source, c.T_obj_cam)
             runs[key][0].append(seconds)
             runs[key][1].append(err)
+            runs[key][2].append(cpu_seconds)
             if key in ("robust", "multi") and not (err[0] <= config.success_rot_deg
                                                   and err[1] <= config.success_trans_mm):
                 failures.append({
@@ -235,7 +247,7 @@ def run(config: Config) -> dict[str, Any]:
     per_category = {}
     for cat in config.categories:
         idx = [i for i, c in enumerate(cases) if c.category == cat]
-        sub = {k: ([v[0][i] for i in idx], [v[1][i] for i in idx]) for k, v in runs.items()}
+        sub = {k: ([v[0][i] for i in idx], [v[1][i] for i in idx], [v[2][i] for i in idx]) for k, v in runs.items()}
         per_category[cat] = {
             "cases": len(idx),
             "success_rate": _summary(*sub["robust"], config)["success_rate"],
@@ -244,17 +256,20 @@ def run(config: Config) -> dict[str, Any]:
         }
     return {
         "median_ms": robust["median_ms"],
+        "median_cpu_ms": robust["median_cpu_ms"],
         "rot_err_deg_median": robust["rot_err_deg_median"],
         "trans_err_mm_median": robust["trans_err_mm_median"],
         "success_rate": robust["success_rate"],
         "flip_success_rate": multi["success_rate"],
         "flip_median_ms": multi["median_ms"],
+        "flip_median_cpu_ms": multi["median_cpu_ms"],
         "flip_rot_err_deg_median": multi["rot_err_deg_median"],
         "flip_trans_err_mm_median": multi["trans_err_mm_median"],
         "details": {"robust_small_set": robust, "multi_180deg_set": multi,
                     "robust_single_on_180deg_set": robust_large},
         "baseline": {
             "median_ms": base_small["median_ms"],
+            "median_cpu_ms": base_small["median_cpu_ms"],
             "rot_err_deg_median": base_small["rot_err_deg_median"],
             "trans_err_mm_median": base_small["trans_err_mm_median"],
             "success_rate": base_small["success_rate"],
@@ -281,7 +296,9 @@ def run(config: Config) -> dict[str, Any]:
             "Back-face culling (cull=True): targets carry the mesh's face normals; registration matches the "
             "view only against target surfaces facing the camera under the current estimate.",
             "Timing: per view, source downsampling + normals + registration + scoring; the target (full-mesh "
-            "samples) is prepared once per instance and not timed. Median of repeats after one warm-up.",
+            "samples) is prepared once per instance and not timed. Median of repeats after one warm-up; "
+            "median_ms is wall time, median_cpu_ms this process's CPU time (single-threaded code, so close to "
+            "the wall time on an idle machine).",
             "First set: register() (robust coarse-to-fine distance schedule); 180-degree set: register_multi() "
             "(60 icosahedral hypotheses about the target centroid, 5 refined). Baseline: point-to-point ICP, "
             "all points, fixed 3 cm pairing, 50 iterations, same views and initial guesses.",

@@ -362,7 +362,7 @@ def register(
     robust: bool = True,
     final_distance: float = 0.005,
     inlier_distance: float = 0.004,
-    voxel: float = 0.004,
+    voxel: float = 0.005,
     max_iterations: int = 30,
     viewpoint: object | None = None,
     num_threads: int = 1,
@@ -426,7 +426,7 @@ def register_multi(
     method: str = "plane",
     final_distance: float = 0.005,
     inlier_distance: float = 0.004,
-    voxel: float = 0.004,
+    voxel: float = 0.005,
     coarse_voxel: float = 0.01,
     coarse_points: int = 120,
     coarse_iterations: int = 6,
@@ -440,8 +440,10 @@ def register_multi(
 
     Each hypothesis ``R_k`` rotates the initial guess about a pivot in the target frame:
     ``T_k = Trans(c) R_k Trans(-c) T_init``. All hypotheses run a short ICP on a coarse copy of the
-    source and are ranked by :func:`fit_score`; the ``top_k`` best are refined with the full robust
-    :func:`register`, and the best refined fit wins. Hypothesis 0 should be the identity so that a
+    source and are ranked by :func:`fit_score` (successive halving: the best third gets the whole
+    short schedule); the ``top_k`` best distinct ones get the first fine stages on a copy at twice
+    ``voxel``, the best two of those the rest of the fine schedule at full resolution, and the best
+    refined fit wins. Hypothesis 0 should be the identity so that a
     good initial guess is always among the candidates (the default sets have it first).
 
     Args:
@@ -504,35 +506,59 @@ def register_multi(
     else:
         cdist = _positive("coarse_distance", coarse_distance)
     coarse_dist = [cdist, max(cdist / 2.0, coarse_inl), max(cdist / 4.0, coarse_inl)]
-    ranked: list[tuple[tuple[float, float], int, Pose]] = []
+
+    def rank(poses: list[tuple[int, Pose]], distances: list[float], cull_from: int) -> list[tuple[int, Pose]]:
+        scored = []
+        for k, Tk in poses:
+            Tk, _, _ = _align(
+                tgt, coarse, Tk, method=kind, distances=distances, max_iterations=int(coarse_iterations),
+                num_threads=num_threads, viewpoint=vp, cull_from=cull_from,
+            )
+            scored.append((_score(Tk, coarse.points, tgt, coarse_inl, vp), k, Tk))
+        scored.sort(key=lambda item: (-item[0][0], item[0][1]))
+        return [(k, Tk) for _, k, Tk in scored]
+
+    starts: list[tuple[int, Pose]] = []
     for k in range(R.shape[0]):
         Tk: Pose = np.eye(4)
         Tk[:3, :3] = R[k] @ T0[:3, :3]
         Tk[:3, 3] = R[k] @ (T0[:3, 3] - c) + c
-        Tk, _, _ = _align(
-            tgt, coarse, Tk, method=kind, distances=coarse_dist, max_iterations=int(coarse_iterations),
-            num_threads=num_threads, viewpoint=vp,
-        )
-        ranked.append((_score(Tk, coarse.points, tgt, coarse_inl, vp), k, Tk))
-    ranked.sort(key=lambda item: (-item[0][0], item[0][1]))
+        starts.append((k, Tk))
+    # Successive halving: one stage for every hypothesis, the rest of the schedule for the best
+    # third (hypotheses far from the truth already fit badly after the first stage).
+    ranked = rank(starts, coarse_dist[:1], cull_from=1)
+    keep = max(3 * int(top_k), len(ranked) // 3)
+    ranked = rank(ranked[:keep], coarse_dist[1:], cull_from=0) + ranked[keep:]
 
-    # Refinement: full schedule from the best coarse poses, skipping near-duplicates (several
-    # hypotheses often fall into the same basin).
+    # Refinement: the fine schedule's first stages on a medium-resolution copy from the best distinct
+    # coarse poses (several hypotheses often fall into the same basin), then the rest of it at full
+    # resolution for the best two.
+    medium_inl = max(inl, vox)
+    try:
+        medium = _prepare_source(src, 2.0 * vox, num_threads, name="source (medium copy)", max_points=600)
+    except TooFewPointsError:
+        medium = fine
     fine_dist = _schedule(dmax / 2.0, final, robust=True)
-    best: IcpResult | None = None
-    refined: list[FloatArray] = []
-    for _, k, Tk in ranked:
-        if len(refined) >= top_k:
+    candidates: list[tuple[tuple[float, float], int, Pose, int]] = []
+    for k, Tk in ranked:
+        if len(candidates) >= top_k:
             break
-        if any(_close(Tk, Tr) for Tr in refined):
+        if any(_close(Tk, Tc) for _, _, Tc, _ in candidates):
             continue
-        refined.append(Tk)
-        T, n_iter, converged = _align(
-            tgt, fine, Tk, method=kind, distances=fine_dist, max_iterations=iters, num_threads=num_threads,
+        T, n_iter, _ = _align(
+            tgt, medium, Tk, method=kind, distances=fine_dist[:2], max_iterations=iters, num_threads=num_threads,
             viewpoint=vp, cull_from=0,
         )
+        candidates.append((_score(T, medium.points, tgt, medium_inl, vp), k, T, n_iter))
+    candidates.sort(key=lambda item: (-item[0][0], item[0][1]))
+    best: IcpResult | None = None
+    for _, k, Tk, n_first in candidates[:2]:
+        T, n_iter, converged = _align(
+            tgt, fine, Tk, method=kind, distances=fine_dist[1:] or fine_dist, max_iterations=iters,
+            num_threads=num_threads, viewpoint=vp, cull_from=0,
+        )
         score = _score(T, fine.points, tgt, inl, vp)
-        cand = IcpResult(T, score[1], score[0], n_iter, converged, hypothesis=k)
+        cand = IcpResult(T, score[1], score[0], n_first + n_iter, converged, hypothesis=k)
         if best is None or _better(score, (best.inlier_fraction, best.rmse), tie=0.01):
             best = cand
     if best is None:  # unreachable: top_k >= 1 and at least one hypothesis
