@@ -125,7 +125,7 @@ def rigid_baseline(space: Any) -> Any:
 
 def run(config: Config) -> dict[str, Any]:
     from regrasp.objects import get_category
-    from regrasp.shape.register import RegistrationConfig, register
+    from regrasp.shape.registration import RegistrationConfig, register
     from regrasp.shape.space import ShapeSpace, model_mesh
 
     t0 = time.perf_counter()

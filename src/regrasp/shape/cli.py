@@ -92,7 +92,7 @@ def _show(args: argparse.Namespace) -> int:
     from regrasp.bench.shape import perturb, render_view
     from regrasp.geometry.camera import CameraIntrinsics
     from regrasp.objects import get_category
-    from regrasp.shape.register import register as fit_shape
+    from regrasp.shape.registration import register as fit_shape
     from regrasp.shape.space import ShapeSpace, model_mesh
     from regrasp.sim.render import MeshRenderer, RenderFrame, RenderMesh, look_at
 

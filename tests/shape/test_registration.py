@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from regrasp.errors import InvalidPoseError, NonFiniteError, RegistrationError, TooFewPointsError
-from regrasp.shape.register import RegistrationConfig, _Problem, _State, register
+from regrasp.shape.registration import RegistrationConfig, _Problem, _State, register
 from regrasp.shape.synthetic import partial_view
 
 CAMERA = np.array([0.0, 0.0, 1.3])
