@@ -1,0 +1,224 @@
+"""Antipodal grasp candidates on a top-down depth image, in the manner of Dex-Net's depth-image sampler.
+
+Dex-Net (Mahler et al., 2017) samples parallel-jaw grasps parallel to the image plane: depth edges
+(pixels of large depth gradient) are the places fingers can touch; the depth gradient's direction is
+the edge's outward surface normal in the image plane; two edge points form an antipodal pair when the
+line joining them lies inside both friction cones (half angle ``atan(mu)``) and their distance fits
+the gripper's opening. Here every pair of a subsample of edge pixels is tested at once (numpy, no
+loop over pairs), pairs whose segment leaves the object (closing across a gap, e.g. between a can's
+handle and its body) are dropped, near-duplicates are merged on a grid of centre and angle, and each
+survivor gets a depth: halfway down the object under the contacts, but no deeper than the palm
+allows and high enough that the fingers stay above the table. Grasps whose palm would hit the object
+or whose descending fingers would hit it outside the contacts are rejected on the depth image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from regrasp.grasping.gripper import SupportGripper
+from regrasp.grasping.topview import TopView
+from regrasp.typing import FloatArray
+
+#: Why a candidate was rejected on the image (index = ``ImageCandidates.reason``; 0 = not rejected):
+#: the fingers would reach the table before the contacts are deep enough, the palm would hit the
+#: object first, or a descending finger would hit the object outside the contacts.
+REJECTIONS: tuple[str, ...] = ("ok", "table", "palm", "fingers")
+
+__all__ = ["REJECTIONS", "ImageSamplerParams", "ImageCandidates", "edge_pixels", "sample_image_candidates"]
+
+
+@dataclass(frozen=True)
+class ImageSamplerParams:
+    """Knobs of the image stage (see :class:`regrasp.grasping.support.SupportSamplerConfig`)."""
+
+    friction_coef: float = 0.6
+    edge_slope: float = 3.0
+    max_edge_points: int = 400
+    max_candidates: int = 200
+    min_inside_fraction: float = 0.9
+    depth_fraction: float = 0.5
+    min_contact_depth: float = 0.005
+    table_clearance: float = 0.005
+    palm_clearance: float = 0.005
+    merge_distance: float = 0.003
+    merge_angle_deg: float = 10.0
+
+
+@dataclass(frozen=True, eq=False)
+class ImageCandidates:
+    """Grasp candidates from the depth image, in the camera frame (z down onto the table).
+
+    Attributes:
+        uv: (N, 2, 2) pixel coordinates (u, v) of the two edge contacts of each candidate.
+        centre_cam: (N, 3) grasp centres (camera frame; z = the grasp depth).
+        axis_cam: (N, 3) unit closing directions, parallel to the image plane (z = 0).
+        width: (N,) distance between the edge contacts (metres, in the grasp plane).
+        reason: (N,) int, 0 for candidates that passed the image checks, else the index into
+            :data:`REJECTIONS` of the check that rejected them.
+        edges_uv: (E, 2) the edge pixels the pairs were drawn from (diagnostics).
+        counts: how many pairs survived each step (edge_pixels, pairs, antipodal, width, inside,
+            merged), how many each image check rejected (table, palm, fingers), how many passed
+            them (image_ok) and how many of those were kept for the mesh stage (sampled).
+    """
+
+    uv: FloatArray
+    centre_cam: FloatArray
+    axis_cam: FloatArray
+    width: FloatArray
+    reason: np.ndarray
+    edges_uv: FloatArray
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.width)
+
+
+def edge_pixels(view: TopView, *, edge_slope: float) -> tuple[np.ndarray, FloatArray]:
+    """Return the object's depth-edge pixels ((E, 2) int (v, u)) and their image-plane normals ((E, 2) (du, dv)).
+
+    An edge pixel lies on the object where the surface is steeper than ``edge_slope`` (depth change
+    per metre of image-plane travel): walls and silhouettes seen from above. Its normal is the depth
+    gradient's direction, which points away from the object (toward larger depth, the table).
+    """
+    d = view.depth
+    # Sobel over 3x3 with weights summing to 8 per side: divide to get metres per pixel.
+    gu = ndimage.sobel(d, axis=1, mode="nearest") / 8.0
+    gv = ndimage.sobel(d, axis=0, mode="nearest") / 8.0
+    g = np.hypot(gu, gv)
+    pixel = d / view.intrinsics.fx
+    edges = view.mask & (g > edge_slope * pixel)
+    v, u = np.nonzero(edges)
+    n = np.stack([gu[v, u], gv[v, u]], axis=1) / g[v, u][:, None]
+    return np.stack([v, u], axis=1), n
+
+
+def _grid(n: int) -> FloatArray:
+    return np.linspace(-1.0, 1.0, n) if n > 1 else np.zeros(1)
+
+
+def sample_image_candidates(
+    view: TopView, gripper: SupportGripper, params: ImageSamplerParams, rng: np.random.Generator
+) -> ImageCandidates:
+    """Return antipodal, collision-checked grasp candidates on ``view`` (see the module docstring)."""
+    counts: dict[str, int] = {}
+    vu, normals = edge_pixels(view, edge_slope=params.edge_slope)
+    counts["edge_pixels"] = len(vu)
+    if len(vu) > params.max_edge_points:
+        keep = rng.choice(len(vu), params.max_edge_points, replace=False)
+        vu, normals = vu[keep], normals[keep]
+    uv = vu[:, ::-1].astype(np.float64)
+    depth = view.depth[vu[:, 0], vu[:, 1]]
+    xy = view.pixels_to_cam(uv, depth)[:, :2]
+    empty = ImageCandidates(np.zeros((0, 2, 2)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
+                            np.zeros(0, dtype=np.int64), uv, counts)
+
+    i, j = np.triu_indices(len(uv), k=1)
+    counts["pairs"] = len(i)
+    delta = xy[j] - xy[i]
+    dist = np.linalg.norm(delta, axis=1)
+    ok = dist > 1e-9
+    axis = np.zeros_like(delta)
+    axis[ok] = delta[ok] / dist[ok, None]
+    # Outward normals facing away from each other, each within the friction cone of the contact axis.
+    cos_cone = np.cos(np.arctan(params.friction_coef))
+    ok &= (np.einsum("ij,ij->i", normals[i], axis) <= -cos_cone) & (np.einsum("ij,ij->i", normals[j], axis) >= cos_cone)
+    counts["antipodal"] = int(ok.sum())
+    ok &= (dist >= gripper.min_width) & (dist <= gripper.max_width)
+    counts["width"] = int(ok.sum())
+    i, j, axis, dist = i[ok], j[ok], axis[ok], dist[ok]
+    if len(i) == 0:
+        return empty
+
+    # The closing segment must stay on the object (no gap between the fingers).
+    s = np.linspace(0.1, 0.9, 9)
+    seg = uv[i, None, :] + s[None, :, None] * (uv[j] - uv[i])[:, None, :]
+    H, W = view.mask.shape
+    su = np.clip(np.rint(seg[..., 0]).astype(np.int64), 0, W - 1)
+    sv = np.clip(np.rint(seg[..., 1]).astype(np.int64), 0, H - 1)
+    inside = view.mask[sv, su].mean(axis=1) >= params.min_inside_fraction
+    counts["inside"] = int(inside.sum())
+    i, j = i[inside], j[inside]
+    if len(i) == 0:
+        return empty
+    # Close along the bisector of the two edge normals rather than the contact line: on a long part
+    # (a spout, a body) it is the part's cross direction, which the paired fingers of a three-finger
+    # gripper need (their pads sit several centimetres apart along the part).
+    bis = normals[j] - normals[i]
+    axis = bis / np.linalg.norm(bis, axis=1, keepdims=True)
+    dist = np.einsum("ij,ij->i", xy[j] - xy[i], axis)
+
+    # Merge near-duplicates: one pair per (centre cell, axis-angle bin); the axis is a line (mod 180 deg).
+    mid = 0.5 * (xy[i] + xy[j])
+    angle = np.mod(np.arctan2(axis[:, 1], axis[:, 0]), np.pi)
+    key = np.stack([np.floor(mid[:, 0] / params.merge_distance), np.floor(mid[:, 1] / params.merge_distance),
+                    np.floor(angle / np.radians(params.merge_angle_deg))], axis=1).astype(np.int64)
+    _, first = np.unique(key, axis=0, return_index=True)
+    counts["merged"] = len(first)
+    first = np.sort(first)
+    i, j, axis, dist, mid = i[first], j[first], axis[first], dist[first], mid[first]
+    n = len(i)
+    side = np.stack([-axis[:, 1], axis[:, 0]], axis=1)  # image-plane direction across the pads
+
+    def sample_depth(along: FloatArray, across: FloatArray) -> FloatArray:
+        """Depth at grasp-plane offsets (N, A) along the axis x (N, B) across, from each centre: (N, A*B)."""
+        p = (mid[:, None, None, :] + along[:, :, None, None] * axis[:, None, None, :]
+             + across[:, None, :, None] * side[:, None, None, :])
+        K = view.intrinsics
+        uvp = p * (K.fx / depth_ref)[:, None, None, None] + np.array([K.cx, K.cy])
+        return view.depth_at(uvp).reshape(n, -1)
+
+    depth_ref = np.minimum(depth[i], depth[j])
+    half_w = 0.5 * dist
+    along = half_w[:, None] * _grid(7)[None, :]
+    across = np.broadcast_to(0.5 * gripper.pad_width * _grid(3), (n, 3))
+    z_top = sample_depth(along, across).min(axis=1)
+    T = view.table_depth
+    palm_along = np.broadcast_to(0.5 * gripper.palm_size[0] * _grid(7), (n, 7))
+    palm_across = np.broadcast_to(0.5 * gripper.palm_size[1] * _grid(7), (n, 7))
+    palm_min = sample_depth(palm_along, palm_across).min(axis=1)
+    # Deep enough to hold (a fraction of the height under the contacts), shallow enough that the palm
+    # face (z - palm_offset) stays above everything under it and the fingertips above the table.
+    z = z_top + params.depth_fraction * (T - z_top)
+    z = np.minimum(z, palm_min + gripper.palm_offset - params.palm_clearance)
+    z = np.minimum(z, T - params.table_clearance - gripper.finger_reach)
+    reason = np.zeros(n, dtype=np.int64)
+    too_high = z < z_top + params.min_contact_depth
+    table_limit = T - params.table_clearance - gripper.finger_reach
+    palm_limited = palm_min + gripper.palm_offset - params.palm_clearance <= table_limit
+    reason[too_high & palm_limited] = 2
+    reason[too_high & ~palm_limited] = 1
+    # Fingers descend open (width + margin) outside each contact: the object there must lie below their tips.
+    # One pixel of slack: the edge pixels lie up to a pixel inside the silhouette.
+    inner = 0.5 * gripper.preshape_opening(2.0 * half_w) + depth_ref / view.intrinsics.fx
+    t = np.linspace(0.0, 1.0, 3)
+    strip = inner[:, None] + t[None, :] * gripper.finger_thickness
+    tips = z + gripper.finger_reach
+    finger_a = sample_depth(-strip, across).min(axis=1)
+    finger_b = sample_depth(strip, across).min(axis=1)
+    reason[(reason == 0) & ((finger_a < tips) | (finger_b < tips))] = 3
+    for code, name in enumerate(REJECTIONS[1:], start=1):
+        counts[name] = int((reason == code).sum())
+    counts["image_ok"] = int((reason == 0).sum())
+    # The mesh stage costs ~50 rays per candidate: keep a random subset of the image survivors
+    # (the rejected ones stay for the diagnostics picture).
+    passed = np.flatnonzero(reason == 0)
+    if len(passed) > params.max_candidates:
+        drop = np.setdiff1d(passed, rng.choice(passed, params.max_candidates, replace=False))
+        keep = np.setdiff1d(np.arange(n), drop)
+        i, j, reason = i[keep], j[keep], reason[keep]
+        axis, dist, mid, z, depth_ref = (a[keep] for a in (axis, dist, mid, z, depth_ref))
+        n = len(i)
+    counts["sampled"] = int((reason == 0).sum())
+
+    pairs_uv = np.stack([uv[i], uv[j]], axis=1)
+    # Rays through the contact pixels, at the grasp depth (the edge pixels see the wall above it).
+    centre_xy = mid * (z / depth_ref)[:, None]
+    width = dist * z / depth_ref
+    centre = np.concatenate([centre_xy, z[:, None]], axis=1)
+    axis3 = np.concatenate([axis, np.zeros((n, 1))], axis=1)
+    return ImageCandidates(uv=pairs_uv, centre_cam=centre, axis_cam=axis3, width=width, reason=reason,
+                           edges_uv=uv, counts=counts)

@@ -1,0 +1,269 @@
+"""Supportive grasp sampling (paper V-B): the ranked, separated, doubled candidate set Q.
+
+Pipeline (each step in its own module):
+
+1. :mod:`.topview` -- a virtual depth camera straight above the object's centre (world -z) renders
+   depth and mask of the (deformed) mesh lying on the table.
+2. :mod:`.sampler` -- Dex-Net-style antipodal pairs of depth-edge pixels within the friction cone and
+   the gripper's opening, given a depth; palm, finger and table collisions rejected on the image.
+3. :mod:`.quality` -- on the mesh: finger-pad contact area (no grasp by a thin tip), then the robust
+   antipodal margin under pose noise times a gravity-torque factor (replacing GQ-CNN's prior).
+4. :mod:`.selection` -- greedy choice with 1 cm horizontal separation, threshold stop after ten
+   grasps, each grasp doubled by its 180-degree turn about the approach axis.
+
+Grasps come back in the object frame (``T_obj_grasp``; +z approach = world down at the given object
+pose, +x closing), with ``width`` the distance of the two mesh contacts, ``quality`` the score and
+``contacts_obj`` the two contact points.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from regrasp.config import option
+from regrasp.errors import ConfigError, NoSupportGraspError
+from regrasp.geometry.camera import CameraIntrinsics
+from regrasp.geometry.transforms import check_pose
+from regrasp.grasping.grasp import Grasp
+from regrasp.grasping.gripper import SupportGripper
+from regrasp.grasping.quality import QualityParams, pad_contact, robust_quality
+from regrasp.grasping.raycast import MeshRayCaster
+from regrasp.grasping.sampler import REJECTIONS as IMAGE_REJECTIONS
+from regrasp.grasping.sampler import ImageSamplerParams, sample_image_candidates
+from regrasp.grasping.selection import double_by_turning, horizontal_coordinates, select_greedy
+from regrasp.grasping.topview import TopView, render_top_view
+from regrasp.typing import FloatArray
+
+#: Why a sampled candidate was not selectable (index = ``SupportGraspResult.candidate_reason``):
+#: the image checks (:data:`regrasp.grasping.sampler.REJECTIONS`), then the finger-pad contact test
+#: (thin tips, edges) and no force closure of the nominal grasp or a width outside the gripper's range.
+REJECTIONS: tuple[str, ...] = IMAGE_REJECTIONS + ("pads", "no_closure")
+
+__all__ = ["REJECTIONS", "SupportSamplerConfig", "SupportGraspResult", "sample_support_grasps"]
+
+
+@dataclass(frozen=True)
+class SupportSamplerConfig:
+    """Supportive grasp sampling (paper V-B)."""
+
+    image_size: int = option(160, "Virtual depth image size in pixels (square).")
+    camera_height: float = option(0.5, "Virtual camera distance above the object's top (m).")
+    fov_margin: float = option(1.25, "The image spans the object's horizontal extent times this.")
+    friction_coef: float = option(0.6, "Friction coefficient of the finger pads (cone half angle atan(mu)).")
+    edge_slope: float = option(3.0, "Depth-edge threshold: surface slope (depth per metre sideways).")
+    max_edge_points: int = option(500, "Edge pixels paired (all pairs of a random subset).")
+    max_candidates: int = option(150, "Image survivors scored on the mesh (a random subset).")
+    depth_fraction: float = option(0.5, "Grasp depth: this fraction of the object's height under the contacts.")
+    n_noise_samples: int = option(8, "Pose perturbations per grasp for the robust quality (nominal included).")
+    sigma_translation: float = option(0.003, "Std of the grasp-centre noise per axis (m).")
+    sigma_rotation_deg: float = option(5.0, "Std of the grasp-rotation noise per axis (deg).")
+    torque_length: float = option(0.04, "Length scale of the gravity-torque factor (m).")
+    min_pad_contact: float = option(0.3, "Least fraction of a finger pad's rays touching the object.")
+    min_pad_coverage: float = option(0.6, "Least fraction of a finger pad's width touching the object.")
+    min_separation: float = option(0.01, "Least horizontal distance between selected grasp centres (m).")
+    min_grasps: int = option(10, "Select at least this many grasps (before doubling).")
+    max_grasps: int = option(30, "Select at most this many grasps (before doubling).")
+    quality_threshold: float = option(0.5, "After min_grasps, stop at the first grasp below this quality.")
+
+    def __post_init__(self) -> None:
+        if self.image_size < 16:
+            raise ConfigError("image_size", expected=">= 16 pixels", got=repr(self.image_size))
+        for name in ("camera_height", "fov_margin", "friction_coef", "edge_slope", "depth_fraction", "torque_length"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(name, expected="a finite value > 0", got=repr(v))
+        if not 0.0 < self.depth_fraction <= 1.0:
+            raise ConfigError("depth_fraction", expected="in (0, 1]", got=repr(self.depth_fraction))
+        for name in ("min_pad_contact", "min_pad_coverage"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ConfigError(name, expected="a fraction in [0, 1]", got=repr(v))
+        for name in ("max_edge_points", "max_candidates", "n_noise_samples", "max_grasps"):
+            if getattr(self, name) < 1:
+                raise ConfigError(name, expected=">= 1", got=repr(getattr(self, name)))
+        if not 0 <= self.min_grasps <= self.max_grasps:
+            raise ConfigError("min_grasps", expected=f"in [0, max_grasps={self.max_grasps}]", got=repr(self.min_grasps))
+
+    def image_params(self) -> ImageSamplerParams:
+        """The image stage's parameters."""
+        return ImageSamplerParams(friction_coef=self.friction_coef, edge_slope=self.edge_slope,
+                                  max_edge_points=self.max_edge_points, max_candidates=self.max_candidates,
+                                  depth_fraction=self.depth_fraction)
+
+    def quality_params(self) -> QualityParams:
+        """The mesh stage's parameters."""
+        return QualityParams(friction_coef=self.friction_coef, n_samples=self.n_noise_samples,
+                             sigma_translation=self.sigma_translation, sigma_rotation_deg=self.sigma_rotation_deg,
+                             torque_length=self.torque_length, min_pad_contact=self.min_pad_contact,
+                             min_pad_coverage=self.min_pad_coverage)
+
+
+@dataclass(frozen=True, eq=False)
+class SupportGraspResult:
+    """The supportive grasp set and what it took to get it.
+
+    Attributes:
+        grasps: the selected grasps, each followed by its 180-degree turn (object frame), best first.
+        view: the virtual top view (depth image, mask, camera) the candidates were sampled on.
+        candidates_uv: (N, 2, 2) pixel coordinates (u, v) of the two edge contacts of every sampled
+            candidate (after merging duplicates).
+        candidate_quality: (N,) their quality (0 where rejected).
+        candidate_reason: (N,) int, 0 for candidates that reached the selection, else the index into
+            :data:`REJECTIONS` of the check that rejected them.
+        edges_uv: (E, 2) the depth-edge pixels the pairs were drawn from.
+        selected: (K,) indices into the candidates of the selected grasps (before doubling), best first.
+        counts: survivors of the image steps (edge_pixels, pairs, antipodal, width, inside, merged),
+            rejections per check (table, palm, fingers, pads, no_closure), image_ok, sampled (image
+            survivors scored on the mesh), selected.
+        timings: seconds per step (caster, render, image, pads, quality, select, total).
+    """
+
+    grasps: list[Grasp]
+    view: TopView
+    candidates_uv: FloatArray
+    candidate_quality: FloatArray
+    candidate_reason: np.ndarray
+    edges_uv: FloatArray
+    selected: np.ndarray
+    counts: dict[str, int] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        """The virtual camera."""
+        return self.view.intrinsics
+
+    @property
+    def selected_uv(self) -> FloatArray:
+        """(K, 2, 2) pixel coordinates of the selected grasps' edge contacts."""
+        return self.candidates_uv[self.selected]
+
+
+def _frames(centre: FloatArray, x: FloatArray, z: FloatArray) -> FloatArray:
+    """Grasp poses (N, 4, 4) from centres, closing axes and approach axes (N, 3)."""
+    y = np.cross(z, x)
+    T = np.zeros((len(centre), 4, 4))
+    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, :3, 3] = x, y, z, centre
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def sample_support_grasps(
+    mesh: trimesh.Trimesh | MeshRayCaster,
+    T_world_obj: object,
+    *,
+    rng: np.random.Generator,
+    table_z: float | None = None,
+    gripper: SupportGripper | None = None,
+    config: SupportSamplerConfig | None = None,
+) -> SupportGraspResult:
+    """Return the supportive grasp set Q of ``mesh`` lying at ``T_world_obj`` (paper V-B).
+
+    Args:
+        mesh: the (deformed) object mesh in the object frame, closed; or a :class:`MeshRayCaster`
+            built on it (reuse one across poses of the same mesh to save its ~20 ms build).
+        T_world_obj: (4, 4) the object's pose; the world's +z is up.
+        rng: randomness of the edge subsample, candidate subsample and pose noise.
+        table_z: world height of the support plane; default: the mesh's lowest point.
+        gripper: the supportive hand; default: the default robot's (:meth:`SupportGripper.default`).
+        config: sampler settings.
+
+    Raises:
+        MeshError: the mesh is empty, not finite or not watertight.
+        ShapeError, NonFiniteError, InvalidPoseError: a bad ``T_world_obj``.
+        InputError: the object lies below the table plane.
+        NoSupportGraspError: no candidate survived; the message says where they were lost and the
+            error's ``result`` attribute holds the (empty) :class:`SupportGraspResult` for a picture.
+    """
+    t0 = time.perf_counter()
+    cfg = config if config is not None else SupportSamplerConfig()
+    T_world_obj = check_pose("T_world_obj", T_world_obj)
+    grip = gripper if gripper is not None else SupportGripper.default()
+    timings: dict[str, float] = {}
+    caster = mesh if isinstance(mesh, MeshRayCaster) else MeshRayCaster(mesh)
+    t1 = time.perf_counter()
+    timings["caster"] = t1 - t0
+    if table_z is None:
+        z_world = np.asarray(caster.mesh.vertices) @ T_world_obj[2, :3] + T_world_obj[2, 3]
+        table_z = float(z_world.min())
+    elif not np.isfinite(table_z):
+        raise ConfigError("table_z", expected="a finite height", got=repr(table_z))
+    view = render_top_view(caster, T_world_obj, table_z=float(table_z), image_size=cfg.image_size,
+                           camera_height=cfg.camera_height, fov_margin=cfg.fov_margin)
+    t2 = time.perf_counter()
+    timings["render"] = t2 - t1
+
+    cands = sample_image_candidates(view, grip, cfg.image_params(), rng)
+    counts = {**cands.counts, "pads": 0, "no_closure": 0}
+    t3 = time.perf_counter()
+    timings["image"] = t3 - t2
+    R_obj_cam, p_obj_cam = view.T_obj_cam[:3, :3], view.T_obj_cam[:3, 3]
+    quality_all = np.zeros(len(cands))
+    reason = cands.reason.copy()
+    selected = np.zeros(0, dtype=np.int64)
+    grasps: list[Grasp] = []
+    todo = np.flatnonzero(reason == 0)
+    if len(todo):
+        centre = cands.centre_cam[todo] @ R_obj_cam.T + p_obj_cam
+        x = cands.axis_cam[todo] @ R_obj_cam.T
+        z = np.broadcast_to(R_obj_cam[:, 2], x.shape)
+        pads = pad_contact(caster, _frames(centre, x, z), cands.width[todo], grip, cfg.quality_params())
+        reason[todo[~pads.ok]] = REJECTIONS.index("pads")
+        counts["pads"] = int((~pads.ok).sum())
+        t4 = time.perf_counter()
+        timings["pads"] = t4 - t3
+        keep = np.flatnonzero(pads.ok)
+        contacts = pads.contacts[keep]
+        # Recentre on the mesh contacts: the fingers meet the mesh, not the image's edge pixels.
+        centre_k = contacts.mean(axis=1)
+        width_k = np.linalg.norm(contacts[:, 1] - contacts[:, 0], axis=1)
+        T_k = _frames(centre_k, x[keep], z[keep])
+        fits = (width_k >= grip.min_width) & (width_k <= grip.max_width)
+        up_obj = -R_obj_cam[:, 2]
+        q = robust_quality(caster, T_k, width_k, grip, cfg.quality_params(),
+                           centre_of_mass=_centre_of_mass(caster.mesh), up_obj=up_obj, rng=rng)
+        score = np.where(fits, q.quality, 0.0)
+        quality_all[todo[keep]] = score
+        reason[todo[keep[score <= 0]]] = REJECTIONS.index("no_closure")
+        counts["no_closure"] = int((score <= 0).sum())
+        t5 = time.perf_counter()
+        timings["quality"] = t5 - t4
+        local = select_greedy(score, horizontal_coordinates(centre_k, up_obj), min_separation=cfg.min_separation,
+                              min_count=cfg.min_grasps, max_count=cfg.max_grasps, threshold=cfg.quality_threshold)
+        selected = todo[keep[local]]
+        chosen = [
+            Grasp(T_k[i], width=float(width_k[i]), quality=float(score[i]), contacts_obj=contacts[i],
+                  info={"robust_margin": float(q.robust_margin[i]),
+                        "force_closure_rate": float(q.force_closure_rate[i]),
+                        "torque_factor": float(q.torque_factor[i]),
+                        "pad_contact": float(pads.fraction[keep[i]]),
+                        "pad_coverage": float(pads.coverage[keep[i]]),
+                        "preshape_width": float(grip.preshape_opening(width_k[i]))})
+            for i in local
+        ]
+        grasps = double_by_turning(chosen)
+        timings["select"] = time.perf_counter() - t5
+    counts["selected"] = len(selected)
+    timings["total"] = time.perf_counter() - t0
+    result = SupportGraspResult(grasps=grasps, view=view, candidates_uv=cands.uv, candidate_quality=quality_all,
+                                candidate_reason=reason, edges_uv=cands.edges_uv, selected=selected,
+                                counts=counts, timings=timings)
+    if not grasps:
+        steps = ", ".join(f"{k} {v}" for k, v in counts.items())
+        err = NoSupportGraspError("supportive grasp sampling", expected="at least one grasp in force closure",
+                                  got=f"none survived ({steps})",
+                                  hint="check the gripper's opening against the object's size and pose")
+        err.result = result  # type: ignore[attr-defined]  # diagnostics for a picture of what went wrong
+        raise err
+    return result
+
+
+def _centre_of_mass(mesh: trimesh.Trimesh) -> FloatArray:
+    """Centre of mass of a closed mesh of uniform density (its centroid when the volume degenerates)."""
+    if mesh.volume > 1e-12:
+        return np.asarray(mesh.center_mass, dtype=np.float64)
+    return np.asarray(mesh.centroid, dtype=np.float64)
