@@ -94,8 +94,6 @@ def test_handle_grasp_surrounds_the_bar(instances, name, i):
     assert abs(y_g[1]) < 1e-9 and abs(abs(T[1, 0]) - 1.0) < 1e-9
     if name == "mug":
         assert origin[0] > 0 and z_g[0] < -0.9  # handle on +x, approach toward the cup
-    elif inst.params["handle_style"] == "top":
-        assert z_g[2] < -0.9 and origin[2] > mesh.bounds[1, 2] - r - 1e-6
     else:
         assert origin[0] < 0 and z_g[0] > 0.9  # back handle, approach toward the body
 

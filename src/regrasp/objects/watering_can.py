@@ -2,16 +2,15 @@
 
 Layout in the object frame: the body stands on z = 0 around the z axis; the spout leaves the lower
 front of the body and rises toward +x; the handle is a loop at the back (-x side), an arch over the
-top, or both. Body and spout scale with ``scale``; the handle's tube and the free space for the
-fingers inside it with sqrt(scale), since they are made for a hand.
+top as well (the back loop is always there and is the one held). Body and spout scale with
+``scale``; the handle's tube and the free space for the fingers inside it with sqrt(scale), since
+they are made for a hand.
 
 The functional grasp is a power grasp around the handle bar, the bar along the grasp +y axis, the
 approach (+z) toward the bar from outside, the origin on the bar's centreline at its middle:
 
-* back handle ("back", and "both", whose back loop is the one held): palm toward +x_obj, index finger
-  on top: x_g = -y_obj, y_g = -z_obj, z_g = +x_obj (as for the spray bottle);
-* top handle ("top"): from above, index finger toward the spout: x_g = -y_obj, y_g = -x_obj,
-  z_g = -z_obj.
+* the back loop, always: palm toward +x_obj, index finger on top: x_g = -y_obj, y_g = -z_obj,
+  z_g = +x_obj (as for the spray bottle).
 """
 
 from __future__ import annotations
@@ -31,7 +30,10 @@ PARAMS: ParamSpace = {
     "body_radius": Uniform(0.055, 0.075),  # front-back (x) half width at the bottom
     "body_aspect": Uniform(0.6, 0.85),  # side / front-back width of oval bodies
     "body_taper": Uniform(0.15, 0.35),  # relative narrowing to the top of tapered bodies
-    "handle_style": Choice(("back", "top", "both"), canonical="back"),
+    # Every can has the back loop that the functional hand holds; some add a carrying arch over the top.
+    # (A category whose held handle sits in different places is not one shape space: a deformation field
+    # from a back-handled canonical model cannot carry the grasp onto a top arch.)
+    "handle_style": Choice(("back", "both"), canonical="back"),
     "handle_radius": Uniform(0.008, 0.012),  # tube radius of the handle bar
     "handle_gap": Uniform(0.03, 0.045),  # free space between body and bar (for the fingers)
     "handle_height": Uniform(0.45, 0.7),  # back loop's vertical extent per body height
@@ -119,19 +121,17 @@ def build(params: Params) -> GeneratedShape:
     gap = _f(params, "handle_gap") * sh
     n = _f(params, "handle_squareness")
     style = str(params["handle_style"])
-    back_path = None
-    if style in ("back", "both"):
-        z_hi = height - r_top - r_handle - 0.01
-        z_lo = max(z_hi - _f(params, "handle_height") * height, r_bottom + r_handle + 0.01)
-        zc, hh = 0.5 * (z_hi + z_lo), 0.5 * (z_hi - z_lo)
-        tt = np.linspace(-0.5 * np.pi, 0.5 * np.pi, 80)
-        zz = zc + hh * np.sign(np.sin(tt)) * np.abs(np.sin(tt)) ** (2.0 / n)
-        reach = (_EMBED + gap + r_handle) * np.abs(np.cos(tt)) ** (2.0 / n)
-        xx = -(half_x(zz) - _EMBED) - reach
-        back_path, _ = resample_path(np.column_stack([xx, np.zeros_like(xx), zz]), 41)
-        parts.append(sweep(back_path, r_handle, r_handle, sections=20))
-    top_path = None
-    if style in ("top", "both"):
+    # The back loop (the functional handle) is always built.
+    z_hi = height - r_top - r_handle - 0.01
+    z_lo = max(z_hi - _f(params, "handle_height") * height, r_bottom + r_handle + 0.01)
+    zc, hh = 0.5 * (z_hi + z_lo), 0.5 * (z_hi - z_lo)
+    tt = np.linspace(-0.5 * np.pi, 0.5 * np.pi, 80)
+    zz = zc + hh * np.sign(np.sin(tt)) * np.abs(np.sin(tt)) ** (2.0 / n)
+    reach = (_EMBED + gap + r_handle) * np.abs(np.cos(tt)) ** (2.0 / n)
+    xx = -(half_x(zz) - _EMBED) - reach
+    back_path, _ = resample_path(np.column_stack([xx, np.zeros_like(xx), zz]), 41)
+    parts.append(sweep(back_path, r_handle, r_handle, sections=20))
+    if style == "both":
         # The arch may stand on the rounded top edge: its ends sink into the surface wherever they land.
         a_mid = float(half_x(np.array([height - r_top]))[0]) - r_handle
         centre = -0.1 * a_mid
@@ -147,9 +147,5 @@ def build(params: Params) -> GeneratedShape:
         parts.append(sweep(top_path, r_handle, r_handle, sections=20))
 
     mesh = unite(parts, "watering can")
-    if back_path is not None:
-        T = handle_grasp_frame(back_path, toward_body=np.array([1.0, 0.0, 0.0]), bar_down=np.array([0.0, 0.0, -1.0]))
-    else:
-        assert top_path is not None  # one of the two styles is always built
-        T = handle_grasp_frame(top_path, toward_body=np.array([0.0, 0.0, -1.0]), bar_down=np.array([-1.0, 0.0, 0.0]))
+    T = handle_grasp_frame(back_path, toward_body=np.array([1.0, 0.0, 0.0]), bar_down=np.array([0.0, 0.0, -1.0]))
     return GeneratedShape(mesh, None, T, T[:3, 3].copy())
