@@ -152,8 +152,8 @@ def test_bad_input_gives_typed_errors(world, bottle):
     with pytest.raises(NoSupportGraspError, match="grasp IK"):
         plan_handover(world, far, body_grasps(scene, max_width=0.11), bottle.T_obj_functional, spheres, rng=rng)
     with pytest.raises(NoFeasibleHandoverError):
-        plan_handover(world, scene.T_world_obj, body_grasps(scene, max_width=0.11)[:2], bottle.T_obj_functional,
-                      spheres, rng=rng, config=HandoverConfig(samples_per_grasp=4, pool_size=6000,
+        plan_handover(world, scene.T_world_obj, body_grasps(scene, max_width=0.11), bottle.T_obj_functional,
+                      spheres, rng=rng, config=HandoverConfig(samples_per_grasp=4, pool_size=6000, max_grasps=2,
                                                               workspace_low=(2.0, 2.0, 2.0),
                                                               workspace_high=(2.1, 2.1, 2.1)))
     with pytest.raises(InvalidPoseError):

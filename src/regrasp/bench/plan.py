@@ -36,7 +36,7 @@ def run(config: Config) -> dict[str, Any]:
     """Run the benchmark and return its JSON-able result."""
     from regrasp.objects import get_category
     from regrasp.planning.feasibility import PlanningWorld, object_spheres
-    from regrasp.planning.handover import HandoverConfig, plan_handover, support_pool
+    from regrasp.planning.handover import HandoverConfig, plan_handover, pose_pool
     from regrasp.planning.scene import SCENE_YAWS_DEG, body_grasps, direct_functional_feasible, make_scene
     from regrasp.planning.view_pose import plan_view_pose
     from regrasp.robot.model import RobotModel
@@ -45,7 +45,8 @@ def run(config: Config) -> dict[str, Any]:
     t_build = time.perf_counter()
     world = PlanningWorld.for_robot(robot)
     hcfg = HandoverConfig()
-    support_pool(world, hcfg)
+    for side in (world.support_side, world.functional_side):
+        pose_pool(world, side, hcfg)
     build_s = time.perf_counter() - t_build
     max_width = float(robot.description.arm("supportive").hand.opening.widths[0]) \
         if robot.description.arm("supportive").hand.opening else 0.1

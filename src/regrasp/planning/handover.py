@@ -7,10 +7,10 @@
    each a rotation R about the midpoint m of the two grasp positions (global axes) and a translation of
    the midpoint to a point c of the handover workspace (global frame): ``(q_i, f) -> (A q_i, A f)`` with
    ``A = [R | c - R m]``. Uniform rotations put the supportive gripper out of reach for ~90 % of the draws,
-   so a share ``guided_fraction`` of them is importance-sampled: R and c are those that put ``q_i`` onto
-   a grasp pose of a pool of supportive-arm configurations (random within the limits, away from them by
-   eq. (2), collision-free, the grasp frame inside the workspace); the rest are uniform (R on SO(3), c in
-   the box). A guided candidate knows its supportive joints already; its pool configuration seeds the IK.
+   so a share ``guided_fraction`` of them is importance-sampled: R and c are those that put ``q_i`` (half
+   of them) or ``f`` (the other half) onto a grasp pose of a pool of that arm's configurations (random
+   within the limits, away from them by eq. (2), collision-free, the grasp frame inside the workspace);
+   the rest are uniform (R on SO(3), c in the box). A guided candidate's pool configuration seeds its IK.
 3. All candidates of the batch go through the checks together, each stage only on the survivors of the
    previous one: supportive IK, functional IK, collision (arms with each other and the world, the object's
    sphere cover with the world and the arms' far links), functional pregrasp IK (seeded with the grasp's
@@ -36,7 +36,8 @@ from regrasp.planning.plan import HandoverPlan
 from regrasp.robot.cost import joint_limit_cost
 from regrasp.typing import FloatArray
 
-__all__ = ["HandoverConfig", "InitialGrasps", "filter_initial_grasps", "plan_handover", "sample_transforms"]
+__all__ = ["HandoverConfig", "InitialGrasps", "filter_initial_grasps", "plan_handover", "pose_pool",
+           "sample_transforms"]
 
 
 @dataclass(frozen=True)
@@ -49,12 +50,14 @@ class HandoverConfig:
         (0.32, -0.12, 0.95), "Handover workspace, lower corner (m, world).", cli=False)
     workspace_high: tuple[float, float, float] = option(
         (0.50, 0.12, 1.20), "Handover workspace, upper corner (m, world).", cli=False)
-    epsilon: float = option(0.5, "Eq. (2): joint-limit proximity (rad) from which a joint stops costing.")
+    epsilon: float = option(0.35, "Eq. (2): joint-limit proximity (rad) from which a joint stops costing.")
     c_stop: float = option(0.1, "Algorithm 1's early stop: the best cost below this ends the search.")
     max_grasps: int = option(40, "Supportive grasps tried at most (best quality first).")
-    guided_fraction: float = option(0.75, "Share of the transforms drawn from the supportive arm's pose pool.")
-    pool_size: int = option(20000, "Random supportive configurations the pose pool is drawn from.")
-    pool_max_cost: float = option(0.2, "Eq. (2) cost (supportive arm alone) a pool configuration may have at most.")
+    guided_fraction: float = option(0.8, "Share of the transforms drawn from the arms' pose pools.")
+    pool_size: int = option(50000, "Random configurations per arm the pose pools are drawn from.")
+    pool_max_cost: float = option(0.25, "Eq. (2) cost (one arm) a pool configuration may have at most.")
+    min_grasp_separation: float = option(
+        0.06, "A supportive grasp centre at least this far from the functional grasp centre (m): hands apart.")
 
     def __post_init__(self) -> None:
         if self.samples_per_grasp < 1 or self.grasps_per_batch < 1 or self.max_grasps < 1:
@@ -134,31 +137,32 @@ def sample_transforms(count: int, midpoint: object, low: object, high: object, r
     return A
 
 
-_POOLS: dict[tuple[int, int, float, tuple[float, ...], tuple[float, ...], float], tuple[FloatArray, FloatArray]] = {}
+_POOLS: dict[tuple[object, ...], tuple[FloatArray, FloatArray]] = {}
 
 
-def support_pool(world: PlanningWorld, cfg: HandoverConfig) -> tuple[FloatArray, FloatArray]:
-    """Return (q (P, 7), T_world_grasp (P, 4, 4)) of comfortable, collision-free supportive configurations.
+def pose_pool(world: PlanningWorld, side: str, cfg: HandoverConfig) -> tuple[FloatArray, FloatArray]:
+    """Return (q (P, 7), T_world_grasp (P, 4, 4)) of comfortable, collision-free configurations of arm ``side``.
 
-    Comfortable: eq. (2) cost of the supportive arm at most ``pool_max_cost``; the grasp frame inside the
-    handover workspace grown by 5 cm. Cached per world and options.
+    Comfortable: eq. (2) cost of the arm at most ``pool_max_cost``; the grasp frame inside the handover
+    workspace grown by 5 cm; the other arm at home. Cached per world, arm and options.
     """
-    key = (id(world), cfg.pool_size, cfg.pool_max_cost, tuple(cfg.workspace_low), tuple(cfg.workspace_high),
+    key = (id(world), side, cfg.pool_size, cfg.pool_max_cost, tuple(cfg.workspace_low), tuple(cfg.workspace_high),
            cfg.epsilon)
     if key in _POOLS:
         return _POOLS[key]
-    sup = world.support_side
-    kin = world.kinematics[sup]
+    kin = world.kinematics[side]
     q = kin.random_configurations(cfg.pool_size, np.random.default_rng(0x5EED))
-    lim = world.limits[sup]
+    lim = world.limits[side]
     keep = joint_limit_cost(q, lim[:, 0], lim[:, 1], epsilon=cfg.epsilon) <= cfg.pool_max_cost
     q = q[keep]
-    T = world.grasp_poses(sup, q)
+    T = world.grasp_poses(side, q)
     lo, hi = np.asarray(cfg.workspace_low) - 0.05, np.asarray(cfg.workspace_high) + 0.05
     inside = np.all((T[:, :3, 3] >= lo) & (T[:, :3, 3] <= hi), axis=1)
     q, T = q[inside], T[inside]
     if len(q):
-        free = world.arm_clearance(q, np.repeat(world.home[world.functional_side][None], len(q), axis=0)) >= 0.0
+        other = world.functional_side if side == world.support_side else world.support_side
+        home = np.repeat(world.home[other][None], len(q), axis=0)
+        free = (world.arm_clearance(q, home) if side == world.support_side else world.arm_clearance(home, q)) >= 0.0
         q, T = q[free], T[free]
     _POOLS[key] = (q, T)
     return q, T
@@ -194,6 +198,14 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
         raise NoSupportGraspError("supportive grasps at the initial pose", expected="one reachable and collision-free",
                                   got=f"{len(grasps)} candidates, rejected: {init.reasons}")
     t_init = time.perf_counter() - t0
+    # The supportive hand must leave the functional grasp free: grasps near it would only collide later.
+    p_f = T_of[:3, 3]
+    apart = np.array([np.linalg.norm(grasps[i].T_obj_grasp[:3, 3] - p_f) >= cfg.min_grasp_separation
+                      for i in init.index], dtype=bool)
+    if not np.any(apart):
+        raise NoSupportGraspError("supportive grasps", expected=f">= {cfg.min_grasp_separation} m from the functional "
+                                  "grasp", got=f"{len(init.index)} feasible ones, all nearer")
+    init = InitialGrasps(init.index[apart], init.q_pregrasp[apart], init.q_grasp[apart], init.reasons)
     order = np.argsort([-grasps[i].quality for i in init.index], kind="stable")[: cfg.max_grasps]
     sup, fun = world.support_side, world.functional_side
     lower = np.concatenate([world.limits[sup][:, 0], world.limits[fun][:, 0]])
@@ -205,30 +217,40 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
     rejected = {"support IK": 0, "functional IK": 0, "collision": 0, "functional pregrasp": 0}
     early = False
     M = cfg.samples_per_grasp
-    pool_q, pool_T = support_pool(world, cfg)
-    n_guided = int(round(cfg.guided_fraction * M)) if len(pool_q) else 0
+    pools = {side: pose_pool(world, side, cfg) for side in (sup, fun)}
+    n_sup = int(round(0.5 * cfg.guided_fraction * M)) if len(pools[sup][0]) else 0
+    n_fun = int(round(0.5 * cfg.guided_fraction * M)) if len(pools[fun][0]) else 0
+    n_uni = M - n_sup - n_fun
     for start in range(0, len(order), cfg.grasps_per_batch):
         rows = order[start: start + cfg.grasps_per_batch]
         k_idx = np.repeat(rows, M)  # position in init.* of each candidate
-        parts, seeds = [], []
+        parts, seeds_s, seeds_f = [], [], []
         for k in rows:
             Q0 = T_obj0 @ grasps[init.index[k]].T_obj_grasp
-            A_uniform = sample_transforms(M - n_guided, 0.5 * (Q0[:3, 3] + F0[:3, 3]), cfg.workspace_low,
-                                          cfg.workspace_high, rng)
-            pick = rng.integers(0, len(pool_q), size=n_guided) if n_guided else np.zeros(0, dtype=np.int64)
-            A_guided = pool_T[pick] @ np.linalg.inv(Q0)  # puts q_i onto the pool's grasp poses
-            parts.append(np.concatenate([A_guided, A_uniform]))
-            seeds.append(np.concatenate([pool_q[pick], np.repeat(world.home[sup][None], M - n_guided, axis=0)]))
+            pick_s = rng.integers(0, max(1, len(pools[sup][0])), size=n_sup)
+            pick_f = rng.integers(0, max(1, len(pools[fun][0])), size=n_fun)
+            parts.append(np.concatenate([
+                pools[sup][1][pick_s] @ np.linalg.inv(Q0),  # puts q_i onto the supportive pool's grasp poses
+                pools[fun][1][pick_f] @ np.linalg.inv(F0),  # puts f onto the functional pool's grasp poses
+                sample_transforms(n_uni, 0.5 * (Q0[:3, 3] + F0[:3, 3]), cfg.workspace_low, cfg.workspace_high, rng),
+            ]))
+            home_s = np.repeat(world.home[sup][None], M, axis=0)
+            home_f = np.repeat(world.home[fun][None], M, axis=0)
+            home_s[:n_sup] = pools[sup][0][pick_s]
+            home_f[n_sup:n_sup + n_fun] = pools[fun][0][pick_f]
+            seeds_s.append(home_s)
+            seeds_f.append(home_f)
         A = np.concatenate(parts)
+        seed_f = np.concatenate(seeds_f)
         T_obj = A @ T_obj0
         Tq = T_obj @ np.stack([grasps[init.index[k]].T_obj_grasp for k in k_idx])
         Tf = T_obj @ T_of
         n_cand += len(A)
-        ik_s = world.solve(sup, Tq, rng=rng, seeds=np.concatenate(seeds))
+        ik_s = world.solve(sup, Tq, rng=rng, seeds=np.concatenate(seeds_s))
         alive = np.flatnonzero(ik_s.success)
         rejected["support IK"] += len(A) - len(alive)
         if len(alive):
-            ik_f = world.solve(fun, Tf[alive], rng=rng)
+            ik_f = world.solve(fun, Tf[alive], rng=rng, seeds=seed_f[alive])
             rejected["functional IK"] += int(np.count_nonzero(~ik_f.success))
             alive, q_f = alive[ik_f.success], ik_f.q[ik_f.success]
         if len(alive):

@@ -69,6 +69,8 @@ class ViewPose:
         T_world_camera: (4, 4) the head camera's optical frame used.
         tilt_deg, offset_m, spin_deg: how far the pose is from the canonical f_o (approach tilt from the
             optical axis, displacement from the point d along it, and the free spin about the axis).
+        approach_toward_camera: the approach points back at the camera (anti-parallel to the optical axis)
+            rather than away from it, see :mod:`regrasp.planning.view_pose`.
         n_candidates: candidates evaluated.
         seconds: time taken.
     """
@@ -80,5 +82,6 @@ class ViewPose:
     tilt_deg: float
     offset_m: float
     spin_deg: float
+    approach_toward_camera: bool
     n_candidates: int
     seconds: float

@@ -153,15 +153,17 @@ def direct_functional_feasible(scene: Scene, world: PlanningWorld, *, rng: np.ra
     return DirectCheck(True, "")
 
 
-def body_grasps(scene: Scene, *, max_width: float, stations: int = 8, tilts_deg: tuple[float, ...] = (
-        -60.0, -45.0, -30.0, -15.0, 0.0, 15.0, 30.0, 45.0, 60.0), palm_to_centre: float = 0.04,
-        min_width: float = 0.01) -> list[Grasp]:
+def body_grasps(scene: Scene, *, max_width: float, stations: int = 8,
+                tilts_deg: tuple[float, ...] = (-60.0, -30.0, 0.0, 30.0, 60.0),
+                along_deg: tuple[float, ...] = (-40.0, 0.0, 40.0), palm_to_centre: float = 0.04,
+                min_width: float = 0.01) -> list[Grasp]:
     """Return antipodal grasps across the lying object's body, approaching from above (object frame).
 
-    At stations along the standing axis (10 % to 90 % of its extent) the approach directions lie in the
-    plane across the axis, tilted from straight down by ``tilts_deg`` (a humanoid's gripper reaches a
-    table object far better from above-beside than from straight above); the closing line crosses the
-    axis there, its outermost mesh hits are the contacts. The grasp centre is moved back along the
+    At stations along the standing axis (10 % to 90 % of its extent) the approach directions are tilted
+    from straight down across the axis by ``tilts_deg`` and along it by ``along_deg`` (a humanoid's
+    gripper reaches a table object far better from above-beside than from straight above); the closing
+    line, perpendicular to the approach and the axis, crosses the axis there; its outermost mesh hits are
+    the contacts. The grasp centre is moved back along the
     approach until the palm (``palm_to_centre`` behind the centre) clears the body's top. Grasps wider than
     ``max_width`` or thinner than ``min_width`` are left out; each comes with its 180-degree turn.
     Quality: the contact normals' alignment with the closing line (1 = antipodal).
@@ -193,9 +195,11 @@ def body_grasps(scene: Scene, *, max_width: float, stations: int = 8, tilts_deg:
             continue
         axis_pt = 0.5 * (ends[0][0] + ends[0][1])
         axis_pt = axis_pt + ((0.5 * (ends[1][0] + ends[1][1]) - axis_pt) @ side) * side
-        for tilt in np.radians(tilts_deg):
-            approach = math.cos(tilt) * down + math.sin(tilt) * side
+        for tilt, along in ((t, b) for t in np.radians(tilts_deg) for b in np.radians(along_deg)):
+            approach = math.cos(tilt) * down + math.sin(tilt) * side + math.tan(along) * d
+            approach /= np.linalg.norm(approach)
             close = np.cross(approach, d)
+            close /= np.linalg.norm(close)
             top = world_mesh.ray.intersects_location([axis_pt - span * approach], [approach])[0]
             if not len(top):
                 continue
@@ -219,7 +223,8 @@ def body_grasps(scene: Scene, *, max_width: float, stations: int = 8, tilts_deg:
             T_world_grasp[:3, 3] = 0.5 * (a + b)
             contacts = (np.stack([a, b]) - T[:3, 3]) @ R
             g = Grasp(np.linalg.inv(T) @ T_world_grasp, width, quality, contacts,
-                      {"station": float(s), "tilt_deg": float(math.degrees(tilt))})
+                      {"station": float(s), "tilt_deg": float(math.degrees(tilt)),
+                       "along_deg": float(math.degrees(along))})
             grasps.extend([g, g.turned()])
     grasps.sort(key=lambda g: -g.quality)
     return grasps

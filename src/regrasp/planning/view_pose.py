@@ -4,9 +4,17 @@ The canonical pose f_o: the functional grasp frame at ``d = d_min + D`` (0.5 + 0
 camera's optical axis, its approach vector (+z, pregrasp -> grasp) parallel to the axis and pointing away
 from the camera, so the region the functional hand will take faces the sensor. The spin about the axis
 is free (it keeps both conditions). Where the supportive arm cannot hold the object there (IK, collision of
-arm or object), candidates around f_o are tried in one batch: spins about the optical axis first (distance
-0 to f_o), then small tilts of the approach and offsets of the point; the feasible candidate closest to
-f_o wins (tilt in degrees plus offset in centimetres, then the smallest spin).
+arm or object), candidates around f_o are tried, a tier at a time (one IK batch each), the first feasible
+candidate of the first tier with one winning:
+
+1. spins about the optical axis, approach away from the camera (the brief's f_o);
+2. spins with the approach *toward* the camera: still parallel to the optical axis, as the paper words
+   it, and the pose a supportive gripper that took the object from above can usually reach, since its
+   approach is then roughly opposite the functional one (this protocol's scenes); the camera then sees
+   the functional side (trigger, handle) rather than the palm side;
+3. and 4. tilts of the approach (10 to 45 degrees) and offsets of the point (5, 10 cm), away, then toward.
+
+Within a tier, candidates are ordered by tilt (degrees) plus offset (centimetres), then the smallest spin.
 """
 
 from __future__ import annotations
@@ -36,18 +44,21 @@ def _axis_rotation(axis: FloatArray, angle: FloatArray) -> FloatArray:
     return np.eye(3) + s * K + (1.0 - c) * (K @ K)
 
 
-def view_candidates(T_world_camera: object, *, distance: float = VIEW_DISTANCE, spins: int = 24,
-                    tilts_deg: tuple[float, ...] = (10.0, 20.0), offsets: tuple[float, ...] = (0.05,),
+def view_candidates(T_world_camera: object, *, toward_camera: bool = False, distance: float = VIEW_DISTANCE,
+                    spins: int = 24,
+                    tilts_deg: tuple[float, ...] = (10.0, 20.0, 30.0, 45.0), offsets: tuple[float, ...] = (0.05, 0.1),
                     ) -> tuple[FloatArray, FloatArray]:
     """Return (poses (N, 4, 4) of the functional grasp frame, distances (N,) to f_o), closest first.
 
     Distance: tilt (degrees) + offset (centimetres); spins about the optical axis cost 1e-3 per degree
     off the canonical spin (x of the grasp frame along the camera's x), which only breaks ties.
+    ``toward_camera`` turns the approach round (a half turn about the camera's x axis).
     """
     T_cam = check_pose("T_world_camera", T_world_camera)
     z = T_cam[:3, 2]
     centre = T_cam[:3, 3] + distance * z
-    base = T_cam[:3, :3]  # grasp axes = camera axes: approach along the optical axis, away from the camera
+    # grasp axes = camera axes: approach along the optical axis, away from the camera (or toward it)
+    base = T_cam[:3, :3] @ (np.diag([1.0, -1.0, -1.0]) if toward_camera else np.eye(3))
     spin = np.radians(np.arange(spins) * 360.0 / spins)
     spin = np.where(spin > np.pi, spin - 2 * np.pi, spin)
     R_spin = _axis_rotation(z, spin) @ base
@@ -95,36 +106,44 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
     if T_world_camera is None:
         T_world_camera = world.robot.T_world_camera(world.model_data())
     T_cam = check_pose("T_world_camera", T_world_camera)
-    F, dist = view_candidates(T_cam)
-    T_obj = F @ np.linalg.inv(T_of)
-    Tq = T_obj @ grasp.T_obj_grasp
     sup, fun = world.support_side, world.functional_side
-    # Spins first (they keep f_o's conditions exactly); the tilts and offsets only when no spin works.
-    n_spin = int(np.count_nonzero(dist < 1.0))
-    chosen, q_best, tried = -1, np.zeros(7), 0
-    for lo, hi in ((0, n_spin), (n_spin, len(F))):
-        if hi <= lo:
+    tiers = []
+    for toward in (False, True):
+        F, dist = view_candidates(T_cam, toward_camera=toward)
+        tiers.append((toward, F, dist < 1.0))
+    order = [(tiers[0], True), (tiers[1], True), (tiers[0], False), (tiers[1], False)]
+    chosen_F = np.eye(4)
+    chosen_obj = np.eye(4)
+    q_best = np.zeros(7)
+    toward_chosen, tried, found = False, 0, False
+    for (toward, F, is_spin), spins_only in order:
+        sel = np.flatnonzero(is_spin if spins_only else ~is_spin)
+        if not len(sel):
             continue
-        tried = hi
-        ik = world.solve(sup, Tq[lo:hi], rng=rng)
+        Fs = F[sel]
+        T_obj = Fs @ np.linalg.inv(T_of)
+        tried += len(sel)
+        ik = world.solve(sup, T_obj @ grasp.T_obj_grasp, rng=rng)
         ok = np.flatnonzero(ik.success)
         if len(ok):
             home = np.repeat(world.home[fun][None], len(ok), axis=0)
             clear = np.minimum(world.arm_clearance(ik.q[ok], home),
-                               world.object_clearance(spheres, T_obj[lo:hi][ok], ik.q[ok], home))
+                               world.object_clearance(spheres, T_obj[ok], ik.q[ok], home))
             ok = ok[clear >= 0.0]
         if len(ok):
-            chosen, q_best = lo + int(ok[0]), ik.q[int(ok[0])]  # candidates come closest first
+            j = int(ok[0])  # candidates come closest first
+            chosen_F, chosen_obj, q_best, toward_chosen, found = Fs[j], T_obj[j], ik.q[j], toward, True
             break
-    if chosen < 0:
+    if not found:
         raise UnreachableError("observation pose", expected="a reachable, collision-free pose near f_o",
-                               got=f"none of {len(F)} candidates", hint="the object may be too large to hold there")
-    i = chosen
+                               got=f"none of {tried} candidates", hint="the object may be too large to hold there")
     z = T_cam[:3, 2]
-    tilt = math.degrees(math.acos(float(np.clip(F[i, :3, 2] @ z, -1.0, 1.0))))
-    offset = float(np.linalg.norm(F[i, :3, 3] - (T_cam[:3, 3] + VIEW_DISTANCE * z)))
-    x_proj = F[i, :3, 0] - (F[i, :3, 0] @ z) * z
+    axis = -z if toward_chosen else z
+    tilt = math.degrees(math.acos(float(np.clip(chosen_F[:3, 2] @ axis, -1.0, 1.0))))
+    offset = float(np.linalg.norm(chosen_F[:3, 3] - (T_cam[:3, 3] + VIEW_DISTANCE * z)))
+    x_proj = chosen_F[:3, 0] - (chosen_F[:3, 0] @ z) * z
     spin = math.degrees(math.atan2(float(np.cross(T_cam[:3, 0], x_proj) @ z), float(T_cam[:3, 0] @ x_proj)))
-    return ViewPose(q_support=q_best, T_world_obj=T_obj[i], T_world_functional=F[i], T_world_camera=T_cam,
-                    tilt_deg=tilt, offset_m=offset, spin_deg=spin, n_candidates=tried,
+    return ViewPose(q_support=q_best, T_world_obj=chosen_obj, T_world_functional=chosen_F, T_world_camera=T_cam,
+                    tilt_deg=tilt, offset_m=offset, spin_deg=spin, approach_toward_camera=toward_chosen,
+                    n_candidates=tried,
                     seconds=time.perf_counter() - t0)
