@@ -7,6 +7,7 @@ import multiprocessing as mp
 import os
 import shlex
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -120,12 +121,16 @@ def _train(args: argparse.Namespace) -> int:
                             hint="generate them with `regrasp perception synth --count N --out DIR`")
     config = config_from_namespace(TrainConfig, args)
     command = "regrasp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    with Progress() as bar:
+    interactive = sys.stderr.isatty()
+    with Progress(disable=not interactive) as bar:
         task = bar.add_task("training", total=config.steps)
+        t0 = time.perf_counter()
 
         def report(step: int, steps: int, losses: dict[str, float]) -> None:
             text = " ".join(f"{k}={v:.3f}" for k, v in losses.items())
             bar.update(task, completed=step, description=f"training {text}")
+            if not interactive:  # a log file: one plain line per report
+                print(f"step {step}/{steps} {time.perf_counter() - t0:.0f} s {text}", file=sys.stderr, flush=True)
 
         result = train(paths, args.out, config=config, command=command, progress=report)
     print(f"wrote {result.weights} ({result.n_scenes} scenes, {result.steps} steps, {result.seconds:.0f} s)")

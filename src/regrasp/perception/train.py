@@ -42,6 +42,7 @@ class TrainConfig:
     log_every: int = option(50, "Steps between loss reports.")
     crop_h: int = option(192, "Height of the random training crops, pixels (multiple of 32; 0 = whole image).")
     crop_w: int = option(320, "Width of the random training crops, pixels (multiple of 32; 0 = whole image).")
+    checkpoint_every: int = option(250, "Steps between checkpoints written to the output file (0 = only at the end).")
 
     def __post_init__(self) -> None:
         if self.steps < 1 or self.batch_size < 1 or not self.lr > 0 or self.threads < 1:
@@ -98,6 +99,24 @@ def scene_tensors(scene: SynthScene) -> tuple[np.ndarray, np.ndarray, tuple[np.n
 def batch_input(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
     """Network input (B, 4, H, W) float32 from compact (B, 3, H, W) uint8 RGB and (B, 1, H, W) depth."""
     return np.concatenate([rgb.astype(np.float32) / 255.0 - 0.5, depth.astype(np.float32) / DEPTH_SCALE_M], axis=1)
+
+
+def _save(model: RegraspNet, out: Path, config: TrainConfig, command: str, n_scenes: int, seconds: float,
+          running: dict[str, float], step: int) -> Path:
+    """Write weights plus the run's record (metadata and a JSON sibling); a checkpoint has step < steps."""
+    record = {
+        "command": command,
+        "seed": str(config.seed),
+        "n_scenes": str(n_scenes),
+        "steps_done": str(step),
+        "train_config": json.dumps(asdict(config)),
+        "train_seconds": f"{seconds:.0f}",
+        "final_losses": json.dumps({k: round(v, 5) for k, v in running.items()}),
+    }
+    model.eval()
+    path = save_weights(model, out, metadata=record)
+    path.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
+    return path
 
 
 def train(
@@ -168,18 +187,11 @@ def train(
             running[name] = 0.9 * running.get(name, float(value.detach())) + 0.1 * float(value.detach())
         if progress is not None and (step % config.log_every == 0 or step == config.steps):
             progress(step, config.steps, dict(running))
+        if config.checkpoint_every and step % config.checkpoint_every == 0 and step < config.steps:
+            _save(model, out, config, command, len(data), time.perf_counter() - t0, running, step)
+            model.train()
     seconds = time.perf_counter() - t0
-    record = {
-        "command": command,
-        "seed": str(config.seed),
-        "n_scenes": str(len(data)),
-        "train_config": json.dumps(asdict(config)),
-        "train_seconds": f"{seconds:.0f}",
-        "final_losses": json.dumps({k: round(v, 5) for k, v in running.items()}),
-    }
-    model.eval()
-    path = save_weights(model, out, metadata=record)
-    path.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
+    path = _save(model, out, config, command, len(data), seconds, running, config.steps)
     log.info("trained %d steps in %.0f s -> %s", config.steps, seconds, path)
     return TrainResult(weights=path, steps=config.steps, seconds=seconds, final_losses=dict(running),
                        n_scenes=len(data))
