@@ -27,7 +27,9 @@ _GROUPS: tuple[str, ...] = (
     "regrasp.perception.cli",
     "regrasp.robot.cli",
     "regrasp.shape.cli",
+    "regrasp.grasping.cli",
     "regrasp.bench.cli",
+    "regrasp.planning.cli",
 )
 
 

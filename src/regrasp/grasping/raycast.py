@@ -12,6 +12,7 @@ The mesh sits at the identity of a one-geom model: rays and hits are in the mesh
 
 from __future__ import annotations
 
+import os
 from typing import NamedTuple
 
 import numpy as np
@@ -21,6 +22,9 @@ from regrasp.errors import MeshError
 from regrasp.typing import FloatArray, check_array
 
 __all__ = ["RayHits", "MeshRayCaster", "check_closed_mesh"]
+
+# MuJoCo picks its OpenGL backend when first imported; pictures of the grasps render offscreen later.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 class RayHits(NamedTuple):

@@ -8,8 +8,10 @@ the gripper's opening. Here every pair of a subsample of edge pixels is tested a
 loop over pairs), pairs whose segment leaves the object (closing across a gap, e.g. between a can's
 handle and its body) are dropped, near-duplicates are merged on a grid of centre and angle, and each
 survivor gets a depth: halfway down the object under the contacts, but no deeper than the palm
-allows and high enough that the fingers stay above the table. Grasps whose palm would hit the object
-or whose descending fingers would hit it outside the contacts are rejected on the depth image.
+allows and high enough that the fingers stay above the table (a part above the table, such as a spout,
+is held halfway through its own thickness: one ray from the table up finds its underside). Grasps
+whose palm would hit the object or whose descending fingers would hit it outside the contacts are
+rejected on the depth image.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 from scipy import ndimage
 
 from regrasp.grasping.gripper import SupportGripper
+from regrasp.grasping.raycast import MeshRayCaster
 from regrasp.grasping.topview import TopView
 from regrasp.typing import FloatArray
 
@@ -101,9 +104,19 @@ def _grid(n: int) -> FloatArray:
 
 
 def sample_image_candidates(
-    view: TopView, gripper: SupportGripper, params: ImageSamplerParams, rng: np.random.Generator
+    view: TopView,
+    gripper: SupportGripper,
+    params: ImageSamplerParams,
+    rng: np.random.Generator,
+    *,
+    caster: MeshRayCaster | None = None,
 ) -> ImageCandidates:
-    """Return antipodal, collision-checked grasp candidates on ``view`` (see the module docstring)."""
+    """Return antipodal, collision-checked grasp candidates on ``view`` (see the module docstring).
+
+    With ``caster`` (the mesh the view shows) the part's underside under each grasp centre is found
+    by a ray from the table upwards, so that a part hanging above the table (a spout, a handle) is
+    held halfway through its own thickness; without it the table is taken as the underside.
+    """
     counts: dict[str, int] = {}
     vu, normals = edge_pixels(view, edge_slope=params.edge_slope)
     counts["edge_pixels"] = len(vu)
@@ -182,11 +195,20 @@ def sample_image_candidates(
     palm_min = sample_depth(palm_along, palm_across).min(axis=1)
     # Deep enough to hold (a fraction of the height under the contacts), shallow enough that the palm
     # face (z - palm_offset) stays above everything under it and the fingertips above the table.
-    z = z_top + params.depth_fraction * (T - z_top)
+    z_bottom = np.full(n, T)
+    if caster is not None:
+        # One ray per candidate from the table up through the grasp centre: the part's underside.
+        start = np.concatenate([mid * (T / depth_ref)[:, None], np.full((n, 1), T)], axis=1)
+        o_obj = start @ view.T_obj_cam[:3, :3].T + view.T_obj_cam[:3, 3]
+        up = np.broadcast_to(-view.T_obj_cam[:3, 2], o_obj.shape)
+        under = caster.cast(o_obj, up, cutoff=float(T - z_top.min()))
+        z_bottom = np.where(under.hit, T - under.distance, T)
+        z_bottom = np.maximum(z_bottom, z_top)
+    z = z_top + params.depth_fraction * (z_bottom - z_top)
     z = np.minimum(z, palm_min + gripper.palm_offset - params.palm_clearance)
     z = np.minimum(z, T - params.table_clearance - gripper.finger_reach)
     reason = np.zeros(n, dtype=np.int64)
-    too_high = z < z_top + params.min_contact_depth
+    too_high = (z < z_top + params.min_contact_depth) | (z > z_bottom - params.min_contact_depth)
     table_limit = T - params.table_clearance - gripper.finger_reach
     palm_limited = palm_min + gripper.palm_offset - params.palm_clearance <= table_limit
     reason[too_high & palm_limited] = 2

@@ -197,7 +197,7 @@ def sample_support_grasps(
     t2 = time.perf_counter()
     timings["render"] = t2 - t1
 
-    cands = sample_image_candidates(view, grip, cfg.image_params(), rng)
+    cands = sample_image_candidates(view, grip, cfg.image_params(), rng, caster=caster)
     counts = {**cands.counts, "pads": 0, "no_closure": 0}
     t3 = time.perf_counter()
     timings["image"] = t3 - t2

@@ -1,0 +1,178 @@
+"""Supportive grasp sampling (V-B) on shapes whose antipodal grasps are known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from tests.grasping.conftest import box_on_table, yawed
+
+from regrasp.errors import ConfigError, InputError, InvalidPoseError, MeshError, NonFiniteError, NoSupportGraspError
+from regrasp.grasping import (
+    REJECTIONS,
+    MeshRayCaster,
+    SupportSamplerConfig,
+    render_top_view,
+    sample_support_grasps,
+)
+
+MU = SupportSamplerConfig().friction_coef
+
+
+def _cylinder_on_side(radius: float, length: float) -> trimesh.Trimesh:
+    """A cylinder lying along the object's y axis, resting on z = 0."""
+    cyl = trimesh.creation.cylinder(radius=radius, height=length, sections=96)
+    cyl.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, (1, 0, 0)))
+    cyl.apply_translation((0.0, 0.0, radius))
+    return cyl
+
+
+def _check_common(result, mesh, T_world_obj, gripper):
+    """Frames, doubling and friction cones of every returned grasp."""
+    grasps = result.grasps
+    assert len(grasps) >= 2 and len(grasps) % 2 == 0
+    down_obj = T_world_obj[:3, :3].T @ np.array([0.0, 0.0, -1.0])
+    caster = MeshRayCaster(mesh)
+    for g, t in zip(grasps[::2], grasps[1::2]):
+        R = g.T_obj_grasp[:3, :3]
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
+        np.testing.assert_allclose(R[:, 2], down_obj, atol=1e-9)  # approach: straight down
+        np.testing.assert_allclose(R.T @ t.T_obj_grasp[:3, :3], np.diag([-1.0, -1.0, 1.0]), atol=1e-9)
+        assert gripper.min_width <= g.width <= gripper.max_width
+        a, b = g.contacts_obj
+        np.testing.assert_allclose(np.linalg.norm(b - a), g.width, atol=1e-9)
+        np.testing.assert_allclose(0.5 * (a + b), g.T_obj_grasp[:3, 3], atol=1e-9)
+        # Mesh normals at the contacts (rays along the contact line) lie within the friction cone.
+        u = (b - a) / np.linalg.norm(b - a)
+        hits = caster.cast(np.stack([a - 0.01 * u, b + 0.01 * u]), np.stack([u, -u]))
+        assert hits.hit.all()
+        cone = np.arctan(MU)
+        assert np.arccos(np.clip(-hits.normal[0] @ u, -1, 1)) < cone
+        assert np.arccos(np.clip(hits.normal[1] @ u, -1, 1)) < cone
+        assert 0.0 < g.quality <= 1.0
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.6])
+def test_box_contacts_on_opposite_faces(gripper, yaw):
+    box = box_on_table((0.06, 0.2, 0.05))
+    T = yawed(yaw, (0.5, 0.1, 0.75))
+    r = sample_support_grasps(box, T, rng=np.random.default_rng(0), table_z=0.75, gripper=gripper)
+    _check_common(r, box, T, gripper)
+    for g in r.grasps:
+        a, b = g.contacts_obj
+        np.testing.assert_allclose(np.sort([a[0], b[0]]), [-0.03, 0.03], atol=1e-6)  # the two x faces
+        assert abs(g.width - 0.06) < 0.003
+        assert 0.0 < g.T_obj_grasp[2, 3] < 0.05
+        # The paired fingers (7.4 cm apart) and their pads must stay on the 20 cm face.
+        assert abs(g.T_obj_grasp[1, 3]) < 0.1 - 0.037
+    assert len(r.grasps) >= 2 * 10  # at least ten grasps (1 cm apart) along the face, doubled
+    centres = np.array([g.T_obj_grasp[:2, 3] for g in r.grasps[::2]])
+    d = np.linalg.norm(centres[:, None] - centres[None], axis=-1)
+    assert d[np.triu_indices(len(centres), 1)].min() >= 0.01
+
+
+def test_cylinder_on_its_side_width_and_depth(gripper):
+    cyl = _cylinder_on_side(0.03, 0.18)
+    T = yawed(-0.8, (0.45, -0.05, 0.7))
+    r = sample_support_grasps(cyl, T, rng=np.random.default_rng(1), table_z=0.7, gripper=gripper)
+    _check_common(r, cyl, T, gripper)
+    for g in r.grasps:
+        assert abs(g.width - 0.06) < 0.003  # the true width: the diameter
+        assert abs(g.T_obj_grasp[2, 3] - 0.03) < 0.006  # halfway down: the widest line
+        assert abs(g.T_obj_grasp[0, 3]) < 0.002  # across the axis
+
+
+def test_centred_grasps_rank_first(gripper):
+    """The centre of mass of a long box is at its middle: the best grasps lie near it."""
+    box = box_on_table((0.05, 0.24, 0.05))
+    r = sample_support_grasps(box, np.eye(4), rng=np.random.default_rng(2), gripper=gripper)
+    y = np.array([abs(g.T_obj_grasp[1, 3]) for g in r.grasps[::2]])
+    q = np.array([g.quality for g in r.grasps[::2]])
+    assert y[0] < 0.02
+    assert np.corrcoef(y, q)[0, 1] < -0.5
+
+
+def test_no_grasp_on_a_thin_rods_tip(gripper):
+    """A 2 cm rod sticks 14 cm out of a box: grasps on the rod, never on its last centimetres."""
+    body = box_on_table((0.09, 0.09, 0.06))
+    rod = trimesh.creation.box((0.02, 0.14, 0.025))
+    rod.apply_translation((0.0, 0.045 + 0.07 - 0.002, 0.0325))
+    shape = trimesh.boolean.union([body, rod])
+    tip = 0.045 + 0.14 - 0.002
+    assert shape.is_watertight
+    cfg = SupportSamplerConfig(max_grasps=40, quality_threshold=0.0)
+    r = sample_support_grasps(shape, np.eye(4), rng=np.random.default_rng(3), gripper=gripper, config=cfg)
+    ys = np.array([g.T_obj_grasp[1, 3] for g in r.grasps])
+    on_rod = ys > 0.05
+    assert on_rod.any()  # the rod itself is graspable
+    # The paired fingers sit 3.7 cm either side of the centre: none may hang off the tip.
+    assert np.all(ys[on_rod] < tip - 0.037)
+    # Without the pad-contact test the sampler does take the tip.
+    loose = SupportSamplerConfig(max_grasps=40, quality_threshold=0.0, min_pad_contact=0.0, min_pad_coverage=0.0)
+    r2 = sample_support_grasps(shape, np.eye(4), rng=np.random.default_rng(3), gripper=gripper, config=loose)
+    assert max(g.T_obj_grasp[1, 3] for g in r2.grasps) > tip - 0.037
+    assert r.counts["pads"] > 0 and REJECTIONS.index("pads") in r.candidate_reason
+
+
+def test_reproducible_from_the_seed(gripper):
+    box = box_on_table((0.06, 0.2, 0.05))
+    a = sample_support_grasps(box, np.eye(4), rng=np.random.default_rng(5), gripper=gripper)
+    b = sample_support_grasps(box, np.eye(4), rng=np.random.default_rng(5), gripper=gripper)
+    assert len(a.grasps) == len(b.grasps)
+    for ga, gb in zip(a.grasps, b.grasps):
+        np.testing.assert_array_equal(ga.T_obj_grasp, gb.T_obj_grasp)
+
+
+def test_diagnostics_for_a_picture(gripper):
+    box = box_on_table((0.06, 0.2, 0.05))
+    r = sample_support_grasps(box, np.eye(4), rng=np.random.default_rng(0), gripper=gripper)
+    H, W = r.view.depth.shape
+    assert r.view.mask.any() and r.candidates_uv.shape[1:] == (2, 2)
+    assert len(r.candidate_quality) == len(r.candidates_uv) == len(r.candidate_reason)
+    assert np.all(r.candidate_reason[r.selected] == 0) and np.all(r.candidate_quality[r.selected] > 0)
+    assert r.selected_uv.shape == (len(r.grasps) // 2, 2, 2)
+    assert np.all((r.selected_uv >= 0) & (r.selected_uv < W))
+    for key in ("render", "image", "pads", "quality", "select", "total"):
+        assert r.timings[key] >= 0.0
+    assert r.timings["total"] >= r.timings["render"] + r.timings["image"]
+
+
+def test_top_view_depth_is_metric(gripper):
+    box = box_on_table((0.06, 0.2, 0.05))
+    T = yawed(0.3, (0.5, 0.0, 0.75))
+    view = render_top_view(MeshRayCaster(box), T, table_z=0.75, image_size=120, camera_height=0.4, fov_margin=1.3)
+    np.testing.assert_allclose(view.depth[view.mask].min(), 0.4, atol=1e-6)  # the top face
+    assert view.table_depth == pytest.approx(0.45)
+    np.testing.assert_allclose(view.depth[~view.mask], 0.45)
+    area = view.mask.sum() * (0.4 / view.intrinsics.fx) ** 2
+    assert area == pytest.approx(0.06 * 0.2, rel=0.08)
+    np.testing.assert_allclose(view.T_world_cam[:3, 2], [0.0, 0.0, -1.0])
+
+
+def test_bad_input(gripper):
+    box = box_on_table((0.06, 0.2, 0.05))
+    rng = np.random.default_rng(0)
+    opened = box.copy()
+    opened.update_faces(np.arange(len(opened.faces)) > 0)
+    with pytest.raises(MeshError):
+        sample_support_grasps(opened, np.eye(4), rng=rng, gripper=gripper)
+    with pytest.raises(MeshError):
+        sample_support_grasps(trimesh.Trimesh(), np.eye(4), rng=rng, gripper=gripper)
+    with pytest.raises(NonFiniteError):
+        sample_support_grasps(box, np.full((4, 4), np.nan), rng=rng, gripper=gripper)
+    with pytest.raises(InvalidPoseError):
+        sample_support_grasps(box, np.diag([1.0, 2.0, 1.0, 1.0]), rng=rng, gripper=gripper)
+    with pytest.raises(InputError):
+        sample_support_grasps(box, np.eye(4), rng=rng, gripper=gripper, table_z=0.1)  # the box below the table
+    with pytest.raises(ConfigError):
+        SupportSamplerConfig(friction_coef=-1.0)
+    with pytest.raises(ConfigError):
+        SupportSamplerConfig(min_grasps=50, max_grasps=30)
+
+
+def test_too_large_object_names_the_reason(gripper):
+    slab = box_on_table((0.3, 0.3, 0.06))
+    with pytest.raises(NoSupportGraspError) as info:
+        sample_support_grasps(slab, np.eye(4), rng=np.random.default_rng(0), gripper=gripper)
+    assert "width 0" in str(info.value)
+    assert info.value.result.grasps == []  # the diagnostics travel with the error
