@@ -10,7 +10,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from regrasp.errors import InvalidPoseError, NonFiniteError, ShapeError, TooFewPointsError, UnknownNameError
+from regrasp.errors import (
+    InvalidPoseError,
+    NonFiniteError,
+    RegistrationError,
+    ShapeError,
+    TooFewPointsError,
+    UnknownNameError,
+)
 from regrasp.geometry import icp
 from regrasp.geometry.transforms import compose, invert, pose_error, pose_from_rotvec, transform_points
 
@@ -158,6 +165,8 @@ def test_bad_inputs_raise_typed_errors(part_samples, target):
         icp.RegistrationTarget(good[:5])
     with pytest.raises(NonFiniteError):
         icp.icp_point_to_point(good, np.full((10, 3), np.inf))
+    with pytest.raises(RegistrationError):  # a metre away: nothing to pair
+        icp.register(good, target, T_init=pose_from_rotvec([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]))
     with pytest.raises(ValueError):  # InputError is a ValueError
         icp.register(good, target, max_correspondence_distance=-1.0)
 

@@ -27,6 +27,7 @@ pipeline's observation pose does; ``--azimuth-range-deg 180`` measures all-aroun
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -36,6 +37,7 @@ import numpy as np
 
 from regrasp.bench.common import percentile
 from regrasp.config import option
+from regrasp.errors import RegistrationError
 from regrasp.geometry import (
     RegistrationTarget,
     compose,
@@ -223,8 +225,17 @@ def run(config: Config) -> dict[str, Any]:
                                                  num_threads=threads, viewpoint=vp),
         }
         for key, fn in jobs.items():
-            seconds, cpu_seconds, res = timed(fn)
-            err = _errors(res.T_target_source, c.T_obj_cam)
+            try:
+                seconds, cpu_seconds, res = timed(fn)
+                err = _errors(res.T_target_source, c.T_obj_cam)
+                fraction = res.inlier_fraction
+            except RegistrationError:
+                # A registration that gives up (nothing fits) counts as a failure with its time.
+                t0, c0 = time.perf_counter(), time.process_time()
+                with contextlib.suppress(RegistrationError):
+                    fn()
+                seconds, cpu_seconds = time.perf_counter() - t0, time.process_time() - c0
+                err, fraction = (180.0, float("inf")), 0.0
             runs[key][0].append(seconds)
             runs[key][1].append(err)
             runs[key][2].append(cpu_seconds)
@@ -236,7 +247,7 @@ def run(config: Config) -> dict[str, Any]:
                     "elevation_deg": round(c.elevation_deg, 1),
                     "init_rot_deg": round(c.init_small_deg if key == "robust" else c.init_large_deg, 1),
                     "rot_err_deg": round(err[0], 3), "trans_err_mm": round(err[1], 3),
-                    "inlier_fraction": round(res.inlier_fraction, 3),
+                    "inlier_fraction": round(fraction, 3),
                 })
 
     robust = _summary(*runs["robust"], config)

@@ -102,6 +102,7 @@ class _Surface:
     tree: small_gicp.KdTree
     kdtree: cKDTree
     points: FloatArray
+    centroid: FloatArray
 
 
 def _surface(points: FloatArray, num_threads: int) -> _Surface:
@@ -109,7 +110,7 @@ def _surface(points: FloatArray, num_threads: int) -> _Surface:
     cloud = small_gicp.PointCloud(pts)
     tree = small_gicp.KdTree(cloud, num_threads=num_threads)
     small_gicp.estimate_normals_covariances(cloud, tree, num_neighbors=_NEIGHBOURS, num_threads=num_threads)
-    return _Surface(cloud=cloud, tree=tree, kdtree=cKDTree(pts), points=pts)
+    return _Surface(cloud=cloud, tree=tree, kdtree=cKDTree(pts), points=pts, centroid=pts.mean(axis=0))
 
 
 def _fibonacci_sphere(n: int) -> FloatArray:
@@ -394,6 +395,7 @@ def register(
         TooFewPointsError: fewer than :data:`MIN_POINTS` source points (after downsampling).
         InvalidPoseError: ``T_init`` not rigid.
         UnknownNameError: unknown ``method``.
+        RegistrationError: no source point fits the target at the end (``T_init`` far off).
     """
     src, T0, dmax, vox, iters = _common_args(source, T_init, max_correspondence_distance, voxel, max_iterations)
     kind = _method(method)
@@ -405,6 +407,11 @@ def register(
         tgt, fine, T0, method=kind, distances=distances, max_iterations=iters, num_threads=num_threads, viewpoint=vp
     )
     frac, rmse = _score(T, fine.points, tgt, _positive("inlier_distance", inlier_distance), vp)
+    if frac == 0.0:
+        raise RegistrationError(
+            "register", expected=f"source points within {max_correspondence_distance} m of the target under T_init",
+            got="none fitting after registration", hint="T_init is far off: check frames, or use register_multi",
+        )
     return IcpResult(T_target_source=T, rmse=rmse, inlier_fraction=frac, iterations=n_iter, converged=converged)
 
 
@@ -431,6 +438,7 @@ def register_multi(
     coarse_points: int = 120,
     coarse_iterations: int = 6,
     coarse_distance: float | None = None,
+    recentre: bool = True,
     top_k: int = 5,
     max_iterations: int = 30,
     viewpoint: object | None = None,
@@ -460,6 +468,10 @@ def register_multi(
             ``max_correspondence_distance`` and half the target's RMS radius (a hypothesis is up to
             ~45 degrees off, which moves a large object's far points by a good part of its size).
         top_k: hypotheses refined in full.
+        recentre: with a ``viewpoint`` and a target prepared with normals, also shift each
+            hypothesis so that the view's centroid lands on the centroid of the target surfaces
+            facing the camera: a partial view's centroid sits on its visible side, not at the
+            object's centre, and a large rotation about the wrong pivot moves the object far.
         Other arguments: as :func:`register`.
 
     Raises:
@@ -519,10 +531,14 @@ def register_multi(
         return [(k, Tk) for _, k, Tk in scored]
 
     starts: list[tuple[int, Pose]] = []
+    src_mean = coarse.points.mean(axis=0)
     for k in range(R.shape[0]):
         Tk: Pose = np.eye(4)
         Tk[:3, :3] = R[k] @ T0[:3, :3]
         Tk[:3, 3] = R[k] @ (T0[:3, 3] - c) + c
+        if recentre and vp is not None and tgt.has_views:
+            seen = _facing(tgt, Tk, vp)
+            Tk[:3, 3] += seen.centroid - (Tk[:3, :3] @ src_mean + Tk[:3, 3])
         starts.append((k, Tk))
     # Successive halving: one stage for every hypothesis, the rest of the schedule for the best
     # third (hypotheses far from the truth already fit badly after the first stage).
