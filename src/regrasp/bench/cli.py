@@ -18,6 +18,7 @@ BENCHMARKS: dict[str, str] = {
     "collision": "regrasp.bench.collision",
     "perception": "regrasp.bench.perception",
     "plan": "regrasp.bench.plan",
+    "support": "regrasp.bench.support",
 }
 
 
