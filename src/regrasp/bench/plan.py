@@ -2,8 +2,9 @@
 
 Each novel instance of a category lies on the table at the protocol's three yaws (-45, 0, 45 degrees,
 random shift and roll, see :mod:`regrasp.planning.scene`). Per scene: the direct functional grasp's
-verdict, supportive grasps (``regrasp.planning.scene.body_grasps`` on the ground-truth mesh: the supportive
-sampler of :mod:`regrasp.grasping` had not landed when this ran), the handover search and the view pose.
+verdict, supportive grasps (``--grasps sampler``: the V-B sampler of :mod:`regrasp.grasping`, from a top
+view; ``--grasps body``: :func:`regrasp.planning.scene.body_grasps`, approaches tilted up to 60 degrees),
+the handover search and the view pose.
 Planning uses the ground-truth mesh and functional grasp (allowed by issue 5; the JSON says so in
 ``shape_source``). Timings exclude the one-off construction of the planning world and the supportive pose
 pool (cached for every later plan).
@@ -30,6 +31,8 @@ class Config:
     category: str = option("spray_bottle", "Object category.")
     instances: int = option(10, "Novel instances (seeds 0..N-1), each at the three yaws.")
     seed: int = option(0, "Seed of the placements and the searches.")
+    grasps: str = option("sampler", "Supportive grasps: the V-B sampler (regrasp.grasping) or the planning stand-in.",
+                         choices=("sampler", "body"))
 
 
 def run(config: Config) -> dict[str, Any]:
@@ -39,6 +42,8 @@ def run(config: Config) -> dict[str, Any]:
     from regrasp.planning.handover import HandoverConfig, plan_handover, pose_pool
     from regrasp.planning.scene import SCENE_YAWS_DEG, body_grasps, direct_functional_feasible, make_scene
     from regrasp.planning.view_pose import plan_view_pose
+    from regrasp.grasping.support import sample_support_grasps
+    from regrasp.robot.mjcf_builder import TABLE_HEIGHT
     from regrasp.robot.model import RobotModel
 
     robot = RobotModel.default()
@@ -59,13 +64,15 @@ def run(config: Config) -> dict[str, Any]:
         for yaw in SCENE_YAWS_DEG:
             scene = make_scene(inst.mesh, inst.T_obj_functional, yaw, rng, name=inst.id)
             direct = direct_functional_feasible(scene, world, rng=rng)
-            t0 = time.perf_counter()
-            grasps = body_grasps(scene, max_width=max_width)
-            t_support = time.perf_counter() - t0
             row: dict[str, Any] = {"instance": inst.id, "yaw_deg": yaw, "direct_feasible": direct.feasible,
-                                   "direct_reason": direct.reason, "n_support_grasps": len(grasps),
-                                   "support_sampling_s": t_support}
+                                   "direct_reason": direct.reason}
             try:
+                t0 = time.perf_counter()
+                if config.grasps == "sampler":
+                    grasps = sample_support_grasps(inst.mesh, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT).grasps
+                else:
+                    grasps = body_grasps(scene, max_width=max_width)
+                row.update(support_sampling_s=time.perf_counter() - t0, n_support_grasps=len(grasps))
                 plan = plan_handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=rng,
                                      config=hcfg)
                 row.update(handover_s=plan.timings["total"], cost=plan.cost, early_stopped=plan.early_stopped,
@@ -88,7 +95,8 @@ def run(config: Config) -> dict[str, Any]:
     return {
         "category": config.category,
         "shape_source": "ground-truth mesh and functional grasp (no registration)",
-        "support_grasps_source": "regrasp.planning.scene.body_grasps (stand-in; the supportive sampler had not landed)",
+        "support_grasps_source": ("regrasp.grasping.support.sample_support_grasps (V-B, top view)" if config.grasps ==
+                                  "sampler" else "regrasp.planning.scene.body_grasps (planning stand-in, tilted approaches)"),
         "n_scenes": len(rows),
         "direct_infeasible_rate": float(np.mean([not r["direct_feasible"] for r in rows])),
         "feasible_rate": float(np.mean([r["feasible"] for r in rows])),
