@@ -21,6 +21,9 @@ import numpy as np
 from regrasp.config import option
 from regrasp.errors import PlanningError
 
+_SOURCES = {"sampler": "regrasp.grasping.support.sample_support_grasps (V-B, top view)",
+            "body": "regrasp.planning.scene.body_grasps (planning stand-in, approaches tilted up to 60 degrees)"}
+
 DESCRIPTION = "regrasp planning: direct-grasp infeasibility, handover search (Algorithm 1), view pose, timings"
 
 
@@ -37,12 +40,12 @@ class Config:
 
 def run(config: Config) -> dict[str, Any]:
     """Run the benchmark and return its JSON-able result."""
+    from regrasp.grasping.support import sample_support_grasps
     from regrasp.objects import get_category
     from regrasp.planning.feasibility import PlanningWorld, object_spheres
     from regrasp.planning.handover import HandoverConfig, plan_handover, pose_pool
     from regrasp.planning.scene import SCENE_YAWS_DEG, body_grasps, direct_functional_feasible, make_scene
     from regrasp.planning.view_pose import plan_view_pose
-    from regrasp.grasping.support import sample_support_grasps
     from regrasp.robot.mjcf_builder import TABLE_HEIGHT
     from regrasp.robot.model import RobotModel
 
@@ -95,8 +98,7 @@ def run(config: Config) -> dict[str, Any]:
     return {
         "category": config.category,
         "shape_source": "ground-truth mesh and functional grasp (no registration)",
-        "support_grasps_source": ("regrasp.grasping.support.sample_support_grasps (V-B, top view)" if config.grasps ==
-                                  "sampler" else "regrasp.planning.scene.body_grasps (planning stand-in, tilted approaches)"),
+        "support_grasps_source": _SOURCES[config.grasps],
         "n_scenes": len(rows),
         "direct_infeasible_rate": float(np.mean([not r["direct_feasible"] for r in rows])),
         "feasible_rate": float(np.mean([r["feasible"] for r in rows])),
