@@ -178,3 +178,36 @@ def _quat_wxyz(R):
 
     x, y, z, w = Rotation.from_matrix(R).as_quat()
     return w, x, y, z
+
+
+def test_view_pose_holds_object_on_optical_axis(world, bottle):
+    from regrasp.planning.view_pose import plan_view_pose
+
+    _, _, plan = _plan(world, bottle)
+    view = plan_view_pose(world, plan.grasp, bottle.T_obj_functional, object_spheres(bottle.mesh),
+                          rng=np.random.default_rng(1))
+    z = view.T_world_camera[:3, 2]
+    approach = view.T_world_functional[:3, 2]
+    sign = -1.0 if view.approach_toward_camera else 1.0
+    assert math.degrees(math.acos(np.clip(sign * approach @ z, -1, 1))) == pytest.approx(view.tilt_deg, abs=1e-6)
+    # the supportive arm's joints put its grasp frame where the held object's grasp is
+    T_grasp = world.grasp_poses(world.support_side, view.q_support[None])[0]
+    np.testing.assert_allclose(T_grasp, view.T_world_obj @ plan.grasp.T_obj_grasp, atol=2e-3)
+    np.testing.assert_allclose(view.T_world_obj @ bottle.T_obj_functional, view.T_world_functional, atol=1e-9)
+    if view.tilt_deg == 0.0 and view.offset_m == 0.0:
+        np.testing.assert_allclose(view.T_world_functional[:3, 3], view.T_world_camera[:3, 3] + VIEW_DISTANCE * z,
+                                   atol=1e-9)
+
+
+def test_plan_picture(world, bottle):
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from regrasp.planning.picture import render_plan
+
+    scene, _, plan = _plan(world, bottle)
+    img = render_plan(world, plan, bottle.mesh, scene.T_world_obj, width=160, height=120)
+    assert img.shape == (120, 320, 3) and img.dtype == np.uint8
+    # the object's colour shows up in both panels
+    red = (img[..., 0] > 180) & (img[..., 1] < 120) & (img[..., 2] < 110)
+    assert red[:, :160].any() and red[:, 160:].any()

@@ -56,8 +56,8 @@ def run(config: Config) -> dict[str, Any]:
     for side in (world.support_side, world.functional_side):
         pose_pool(world, side, hcfg)
     build_s = time.perf_counter() - t_build
-    max_width = float(robot.description.arm("supportive").hand.opening.widths[0]) \
-        if robot.description.arm("supportive").hand.opening else 0.1
+    hand = robot.description.arm("supportive").hand
+    max_width = float(hand.opening.widths[0]) if hand.opening is not None else float(hand.max_opening)
     category = get_category(config.category)
     rng = np.random.default_rng(config.seed)
     rows: list[dict[str, Any]] = []

@@ -74,7 +74,7 @@ class HandoverConfig:
 class InitialGrasps(NamedTuple):
     """Supportive grasps feasible at the initial pose: indices into the input list, and the joints (K, 7)."""
 
-    index: np.ndarray
+    indices: np.ndarray
     q_pregrasp: FloatArray
     q_grasp: FloatArray
     reasons: dict[str, int]
@@ -129,7 +129,7 @@ def sample_transforms(count: int, midpoint: object, low: object, high: object, r
     """
     m = np.asarray(midpoint, dtype=np.float64)
     R = Rotation.random(count, random_state=rng).as_matrix()
-    c = rng.uniform(low, high, size=(count, 3))
+    c = rng.uniform(np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64), size=(count, 3))
     A = np.zeros((count, 4, 4))
     A[:, :3, :3] = R
     A[:, :3, 3] = c - R @ m
@@ -194,19 +194,19 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
         raise NoSupportGraspError("supportive grasps", expected="at least one candidate", got="none",
                                   hint="the grasp sampler found nothing on this mesh")
     init = filter_initial_grasps(world, T_obj0, grasps, rng=rng)
-    if not len(init.index):
+    if not len(init.indices):
         raise NoSupportGraspError("supportive grasps at the initial pose", expected="one reachable and collision-free",
                                   got=f"{len(grasps)} candidates, rejected: {init.reasons}")
     t_init = time.perf_counter() - t0
     # The supportive hand must leave the functional grasp free: grasps near it would only collide later.
     p_f = T_of[:3, 3]
     apart = np.array([np.linalg.norm(grasps[i].T_obj_grasp[:3, 3] - p_f) >= cfg.min_grasp_separation
-                      for i in init.index], dtype=bool)
+                      for i in init.indices], dtype=bool)
     if not np.any(apart):
         raise NoSupportGraspError("supportive grasps", expected=f">= {cfg.min_grasp_separation} m from the functional "
-                                  "grasp", got=f"{len(init.index)} feasible ones, all nearer")
-    init = InitialGrasps(init.index[apart], init.q_pregrasp[apart], init.q_grasp[apart], init.reasons)
-    order = np.argsort([-grasps[i].quality for i in init.index], kind="stable")[: cfg.max_grasps]
+                                  "grasp", got=f"{len(init.indices)} feasible ones, all nearer")
+    init = InitialGrasps(init.indices[apart], init.q_pregrasp[apart], init.q_grasp[apart], init.reasons)
+    order = np.argsort([-grasps[i].quality for i in init.indices], kind="stable")[: cfg.max_grasps]
     sup, fun = world.support_side, world.functional_side
     lower = np.concatenate([world.limits[sup][:, 0], world.limits[fun][:, 0]])
     upper = np.concatenate([world.limits[sup][:, 1], world.limits[fun][:, 1]])
@@ -226,7 +226,7 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
         k_idx = np.repeat(rows, M)  # position in init.* of each candidate
         parts, seeds_s, seeds_f = [], [], []
         for k in rows:
-            Q0 = T_obj0 @ grasps[init.index[k]].T_obj_grasp
+            Q0 = T_obj0 @ grasps[init.indices[k]].T_obj_grasp
             pick_s = rng.integers(0, max(1, len(pools[sup][0])), size=n_sup)
             pick_f = rng.integers(0, max(1, len(pools[fun][0])), size=n_fun)
             parts.append(np.concatenate([
@@ -243,7 +243,7 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
         A = np.concatenate(parts)
         seed_f = np.concatenate(seeds_f)
         T_obj = A @ T_obj0
-        Tq = T_obj @ np.stack([grasps[init.index[k]].T_obj_grasp for k in k_idx])
+        Tq = T_obj @ np.stack([grasps[init.indices[k]].T_obj_grasp for k in k_idx])
         Tf = T_obj @ T_of
         n_cand += len(A)
         ik_s = world.solve(sup, Tq, rng=rng, seeds=np.concatenate(seeds_s))
@@ -274,7 +274,7 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
                 n_feas += len(alive)
                 cost = joint_limit_cost(np.concatenate([q_s, q_f], axis=1), lower, upper, epsilon=cfg.epsilon)
                 j = int(np.argmin(cost))
-                if best is None or cost[j] < best["cost"]:  # type: ignore[operator]
+                if best is None or cost[j] < best["cost"]:
                     c = alive[j]
                     best = {"cost": float(cost[j]), "k": int(k_idx[c]), "T_obj": T_obj[c], "Tq": Tq[c], "Tf": Tf[c],
                             "q_s": q_s[j], "q_f": q_f[j], "q_p": q_p[j]}
@@ -288,12 +288,12 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
     k = int(best["k"])  # type: ignore[call-overload]
     total = time.perf_counter() - t0
     return HandoverPlan(
-        grasp_index=int(init.index[k]), grasp=grasps[int(init.index[k])],
+        grasp_index=int(init.indices[k]), grasp=grasps[int(init.indices[k])],
         T_world_support=np.asarray(best["Tq"]), T_world_functional=np.asarray(best["Tf"]),
         T_world_obj=np.asarray(best["T_obj"]), q_support=np.asarray(best["q_s"]),
         q_functional=np.asarray(best["q_f"]), q_functional_pregrasp=np.asarray(best["q_p"]),
         q_support_initial_pregrasp=init.q_pregrasp[k], q_support_initial_grasp=init.q_grasp[k],
         cost=float(best["cost"]), support_side=sup, functional_side=fun,  # type: ignore[arg-type]
-        n_grasps_feasible=len(init.index), n_candidates=n_cand, n_feasible=n_feas, early_stopped=early,
+        n_grasps_feasible=len(init.indices), n_candidates=n_cand, n_feasible=n_feas, early_stopped=early,
         timings={"initial_filter": t_init, "search": total - t_init, "total": total},
     )
