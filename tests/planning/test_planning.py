@@ -115,11 +115,12 @@ def test_plan_cost_is_eq2_by_hand(world, bottle):
 def test_early_stop(world, bottle):
     kw = dict(samples_per_grasp=64, pool_size=6000, max_grasps=40, grasps_per_batch=2)
     _, _, never = _plan(world, bottle, config=HandoverConfig(c_stop=0.0, **kw))
-    assert not never.early_stopped and never.n_candidates == min(40, never.n_grasps_feasible) * 64
+    n = min(40, never.n_grasps_feasible)
+    assert not never.early_stopped and never.n_candidates == n * max(64, -(-FAST.min_candidates // n))
     _, _, first = _plan(world, bottle, config=HandoverConfig(c_stop=1.0, **kw))
-    # c_stop = 1 stops after the first grasp with a feasible candidate (every cost is below 1).
+    # c_stop = 1 stops after the first batch with a feasible candidate (every cost is below 1).
     assert first.early_stopped and first.n_candidates < never.n_candidates
-    assert first.n_candidates % 128 == 0 and first.cost >= never.cost - 1e-12
+    assert first.cost >= never.cost - 1e-12
 
 
 def test_sample_transforms_rotate_about_midpoint():

@@ -36,6 +36,8 @@ class Config:
     seed: int = option(0, "Seed of the placements and the searches.")
     grasps: str = option("sampler", "Supportive grasps: the V-B sampler (regrasp.grasping) or the planning stand-in.",
                          choices=("sampler", "body"))
+    approach_tilts: str = option("", "Comma-separated tilts (deg) about each grasp's closing axis added as variants "
+                                 "(e.g. -45,-30,30,45); empty: none.")
 
 
 def run(config: Config) -> dict[str, Any]:
@@ -43,7 +45,7 @@ def run(config: Config) -> dict[str, Any]:
     from regrasp.grasping.support import sample_support_grasps
     from regrasp.objects import get_category
     from regrasp.planning.feasibility import PlanningWorld, object_spheres
-    from regrasp.planning.handover import HandoverConfig, plan_handover, pose_pool
+    from regrasp.planning.handover import HandoverConfig, approach_variants, plan_handover, pose_pool
     from regrasp.planning.scene import SCENE_YAWS_DEG, body_grasps, direct_functional_feasible, make_scene
     from regrasp.planning.view_pose import plan_view_pose
     from regrasp.robot.mjcf_builder import TABLE_HEIGHT
@@ -58,6 +60,7 @@ def run(config: Config) -> dict[str, Any]:
     build_s = time.perf_counter() - t_build
     hand = robot.description.arm("supportive").hand
     max_width = float(hand.opening.widths[0]) if hand.opening is not None else float(hand.max_opening)
+    tilts = tuple(float(t) for t in config.approach_tilts.split(",") if t.strip())
     category = get_category(config.category)
     rng = np.random.default_rng(config.seed)
     rows: list[dict[str, Any]] = []
@@ -75,6 +78,8 @@ def run(config: Config) -> dict[str, Any]:
                     grasps = sample_support_grasps(inst.mesh, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT).grasps
                 else:
                     grasps = body_grasps(scene, max_width=max_width)
+                if tilts:
+                    grasps = approach_variants(grasps, inst.mesh, tilts_deg=tilts)
                 row.update(support_sampling_s=time.perf_counter() - t0, n_support_grasps=len(grasps))
                 plan = plan_handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=rng,
                                      config=hcfg)
@@ -98,7 +103,8 @@ def run(config: Config) -> dict[str, Any]:
     return {
         "category": config.category,
         "shape_source": "ground-truth mesh and functional grasp (no registration)",
-        "support_grasps_source": _SOURCES[config.grasps],
+        "support_grasps_source": _SOURCES[config.grasps] + (
+            f" + variants tilted about the closing axis by {list(tilts)} deg" if tilts else ""),
         "n_scenes": len(rows),
         "direct_infeasible_rate": float(np.mean([not r["direct_feasible"] for r in rows])),
         "feasible_rate": float(np.mean([r["feasible"] for r in rows])),

@@ -1,7 +1,9 @@
 """Handover pose generation, the paper's Algorithm 1 (V-C), batched.
 
-1. Supportive grasps (and their pregrasps) that are out of reach or collide at the object's initial pose
-   are dropped (:func:`filter_initial_grasps`: one IK call for all grasps and pregrasps, one collision call).
+1. Supportive grasps nearer than ``min_grasp_separation`` to the functional grasp are dropped (the hands
+   would collide at the handover), then, best quality first and ``filter_chunk`` at a time until
+   ``feasible_grasps_wanted`` are left, those whose grasp or pregrasp is out of reach or collides at the
+   object's initial pose (:func:`filter_initial_grasps`: one IK call per chunk, one collision call).
 2. The remaining grasps, best quality first, are taken a few at a time. For each grasp ``q_i`` and the
    functional grasp ``f`` (both at the initial pose), ``samples_per_grasp`` rigid transforms are drawn,
    each a rotation R about the midpoint m of the two grasp positions (global axes) and a translation of
@@ -25,6 +27,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+import trimesh
 from scipy.spatial.transform import Rotation
 
 from regrasp.config import option
@@ -36,15 +39,15 @@ from regrasp.planning.plan import HandoverPlan
 from regrasp.robot.cost import joint_limit_cost
 from regrasp.typing import FloatArray
 
-__all__ = ["HandoverConfig", "InitialGrasps", "filter_initial_grasps", "plan_handover", "pose_pool",
-           "sample_transforms"]
+__all__ = ["HandoverConfig", "InitialGrasps", "approach_variants", "filter_initial_grasps", "plan_handover",
+           "pose_pool", "sample_transforms"]
 
 
 @dataclass(frozen=True)
 class HandoverConfig:
     """Options of the handover search."""
 
-    samples_per_grasp: int = option(96, "Rigid transforms T_j drawn per supportive grasp.")
+    samples_per_grasp: int = option(64, "Rigid transforms T_j drawn per supportive grasp.")
     grasps_per_batch: int = option(3, "Supportive grasps whose candidates go through one batched check.")
     workspace_low: tuple[float, float, float] = option(
         (0.32, -0.12, 0.95), "Handover workspace, lower corner (m, world).", cli=False)
@@ -56,6 +59,10 @@ class HandoverConfig:
     guided_fraction: float = option(0.8, "Share of the transforms drawn from the arms' pose pools.")
     pool_size: int = option(50000, "Random configurations per arm the pose pools are drawn from.")
     pool_max_cost: float = option(0.25, "Eq. (2) cost (one arm) a pool configuration may have at most.")
+    filter_chunk: int = option(32, "Supportive grasps checked at the initial pose per batch (best quality first).")
+    feasible_grasps_wanted: int = option(12, "The initial-pose check stops once this many grasps are feasible.")
+    min_candidates: int = option(
+        192, "Candidates per search at least: with few feasible grasps each gets more transforms.")
     min_grasp_separation: float = option(
         0.06, "A supportive grasp centre at least this far from the functional grasp centre (m): hands apart.")
 
@@ -120,6 +127,35 @@ def filter_initial_grasps(world: PlanningWorld, T_world_obj: object, grasps: lis
         reasons["collision"] = int(np.count_nonzero(~free))
         idx = idx[free]
     return InitialGrasps(idx, q_pre[idx], ik_g.q[idx], reasons)
+
+
+def approach_variants(grasps: list[Grasp], mesh: trimesh.Trimesh, *, tilts_deg: tuple[float, ...],
+                      palm_to_centre: float = 0.045, palm_half: float = 0.03) -> list[Grasp]:
+    """Return the grasps followed by copies tilted about their closing (x) axis by ``tilts_deg``.
+
+    A rotation about the closing axis through the grasp centre keeps both contacts, the width and the
+    contact normals (so an antipodal grasp stays antipodal and its quality holds), and only swings the
+    approach, and with it the palm and the arm. A supportive gripper on a humanoid reaches a table
+    object far better from above-beside than from straight above (a top view's grasps). Variants whose
+    palm face (``palm_to_centre`` behind the centre, +-``palm_half`` across) would lie inside the mesh are
+    dropped. Variants keep the original's quality and carry ``info["approach_tilt_deg"]``.
+    """
+    out = list(grasps)
+    if not tilts_deg or not grasps:
+        return out
+    offsets = np.array([[0.0, 0.0], [palm_half, 0.0], [-palm_half, 0.0], [0.0, palm_half], [0.0, -palm_half]])
+    variants, palms = [], []
+    for g in grasps:
+        for t in np.radians(tilts_deg):
+            c, s_ = np.cos(t), np.sin(t)
+            R = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, c, -s_, 0.0], [0.0, s_, c, 0.0], [0.0, 0.0, 0.0, 1.0]])
+            T = g.T_obj_grasp @ R
+            variants.append(Grasp(T, g.width, g.quality, g.contacts_obj.copy(),
+                                  {**g.info, "approach_tilt_deg": float(np.degrees(t))}))
+            palms.append(T[:3, 3] - palm_to_centre * T[:3, 2] + offsets[:, :1] * T[:3, 0] + offsets[:, 1:] * T[:3, 1])
+    inside = np.asarray(mesh.contains(np.concatenate(palms)), dtype=bool).reshape(len(variants), -1).any(axis=1)
+    out.extend(v for v, bad in zip(variants, inside.tolist()) if not bad)
+    return out
 
 
 def sample_transforms(count: int, midpoint: object, low: object, high: object, rng: np.random.Generator) -> FloatArray:
@@ -193,20 +229,31 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
     if not grasps:
         raise NoSupportGraspError("supportive grasps", expected="at least one candidate", got="none",
                                   hint="the grasp sampler found nothing on this mesh")
-    init = filter_initial_grasps(world, T_obj0, grasps, rng=rng)
-    if not len(init.indices):
-        raise NoSupportGraspError("supportive grasps at the initial pose", expected="one reachable and collision-free",
-                                  got=f"{len(grasps)} candidates, rejected: {init.reasons}")
-    t_init = time.perf_counter() - t0
     # The supportive hand must leave the functional grasp free: grasps near it would only collide later.
     p_f = T_of[:3, 3]
-    apart = np.array([np.linalg.norm(grasps[i].T_obj_grasp[:3, 3] - p_f) >= cfg.min_grasp_separation
-                      for i in init.indices], dtype=bool)
-    if not np.any(apart):
+    apart = [i for i, g in enumerate(grasps) if np.linalg.norm(g.T_obj_grasp[:3, 3] - p_f) >= cfg.min_grasp_separation]
+    if not apart:
         raise NoSupportGraspError("supportive grasps", expected=f">= {cfg.min_grasp_separation} m from the functional "
-                                  "grasp", got=f"{len(init.indices)} feasible ones, all nearer")
-    init = InitialGrasps(init.indices[apart], init.q_pregrasp[apart], init.q_grasp[apart], init.reasons)
-    order = np.argsort([-grasps[i].quality for i in init.indices], kind="stable")[: cfg.max_grasps]
+                                  "grasp", got=f"{len(grasps)} candidates, all nearer")
+    ranked = sorted(apart, key=lambda i: -grasps[i].quality)
+    # Best first, a chunk at a time: the search needs a few feasible grasps, not every one of them.
+    found: list[InitialGrasps] = []
+    reasons: dict[str, int] = {}
+    for c0 in range(0, len(ranked), cfg.filter_chunk):
+        chunk = np.asarray(ranked[c0: c0 + cfg.filter_chunk])
+        part = filter_initial_grasps(world, T_obj0, [grasps[i] for i in chunk], rng=rng)
+        for key, v in part.reasons.items():
+            reasons[key] = reasons.get(key, 0) + v
+        found.append(part._replace(indices=chunk[part.indices]))
+        if sum(len(f.indices) for f in found) >= cfg.feasible_grasps_wanted:
+            break
+    init = InitialGrasps(np.concatenate([f.indices for f in found]), np.concatenate([f.q_pregrasp for f in found]),
+                         np.concatenate([f.q_grasp for f in found]), reasons)
+    if not len(init.indices):
+        raise NoSupportGraspError("supportive grasps at the initial pose", expected="one reachable and collision-free",
+                                  got=f"{len(apart)} candidates apart from the functional grasp, rejected: {reasons}")
+    t_init = time.perf_counter() - t0
+    order = np.arange(min(len(init.indices), cfg.max_grasps))  # already best quality first
     sup, fun = world.support_side, world.functional_side
     lower = np.concatenate([world.limits[sup][:, 0], world.limits[fun][:, 0]])
     upper = np.concatenate([world.limits[sup][:, 1], world.limits[fun][:, 1]])
@@ -216,7 +263,8 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
     n_cand = n_feas = 0
     rejected = {"support IK": 0, "functional IK": 0, "collision": 0, "functional pregrasp": 0}
     early = False
-    M = cfg.samples_per_grasp
+    # With few feasible grasps, each gets more transforms (the search's budget does not shrink with Q).
+    M = max(cfg.samples_per_grasp, -(-cfg.min_candidates // max(1, len(order))))
     pools = {side: pose_pool(world, side, cfg) for side in (sup, fun)}
     n_sup = int(round(0.5 * cfg.guided_fraction * M)) if len(pools[sup][0]) else 0
     n_fun = int(round(0.5 * cfg.guided_fraction * M)) if len(pools[fun][0]) else 0

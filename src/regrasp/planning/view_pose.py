@@ -4,7 +4,7 @@ The canonical pose f_o: the functional grasp frame at ``d = d_min + D`` (0.5 + 0
 camera's optical axis, its approach vector (+z, pregrasp -> grasp) parallel to the axis and pointing away
 from the camera, so the region the functional hand will take faces the sensor. The spin about the axis
 is free (it keeps both conditions). Where the supportive arm cannot hold the object there (IK, collision of
-arm or object), candidates around f_o are tried, a tier at a time (one IK batch each), the first feasible
+arm or object), candidates around f_o are tried in four tiers (tiers 1-2 in one IK batch, then 3-4), the first feasible
 candidate of the first tier with one winning:
 
 1. spins about the optical axis, approach away from the camera (the brief's f_o);
@@ -111,18 +111,22 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
     for toward in (False, True):
         F, dist = view_candidates(T_cam, toward_camera=toward)
         tiers.append((toward, F, dist < 1.0))
-    order = [(tiers[0], True), (tiers[1], True), (tiers[0], False), (tiers[1], False)]
     chosen_F = np.eye(4)
     chosen_obj = np.eye(4)
     q_best = np.zeros(7)
     toward_chosen, tried, found = False, 0, False
-    for (toward, F, is_spin), spins_only in order:
-        sel = np.flatnonzero(is_spin if spins_only else ~is_spin)
-        if not len(sel):
+    # One IK batch per pair of tiers (spins away + spins toward, then tilts/offsets away + toward): small
+    # batches cost about their per-call overhead, so the pair costs what one tier would.
+    for spins_only in (True, False):
+        batch: list[tuple[bool, FloatArray]] = []
+        for toward, F, is_spin in tiers:
+            sel = np.flatnonzero(is_spin if spins_only else ~is_spin)
+            batch.extend((toward, F[i]) for i in sel)
+        if not batch:
             continue
-        Fs = F[sel]
+        Fs = np.stack([f for _, f in batch])
         T_obj = Fs @ np.linalg.inv(T_of)
-        tried += len(sel)
+        tried += len(batch)
         ik = world.solve(sup, T_obj @ grasp.T_obj_grasp, rng=rng)
         ok = np.flatnonzero(ik.success)
         if len(ok):
@@ -131,8 +135,8 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
                                world.object_clearance(spheres, T_obj[ok], ik.q[ok], home))
             ok = ok[clear >= 0.0]
         if len(ok):
-            j = int(ok[0])  # candidates come closest first
-            chosen_F, chosen_obj, q_best, toward_chosen, found = Fs[j], T_obj[j], ik.q[j], toward, True
+            j = int(ok[0])  # away before toward, each closest first
+            chosen_F, chosen_obj, q_best, toward_chosen, found = Fs[j], T_obj[j], ik.q[j], batch[j][0], True
             break
     if not found:
         raise UnreachableError("observation pose", expected="a reachable, collision-free pose near f_o",
