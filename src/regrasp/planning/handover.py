@@ -153,8 +153,9 @@ def approach_variants(grasps: list[Grasp], mesh: trimesh.Trimesh, *, tilts_deg: 
             variants.append(Grasp(T, g.width, g.quality, g.contacts_obj.copy(),
                                   {**g.info, "approach_tilt_deg": float(np.degrees(t))}))
             palms.append(T[:3, 3] - palm_to_centre * T[:3, 2] + offsets[:, :1] * T[:3, 0] + offsets[:, 1:] * T[:3, 1])
-    inside = np.asarray(mesh.contains(np.concatenate(palms)), dtype=bool).reshape(len(variants), -1).any(axis=1)
-    out.extend(v for k, v in enumerate(variants) if not inside[k])
+    inside: np.ndarray = np.asarray(mesh.contains(np.concatenate(palms)), dtype=bool).reshape(len(variants), -1)
+    keep = np.flatnonzero(~inside.any(axis=1))
+    out.extend(variants[int(k)] for k in keep)
     return out
 
 
