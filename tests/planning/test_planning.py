@@ -212,3 +212,23 @@ def test_plan_picture(world, bottle):
     # the object's colour shows up in both panels
     red = (img[..., 0] > 180) & (img[..., 1] < 120) & (img[..., 2] < 110)
     assert red[:, :160].any() and red[:, 160:].any()
+
+
+def test_approach_variants_keep_contacts_and_tilt_the_approach(bottle):
+    from regrasp.grasping.grasp import Grasp
+    from regrasp.planning.handover import approach_variants
+
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # approach straight down (object frame) from above the bottle
+    T[:3, 3] = [0.0, 0.0, 0.40]  # 11 cm above its top: every palm stays outside
+    g = Grasp(T, 0.05, 0.7)
+    out = approach_variants([g], bottle.mesh, tilts_deg=(30.0, -45.0))
+    assert len(out) == 3 and out[0] is g
+    for v, t in zip(out[1:], (30.0, -45.0)):
+        np.testing.assert_allclose(v.T_obj_grasp[:3, 3], T[:3, 3])  # centre, and so the contacts on x, kept
+        np.testing.assert_allclose(v.T_obj_grasp[:3, 0], T[:3, 0], atol=1e-12)  # closing axis kept
+        assert math.degrees(math.acos(v.T_obj_grasp[:3, 2] @ T[:3, 2])) == pytest.approx(abs(t))
+        assert v.quality == g.quality and v.width == g.width
+    inside = g.T_obj_grasp.copy()
+    inside[:3, 3] = [0.0, 0.0, 0.10]  # centre in the body: the palm, 4.5 cm behind, is inside too
+    assert len(approach_variants([Grasp(inside, 0.05, 0.7)], bottle.mesh, tilts_deg=(10.0,))) == 1
