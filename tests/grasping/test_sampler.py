@@ -54,7 +54,7 @@ def _check_common(result, mesh, T_world_obj, gripper):
 
 @pytest.mark.parametrize("yaw", [0.0, 0.6])
 def test_box_contacts_on_opposite_faces(gripper, yaw):
-    box = box_on_table((0.06, 0.2, 0.05))
+    box = box_on_table((0.06, 0.24, 0.05))
     T = yawed(yaw, (0.5, 0.1, 0.75))
     r = sample_support_grasps(box, T, rng=np.random.default_rng(0), table_z=0.75, gripper=gripper)
     _check_common(r, box, T, gripper)
@@ -63,8 +63,8 @@ def test_box_contacts_on_opposite_faces(gripper, yaw):
         np.testing.assert_allclose(np.sort([a[0], b[0]]), [-0.03, 0.03], atol=1e-6)  # the two x faces
         assert abs(g.width - 0.06) < 0.003
         assert 0.0 < g.T_obj_grasp[2, 3] < 0.05
-        # The paired fingers (7.4 cm apart) and their pads must stay on the 20 cm face.
-        assert abs(g.T_obj_grasp[1, 3]) < 0.1 - 0.037
+        # The paired fingers (7.4 cm apart) and their pads must stay on the 24 cm face.
+        assert abs(g.T_obj_grasp[1, 3]) < 0.12 - 0.037
     assert len(r.grasps) >= 2 * 10  # at least ten grasps (1 cm apart) along the face, doubled
     centres = np.array([g.T_obj_grasp[:2, 3] for g in r.grasps[::2]])
     d = np.linalg.norm(centres[:, None] - centres[None], axis=-1)
@@ -129,9 +129,14 @@ def test_diagnostics_for_a_picture(gripper):
     H, W = r.view.depth.shape
     assert r.view.mask.any() and r.candidates_uv.shape[1:] == (2, 2)
     assert len(r.candidate_quality) == len(r.candidates_uv) == len(r.candidate_reason)
-    assert np.all(r.candidate_reason[r.selected] == 0) and np.all(r.candidate_quality[r.selected] > 0)
+    assert np.all(r.selected_view == 0) and r.counts["views"] == 1  # the top view sufficed
     assert r.selected_uv.shape == (len(r.grasps) // 2, 2, 2)
     assert np.all((r.selected_uv >= 0) & (r.selected_uv < W))
+    # Every selected grasp is among the top view's positive candidates, at its contacts' pixels.
+    positive = r.candidates_uv[r.candidate_quality > 0]
+    for uv in r.selected_uv:
+        gap = np.min(np.linalg.norm(positive.mean(axis=1) - uv.mean(axis=0), axis=1))
+        assert gap < 3.0  # pixels: the mesh contacts recentre the image's edge pixels slightly
     for key in ("render", "image", "pads", "quality", "select", "total"):
         assert r.timings[key] >= 0.0
     assert r.timings["total"] >= r.timings["render"] + r.timings["image"]

@@ -27,8 +27,8 @@ from regrasp.grasping.topview import TopView
 from regrasp.typing import FloatArray
 
 #: Why a candidate was rejected on the image (index = ``ImageCandidates.reason``; 0 = not rejected):
-#: the fingers would reach the table before the contacts are deep enough, the palm would hit the
-#: object first, or a descending finger would hit the object outside the contacts.
+#: before the contacts are deep enough, the descending fingers would reach the table, the palm would
+#: reach the object, or a descending finger would reach the object outside the contacts.
 REJECTIONS: tuple[str, ...] = ("ok", "table", "palm", "fingers")
 
 __all__ = ["REJECTIONS", "ImageSamplerParams", "ImageCandidates", "edge_pixels", "sample_image_candidates"]
@@ -167,61 +167,75 @@ def sample_image_candidates(
     # Merge near-duplicates: one pair per (centre cell, axis-angle bin); the axis is a line (mod 180 deg).
     mid = 0.5 * (xy[i] + xy[j])
     angle = np.mod(np.arctan2(axis[:, 1], axis[:, 0]), np.pi)
-    key = np.stack([np.floor(mid[:, 0] / params.merge_distance), np.floor(mid[:, 1] / params.merge_distance),
-                    np.floor(angle / np.radians(params.merge_angle_deg))], axis=1).astype(np.int64)
-    _, first = np.unique(key, axis=0, return_index=True)
+    cells = np.stack([np.floor(mid[:, 0] / params.merge_distance), np.floor(mid[:, 1] / params.merge_distance),
+                      np.floor(angle / np.radians(params.merge_angle_deg))], axis=1).astype(np.int64)
+    cells -= cells.min(axis=0)
+    span = cells.max(axis=0) + 1
+    # One integer per cell (row-major): np.unique on a 1-D key is an order of magnitude faster than on rows.
+    key = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+    _, first = np.unique(key, return_index=True)
     counts["merged"] = len(first)
     first = np.sort(first)
     i, j, axis, dist, mid = i[first], j[first], axis[first], dist[first], mid[first]
     n = len(i)
     side = np.stack([-axis[:, 1], axis[:, 0]], axis=1)  # image-plane direction across the pads
 
-    def sample_depth(along: FloatArray, across: FloatArray) -> FloatArray:
-        """Depth at grasp-plane offsets (N, A) along the axis x (N, B) across, from each centre: (N, A*B)."""
+    K = view.intrinsics
+
+    def sample(along: FloatArray, across: FloatArray) -> tuple[FloatArray, np.ndarray]:
+        """Depth, and whether it is the background (table), at grasp-plane offsets (N, A) along the axis x
+        (N, B) across it from each centre: (N, A*B) each."""
         p = (mid[:, None, None, :] + along[:, :, None, None] * axis[:, None, None, :]
              + across[:, None, :, None] * side[:, None, None, :])
-        K = view.intrinsics
         uvp = p * (K.fx / depth_ref)[:, None, None, None] + np.array([K.cx, K.cy])
-        return view.depth_at(uvp).reshape(n, -1)
+        d = view.depth_at(uvp)
+        return d.reshape(n, -1), (d >= view.background_at(uvp) - 1e-9).reshape(n, -1)
 
     depth_ref = np.minimum(depth[i], depth[j])
     half_w = 0.5 * dist
     along = half_w[:, None] * _grid(7)[None, :]
     across = np.broadcast_to(0.5 * gripper.pad_width * _grid(3), (n, 3))
-    z_top = sample_depth(along, across).min(axis=1)
-    T = view.table_depth
+    z_top = sample(along, across)[0].min(axis=1)
     palm_along = np.broadcast_to(0.5 * gripper.palm_size[0] * _grid(7), (n, 7))
     palm_across = np.broadcast_to(0.5 * gripper.palm_size[1] * _grid(7), (n, 7))
-    palm_min = sample_depth(palm_along, palm_across).min(axis=1)
-    # Deep enough to hold (a fraction of the height under the contacts), shallow enough that the palm
-    # face (z - palm_offset) stays above everything under it and the fingertips above the table.
-    z_bottom = np.full(n, T)
-    if caster is not None:
-        # One ray per candidate from the table up through the grasp centre: the part's underside.
-        start = np.concatenate([mid * (T / depth_ref)[:, None], np.full((n, 1), T)], axis=1)
-        o_obj = start @ view.T_obj_cam[:3, :3].T + view.T_obj_cam[:3, 3]
-        up = np.broadcast_to(-view.T_obj_cam[:3, 2], o_obj.shape)
-        under = caster.cast(o_obj, up, cutoff=float(T - z_top.min()))
-        z_bottom = np.where(under.hit, T - under.distance, T)
-        z_bottom = np.maximum(z_bottom, z_top)
-    z = z_top + params.depth_fraction * (z_bottom - z_top)
-    z = np.minimum(z, palm_min + gripper.palm_offset - params.palm_clearance)
-    z = np.minimum(z, T - params.table_clearance - gripper.finger_reach)
-    reason = np.zeros(n, dtype=np.int64)
-    too_high = (z < z_top + params.min_contact_depth) | (z > z_bottom - params.min_contact_depth)
-    table_limit = T - params.table_clearance - gripper.finger_reach
-    palm_limited = palm_min + gripper.palm_offset - params.palm_clearance <= table_limit
-    reason[too_high & palm_limited] = 2
-    reason[too_high & ~palm_limited] = 1
-    # Fingers descend open (width + margin) outside each contact: the object there must lie below their tips.
-    # One pixel of slack: the edge pixels lie up to a pixel inside the silhouette.
-    inner = 0.5 * gripper.preshape_opening(2.0 * half_w) + depth_ref / view.intrinsics.fx
+    palm_min = sample(palm_along, palm_across)[0].min(axis=1)
+    # Fingers descend open (width + margin) outside each contact, one pixel further out (the edge
+    # pixels lie up to a pixel inside the silhouette): their tips must stay short of what lies there,
+    # object or table.
+    inner = 0.5 * gripper.preshape_opening(2.0 * half_w) + depth_ref / K.fx
     t = np.linspace(0.0, 1.0, 3)
     strip = inner[:, None] + t[None, :] * gripper.finger_thickness
-    tips = z + gripper.finger_reach
-    finger_a = sample_depth(-strip, across).min(axis=1)
-    finger_b = sample_depth(strip, across).min(axis=1)
-    reason[(reason == 0) & ((finger_a < tips) | (finger_b < tips))] = 3
+    strip_a, bg_a = sample(-strip, across)
+    strip_b, bg_b = sample(strip, across)
+    strips, strips_bg = np.concatenate([strip_a, strip_b], axis=1), np.concatenate([bg_a, bg_b], axis=1)
+    k_min = np.argmin(strips, axis=1)
+    strip_min = strips[np.arange(n), k_min]
+    strip_on_table = strips_bg[np.arange(n), k_min]
+
+    # The part's far side under each grasp centre: one ray per candidate from behind it toward the camera.
+    centre_uv = mid * (K.fx / depth_ref)[:, None] + np.array([K.cx, K.cy])
+    behind = np.minimum(view.background_at(centre_uv), view.far_depth + 0.01)
+    z_bottom = behind.copy()
+    if caster is not None:
+        # Start 1 cm behind (under the table): a ray starting on a face the object rests on may miss it.
+        far = behind + 0.01
+        start = np.concatenate([mid * (far / depth_ref)[:, None], far[:, None]], axis=1)
+        o_obj = start @ view.T_obj_cam[:3, :3].T + view.T_obj_cam[:3, 3]
+        back = np.broadcast_to(-view.T_obj_cam[:3, 2], o_obj.shape)
+        under = caster.cast(o_obj, back, cutoff=float(np.max(far - z_top)))
+        z_bottom = np.minimum(np.where(under.hit, far - under.distance, behind), behind)
+    z_bottom = np.maximum(z_bottom, z_top)
+    # Deep enough to hold (a fraction of the part's thickness under the contacts), shallow enough that
+    # the palm face (z - palm_offset) stays short of everything under it, and the fingertips too.
+    palm_limit = palm_min + gripper.palm_offset - params.palm_clearance
+    finger_limit = strip_min - gripper.finger_reach - params.table_clearance
+    z = np.minimum(z_top + params.depth_fraction * (z_bottom - z_top), np.minimum(palm_limit, finger_limit))
+    reason = np.zeros(n, dtype=np.int64)
+    too_high = (z < z_top + params.min_contact_depth) | (z > z_bottom - params.min_contact_depth)
+    palm_binding = palm_limit <= finger_limit
+    reason[too_high & palm_binding] = REJECTIONS.index("palm")
+    reason[too_high & ~palm_binding & strip_on_table] = REJECTIONS.index("table")
+    reason[too_high & ~palm_binding & ~strip_on_table] = REJECTIONS.index("fingers")
     for code, name in enumerate(REJECTIONS[1:], start=1):
         counts[name] = int((reason == code).sum())
     counts["image_ok"] = int((reason == 0).sum())

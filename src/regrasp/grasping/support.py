@@ -27,7 +27,7 @@ import trimesh
 from regrasp.config import option
 from regrasp.errors import ConfigError, NoSupportGraspError
 from regrasp.geometry.camera import CameraIntrinsics
-from regrasp.geometry.transforms import check_pose
+from regrasp.geometry.transforms import check_pose, invert
 from regrasp.grasping.grasp import Grasp
 from regrasp.grasping.gripper import SupportGripper
 from regrasp.grasping.quality import QualityParams, pad_contact, robust_quality
@@ -35,7 +35,7 @@ from regrasp.grasping.raycast import MeshRayCaster
 from regrasp.grasping.sampler import REJECTIONS as IMAGE_REJECTIONS
 from regrasp.grasping.sampler import ImageSamplerParams, sample_image_candidates
 from regrasp.grasping.selection import double_by_turning, horizontal_coordinates, select_greedy
-from regrasp.grasping.topview import TopView, render_top_view
+from regrasp.grasping.topview import TopView, render_view, view_direction
 from regrasp.typing import FloatArray
 
 #: Why a sampled candidate was not selectable (index = ``SupportGraspResult.candidate_reason``):
@@ -55,7 +55,7 @@ class SupportSamplerConfig:
     fov_margin: float = option(1.25, "The image spans the object's horizontal extent times this.")
     friction_coef: float = option(0.6, "Friction coefficient of the finger pads (cone half angle atan(mu)).")
     edge_slope: float = option(3.0, "Depth-edge threshold: surface slope (depth per metre sideways).")
-    max_edge_points: int = option(500, "Edge pixels paired (all pairs of a random subset).")
+    max_edge_points: int = option(400, "Edge pixels paired (all pairs of a random subset).")
     max_candidates: int = option(150, "Image survivors scored on the mesh (a random subset).")
     depth_fraction: float = option(0.5, "Grasp depth: this fraction of the object's height under the contacts.")
     n_noise_samples: int = option(8, "Pose perturbations per grasp for the robust quality (nominal included).")
@@ -68,6 +68,9 @@ class SupportSamplerConfig:
     min_grasps: int = option(10, "Select at least this many grasps (before doubling).")
     max_grasps: int = option(30, "Select at most this many grasps (before doubling).")
     quality_threshold: float = option(0.5, "After min_grasps, stop at the first grasp below this quality.")
+    extra_views: int = option(2, "Side views around the object, added when the top view gives few grasps.")
+    extra_views_below: int = option(3, "Add the side views when the top view alone selects fewer grasps than this.")
+    side_elevation_deg: float = option(30.0, "Elevation of the side views above the table's plane (deg).")
 
     def __post_init__(self) -> None:
         if self.image_size < 16:
@@ -82,6 +85,9 @@ class SupportSamplerConfig:
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ConfigError(name, expected="a fraction in [0, 1]", got=repr(v))
+        if self.extra_views < 0 or not -10.0 <= self.side_elevation_deg < 90.0:
+            raise ConfigError("side views", expected="extra_views >= 0, elevation in [-10, 90) deg",
+                              got=f"{self.extra_views}, {self.side_elevation_deg}")
         for name in ("max_edge_points", "max_candidates", "n_noise_samples", "max_grasps"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, expected=">= 1", got=repr(getattr(self, name)))
@@ -108,39 +114,46 @@ class SupportGraspResult:
 
     Attributes:
         grasps: the selected grasps, each followed by its 180-degree turn (object frame), best first.
-        view: the virtual top view (depth image, mask, camera) the candidates were sampled on.
+        view: the paper's top view (depth image, mask, camera) the candidates were first sampled on.
+        views: every view used (the top view first; side views when ``extra_views`` were needed).
         candidates_uv: (N, 2, 2) pixel coordinates (u, v) of the two edge contacts of every sampled
-            candidate (after merging duplicates).
+            candidate of the top view (after merging duplicates).
         candidate_quality: (N,) their quality (0 where rejected).
         candidate_reason: (N,) int, 0 for candidates that reached the selection, else the index into
             :data:`REJECTIONS` of the check that rejected them.
-        edges_uv: (E, 2) the depth-edge pixels the pairs were drawn from.
-        selected: (K,) indices into the candidates of the selected grasps (before doubling), best first.
+        edges_uv: (E, 2) the top view's depth-edge pixels the pairs were drawn from.
+        selected_view: (K,) index into ``views`` of each selected grasp (before doubling), best first.
         counts: survivors of the image steps (edge_pixels, pairs, antipodal, width, inside, merged),
             rejections per check (table, palm, fingers, pads, no_closure), image_ok, sampled (image
-            survivors scored on the mesh), selected.
+            survivors scored on the mesh), summed over the views; views, selected.
         timings: seconds per step (caster, render, image, pads, quality, select, total).
     """
 
     grasps: list[Grasp]
     view: TopView
+    views: list[TopView]
     candidates_uv: FloatArray
     candidate_quality: FloatArray
     candidate_reason: np.ndarray
     edges_uv: FloatArray
-    selected: np.ndarray
+    selected_view: np.ndarray
     counts: dict[str, int] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
-        """The virtual camera."""
+        """The top view's camera."""
         return self.view.intrinsics
 
     @property
     def selected_uv(self) -> FloatArray:
-        """(K, 2, 2) pixel coordinates of the selected grasps' edge contacts."""
-        return self.candidates_uv[self.selected]
+        """(K, 2, 2) pixel coordinates in the top view of the selected grasps' two contacts."""
+        if not self.grasps:
+            return np.zeros((0, 2, 2))
+        contacts = np.stack([g.contacts_obj for g in self.grasps[::2]])
+        T_cam_obj = invert(self.view.T_obj_cam)
+        p_cam = contacts @ T_cam_obj[:3, :3].T + T_cam_obj[:3, 3]
+        return self.view.cam_to_pixels(p_cam)
 
 
 def _frames(centre: FloatArray, x: FloatArray, z: FloatArray) -> FloatArray:
@@ -192,66 +205,50 @@ def sample_support_grasps(
         table_z = float(z_world.min())
     elif not np.isfinite(table_z):
         raise ConfigError("table_z", expected="a finite height", got=repr(table_z))
-    view = render_top_view(caster, T_world_obj, table_z=float(table_z), image_size=cfg.image_size,
-                           camera_height=cfg.camera_height, fov_margin=cfg.fov_margin)
-    t2 = time.perf_counter()
-    timings["render"] = t2 - t1
-
-    cands = sample_image_candidates(view, grip, cfg.image_params(), rng, caster=caster)
-    counts = {**cands.counts, "pads": 0, "no_closure": 0}
-    t3 = time.perf_counter()
-    timings["image"] = t3 - t2
-    R_obj_cam, p_obj_cam = view.T_obj_cam[:3, :3], view.T_obj_cam[:3, 3]
-    quality_all = np.zeros(len(cands))
-    reason = cands.reason.copy()
-    selected = np.zeros(0, dtype=np.int64)
-    grasps: list[Grasp] = []
-    todo = np.flatnonzero(reason == 0)
-    if len(todo):
-        centre = cands.centre_cam[todo] @ R_obj_cam.T + p_obj_cam
-        x = cands.axis_cam[todo] @ R_obj_cam.T
-        z = np.broadcast_to(R_obj_cam[:, 2], x.shape)
-        pads = pad_contact(caster, _frames(centre, x, z), cands.width[todo], grip, cfg.quality_params())
-        reason[todo[~pads.ok]] = REJECTIONS.index("pads")
-        counts["pads"] = int((~pads.ok).sum())
-        t4 = time.perf_counter()
-        timings["pads"] = t4 - t3
-        keep = np.flatnonzero(pads.ok)
-        contacts = pads.contacts[keep]
-        # Recentre on the mesh contacts: the fingers meet the mesh, not the image's edge pixels.
-        centre_k = contacts.mean(axis=1)
-        width_k = np.linalg.norm(contacts[:, 1] - contacts[:, 0], axis=1)
-        T_k = _frames(centre_k, x[keep], z[keep])
-        fits = (width_k >= grip.min_width) & (width_k <= grip.max_width)
-        up_obj = -R_obj_cam[:, 2]
-        q = robust_quality(caster, T_k, width_k, grip, cfg.quality_params(),
-                           centre_of_mass=_centre_of_mass(caster.mesh), up_obj=up_obj, rng=rng)
-        score = np.where(fits, q.quality, 0.0)
-        quality_all[todo[keep]] = score
-        reason[todo[keep[score <= 0]]] = REJECTIONS.index("no_closure")
-        counts["no_closure"] = int((score <= 0).sum())
-        t5 = time.perf_counter()
-        timings["quality"] = t5 - t4
-        local = select_greedy(score, horizontal_coordinates(centre_k, up_obj), min_separation=cfg.min_separation,
-                              min_count=cfg.min_grasps, max_count=cfg.max_grasps, threshold=cfg.quality_threshold)
-        selected = todo[keep[local]]
-        chosen = [
-            Grasp(T_k[i], width=float(width_k[i]), quality=float(score[i]), contacts_obj=contacts[i],
-                  info={"robust_margin": float(q.robust_margin[i]),
-                        "force_closure_rate": float(q.force_closure_rate[i]),
-                        "torque_factor": float(q.torque_factor[i]),
-                        "pad_contact": float(pads.fraction[keep[i]]),
-                        "pad_coverage": float(pads.coverage[keep[i]]),
-                        "preshape_width": float(grip.preshape_opening(width_k[i]))})
-            for i in local
-        ]
-        grasps = double_by_turning(chosen)
-        timings["select"] = time.perf_counter() - t5
-    counts["selected"] = len(selected)
+    up_obj = T_world_obj[2, :3].copy()  # the world's up axis in the object frame
+    com = _centre_of_mass(caster.mesh)
+    counts: dict[str, int] = {}
+    directions = [np.array([0.0, 0.0, -1.0])]
+    scored: list[_ViewScores] = []
+    views: list[TopView] = []
+    k = 0
+    while k < len(directions):
+        tv = time.perf_counter()
+        view = render_view(caster, T_world_obj, table_z=float(table_z), direction=directions[k],
+                           image_size=cfg.image_size, camera_height=cfg.camera_height, fov_margin=cfg.fov_margin)
+        _add_time(timings, "render", time.perf_counter() - tv)
+        views.append(view)
+        scored.append(_score_view(view, caster, grip, cfg, rng, up_obj=up_obj, centre_of_mass=com,
+                                  counts=counts, timings=timings))
+        if k == 0 and cfg.extra_views > 0:
+            # More views only when the paper's top view alone yields too few separated grasps: each
+            # costs as much as the top view.
+            n_top = len(select_greedy(scored[0].score, horizontal_coordinates(scored[0].centre, up_obj),
+                                      min_separation=cfg.min_separation, min_count=cfg.min_grasps,
+                                      max_count=cfg.max_grasps, threshold=cfg.quality_threshold))
+            if n_top < cfg.extra_views_below:
+                directions += [view_direction(360.0 * i / cfg.extra_views, cfg.side_elevation_deg)
+                               for i in range(cfg.extra_views)]
+        k += 1
+    counts["views"] = len(views)
+    ts = time.perf_counter()
+    T_all = np.concatenate([v.T for v in scored])
+    score = np.concatenate([v.score for v in scored])
+    source = np.concatenate([np.full(len(v.score), i) for i, v in enumerate(scored)]).astype(np.int64)
+    local = np.concatenate([np.arange(len(v.score)) for v in scored]).astype(np.int64)
+    chosen_idx = select_greedy(score, horizontal_coordinates(T_all[:, :3, 3], up_obj),
+                               min_separation=cfg.min_separation, min_count=cfg.min_grasps,
+                               max_count=cfg.max_grasps, threshold=cfg.quality_threshold)
+    chosen = [scored[source[c]].grasp(local[c], grip) for c in chosen_idx]
+    grasps = double_by_turning(chosen)
+    top = scored[0]
+    counts["selected"] = len(chosen)
+    timings["select"] = time.perf_counter() - ts
     timings["total"] = time.perf_counter() - t0
-    result = SupportGraspResult(grasps=grasps, view=view, candidates_uv=cands.uv, candidate_quality=quality_all,
-                                candidate_reason=reason, edges_uv=cands.edges_uv, selected=selected,
-                                counts=counts, timings=timings)
+    result = SupportGraspResult(grasps=grasps, view=views[0], views=views, candidates_uv=top.candidates_uv,
+                                candidate_quality=top.candidate_quality, candidate_reason=top.candidate_reason,
+                                edges_uv=top.edges_uv, selected_view=source[chosen_idx], counts=counts,
+                                timings=timings)
     if not grasps:
         steps = ", ".join(f"{k} {v}" for k, v in counts.items())
         err = NoSupportGraspError("supportive grasp sampling", expected="at least one grasp in force closure",
@@ -260,6 +257,90 @@ def sample_support_grasps(
         err.result = result  # type: ignore[attr-defined]  # diagnostics for a picture of what went wrong
         raise err
     return result
+
+
+def _add_time(timings: dict[str, float], key: str, dt: float) -> None:
+    timings[key] = timings.get(key, 0.0) + dt
+
+
+@dataclass(frozen=True, eq=False)
+class _ViewScores:
+    """Scored grasps of one view (M of them) and the view's per-candidate diagnostics."""
+
+    T: FloatArray  # (M, 4, 4) grasp poses, object frame
+    width: FloatArray
+    score: FloatArray
+    contacts: FloatArray  # (M, 2, 3)
+    info: dict[str, FloatArray]
+    candidates_uv: FloatArray
+    candidate_quality: FloatArray
+    candidate_reason: np.ndarray
+    edges_uv: FloatArray
+
+    @property
+    def centre(self) -> FloatArray:
+        return self.T[:, :3, 3]
+
+    def grasp(self, i: int, gripper: SupportGripper) -> Grasp:
+        info = {k: float(v[i]) for k, v in self.info.items()}
+        info["preshape_width"] = float(gripper.preshape_opening(self.width[i]))
+        return Grasp(self.T[i], width=float(self.width[i]), quality=float(self.score[i]),
+                     contacts_obj=self.contacts[i], info=info)
+
+
+def _score_view(
+    view: TopView,
+    caster: MeshRayCaster,
+    grip: SupportGripper,
+    cfg: SupportSamplerConfig,
+    rng: np.random.Generator,
+    *,
+    up_obj: FloatArray,
+    centre_of_mass: FloatArray,
+    counts: dict[str, int],
+    timings: dict[str, float],
+) -> _ViewScores:
+    """Image stage, pad test and quality of one view; adds to ``counts`` and ``timings``."""
+    t = time.perf_counter()
+    cands = sample_image_candidates(view, grip, cfg.image_params(), rng, caster=caster)
+    for key, value in {**cands.counts, "pads": 0, "no_closure": 0}.items():
+        counts[key] = counts.get(key, 0) + value
+    _add_time(timings, "image", time.perf_counter() - t)
+    R_obj_cam, p_obj_cam = view.T_obj_cam[:3, :3], view.T_obj_cam[:3, 3]
+    quality_all = np.zeros(len(cands))
+    reason = cands.reason.copy()
+    todo = np.flatnonzero(reason == 0)
+    empty = np.zeros(0)
+    out = _ViewScores(np.zeros((0, 4, 4)), empty, empty, np.zeros((0, 2, 3)), {}, cands.uv, quality_all, reason,
+                      cands.edges_uv)
+    if len(todo) == 0:
+        return out
+    t = time.perf_counter()
+    centre = cands.centre_cam[todo] @ R_obj_cam.T + p_obj_cam
+    x = cands.axis_cam[todo] @ R_obj_cam.T
+    z = np.broadcast_to(R_obj_cam[:, 2], x.shape)
+    pads = pad_contact(caster, _frames(centre, x, z), cands.width[todo], grip, cfg.quality_params())
+    reason[todo[~pads.ok]] = REJECTIONS.index("pads")
+    counts["pads"] += int((~pads.ok).sum())
+    _add_time(timings, "pads", time.perf_counter() - t)
+    t = time.perf_counter()
+    keep = np.flatnonzero(pads.ok)
+    contacts = pads.contacts[keep]
+    # Recentre on the mesh contacts: the fingers meet the mesh, not the image's edge pixels.
+    centre_k = contacts.mean(axis=1)
+    width_k = np.linalg.norm(contacts[:, 1] - contacts[:, 0], axis=1)
+    T_k = _frames(centre_k, x[keep], z[keep])
+    fits = (width_k >= grip.min_width) & (width_k <= grip.max_width)
+    q = robust_quality(caster, T_k, width_k, grip, cfg.quality_params(), centre_of_mass=centre_of_mass,
+                       up_obj=up_obj, rng=rng)
+    score = np.where(fits, q.quality, 0.0)
+    quality_all[todo[keep]] = score
+    reason[todo[keep[score <= 0]]] = REJECTIONS.index("no_closure")
+    counts["no_closure"] += int((score <= 0).sum())
+    _add_time(timings, "quality", time.perf_counter() - t)
+    info = {"robust_margin": q.robust_margin, "force_closure_rate": q.force_closure_rate,
+            "torque_factor": q.torque_factor, "pad_contact": pads.fraction[keep], "pad_coverage": pads.coverage[keep]}
+    return _ViewScores(T_k, width_k, score, contacts, info, cands.uv, quality_all, reason, cands.edges_uv)
 
 
 def _centre_of_mass(mesh: trimesh.Trimesh) -> FloatArray:

@@ -1,10 +1,16 @@
-"""The virtual top-down depth camera of the supportive grasp sampler (paper V-B, Fig. 7).
+"""The virtual depth cameras of the supportive grasp sampler (paper V-B, Fig. 7).
 
-A pinhole camera straight above the object's centre looks down the world's -z axis onto the table,
-so that sampled grasps lie parallel to the table (Dex-Net's depth-image grasps are parallel to the
-image plane). The image is ray cast against the mesh (:class:`MeshRayCaster`), which gives metric
-depth, the object mask and exact surface normals in one pass; pixels off the object see the table
-plane, as a real depth camera would. The field of view is fitted to the object's horizontal extent.
+The paper's camera sits straight above the object's centre and looks down the world's -z axis onto
+the table, so that sampled grasps lie parallel to the table (Dex-Net's depth-image grasps are parallel
+to the image plane): :func:`render_top_view`. "To increase the number of sampled grasp poses, multiple
+image pairs can be created with different virtual camera poses": :func:`render_view` looks at the
+object along any direction (a side view gives grasps approaching horizontally).
+
+The image is ray cast against the mesh (:class:`MeshRayCaster`), which gives metric depth, the object
+mask and exact surface normals in one pass. The table plane is part of the depth image (pixels off the
+object see it, or nothing: ``FAR_DEPTH``), so the sampler's palm and finger checks against the depth
+image keep the hand off the table as well as off the object. The field of view is fitted to the
+object's projected extent.
 """
 
 from __future__ import annotations
@@ -19,21 +25,25 @@ from regrasp.geometry.transforms import invert
 from regrasp.grasping.raycast import MeshRayCaster
 from regrasp.typing import FloatArray
 
-__all__ = ["TopView", "render_top_view"]
+__all__ = ["FAR_DEPTH", "TopView", "render_view", "render_top_view", "view_direction"]
+
+#: Depth of pixels that see neither the object nor the table (metres).
+FAR_DEPTH = 10.0
 
 
 @dataclass(frozen=True, eq=False)
 class TopView:
-    """A top-down depth view of the object on the table.
+    """A depth view of the object on the table (top-down for the paper's camera).
 
     Attributes:
-        depth: (H, W) float64 metres along the optical axis; the table's depth off the object.
+        depth: (H, W) float64 metres along the optical axis: the object, else the table plane, else FAR_DEPTH.
         mask: (H, W) bool, pixels that see the object.
         normals_cam: (H, W, 3) float64 outward surface normals in the camera frame (zero off the object).
         intrinsics: the camera (square pixels, fx == fy).
-        T_world_cam: (4, 4) camera pose (OpenCV axes: z = world -z, x = world +x).
+        T_world_cam: (4, 4) camera pose (OpenCV axes; top view: z = world -z, x = world +x).
         T_obj_cam: (4, 4) camera pose in the object frame.
-        table_depth: depth of the table plane (metres along the optical axis).
+        table_z: world height of the table plane.
+        far_depth: depth of the object's farthest point (seen or not).
     """
 
     depth: FloatArray
@@ -42,11 +52,14 @@ class TopView:
     intrinsics: CameraIntrinsics
     T_world_cam: FloatArray
     T_obj_cam: FloatArray
-    table_depth: float
+    table_z: float
+    far_depth: float
 
-    def pixel_size(self, depth: float | FloatArray) -> float | FloatArray:
-        """Return the metric size of one pixel at ``depth`` metres."""
-        return np.asarray(depth) / self.intrinsics.fx
+    @property
+    def table_depth(self) -> float:
+        """Depth of the table at the image centre (top view: everywhere)."""
+        K = self.intrinsics
+        return float(self.background_at(np.array([K.cx, K.cy])))
 
     def pixels_to_cam(self, uv: FloatArray, depth: FloatArray) -> FloatArray:
         """Return camera-frame points (..., 3) of pixel coordinates (..., 2) at depths (...)."""
@@ -60,15 +73,101 @@ class TopView:
         return np.stack([K.fx * p_cam[..., 0] / p_cam[..., 2] + K.cx, K.fy * p_cam[..., 1] / p_cam[..., 2] + K.cy],
                         axis=-1)
 
+    def background_at(self, uv: FloatArray) -> FloatArray:
+        """Return the depth (...) of the table plane (FAR_DEPTH where the ray misses it) at pixels (..., 2)."""
+        K = self.intrinsics
+        uv = np.asarray(uv, dtype=np.float64)
+        rays = np.stack([(uv[..., 0] - K.cx) / K.fx, (uv[..., 1] - K.cy) / K.fy, np.ones(uv.shape[:-1])], axis=-1)
+        w_z = rays @ self.T_world_cam[2, :3]
+        eye_z = self.T_world_cam[2, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (self.table_z - eye_z) / w_z
+        return np.where((w_z < -1e-12) & (t > 0), np.minimum(t, FAR_DEPTH), FAR_DEPTH)
+
     def depth_at(self, uv: FloatArray) -> FloatArray:
         """Return the depth (...) at pixel coordinates (..., 2) (nearest pixel; the table outside the image)."""
         H, W = self.depth.shape
         u = np.rint(uv[..., 0]).astype(np.int64)
         v = np.rint(uv[..., 1]).astype(np.int64)
         inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
-        out = np.full(u.shape, self.table_depth)
+        out = np.asarray(self.background_at(uv), dtype=np.float64).copy()
         out[inside] = self.depth[v[inside], u[inside]]
         return out
+
+
+def view_direction(azimuth_deg: float, elevation_deg: float) -> FloatArray:
+    """Return the unit viewing direction (3,) of a camera at ``azimuth`` about world z, ``elevation`` above
+    the horizon, looking at the object (elevation 90: straight down)."""
+    a, e = np.radians(azimuth_deg), np.radians(elevation_deg)
+    return -np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+
+
+def _R_world_cam(direction: FloatArray) -> FloatArray:
+    d = direction / np.linalg.norm(direction)
+    if d[2] < -0.999:  # the paper's camera: x along world +x, y along world -y
+        return np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
+    x = np.cross(d, np.array([0.0, 0.0, 1.0]))
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(d, x), d], axis=1)  # y = z x x: downwards in the image is world down
+
+
+def render_view(
+    caster: MeshRayCaster,
+    T_world_obj: FloatArray,
+    *,
+    table_z: float,
+    direction: FloatArray,
+    image_size: int,
+    camera_height: float,
+    fov_margin: float,
+) -> TopView:
+    """Return the depth view of the caster's mesh at ``T_world_obj`` looking along ``direction`` (world, (3,)).
+
+    Args:
+        caster: ray caster of the object mesh (object frame).
+        T_world_obj: (4, 4) object pose (checked by the caller).
+        table_z: world height of the table plane.
+        direction: viewing direction; the camera sits ``camera_height`` before the object's nearest
+            extent along it, aimed at the centre of the object's bounding box.
+        image_size: the image is ``image_size`` x ``image_size`` pixels.
+        fov_margin: the image spans the object's projected extent times this factor.
+    """
+    verts_world = np.asarray(caster.mesh.vertices) @ T_world_obj[:3, :3].T + T_world_obj[:3, 3]
+    lo, hi = verts_world.min(axis=0), verts_world.max(axis=0)
+    if lo[2] < table_z - 0.01:
+        raise InputError("object pose", expected="the object on or above the table plane",
+                         got=f"its lowest point {table_z - lo[2]:.3f} m below the table (z = {table_z:.3f})")
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    centre = 0.5 * (lo + hi)
+    along = (verts_world - centre) @ d
+    eye = centre + (along.min() - camera_height) * d
+    T_world_cam = np.eye(4)
+    T_world_cam[:3, :3] = _R_world_cam(d)
+    T_world_cam[:3, 3] = eye
+    p_cam = (verts_world - eye) @ T_world_cam[:3, :3]
+    slope = float(np.max(np.abs(p_cam[:, :2]) / p_cam[:, 2:3]))
+    f = 0.5 * image_size / max(slope * fov_margin, 1e-6)
+    c = (image_size - 1) / 2.0
+    K = CameraIntrinsics(width=image_size, height=image_size, fx=f, fy=f, cx=c, cy=c)
+    v, u = np.mgrid[0:image_size, 0:image_size]
+    rays_cam = np.stack([(u - c) / f, (v - c) / f, np.ones(u.shape)], axis=-1).reshape(-1, 3)
+    T_obj_cam = invert(T_world_obj) @ T_world_cam
+    hits = caster.cast_from(T_obj_cam[:3, 3], rays_cam @ T_obj_cam[:3, :3].T,
+                            cutoff=camera_height + float(np.ptp(along)) + 1.0)
+    # Distance along a ray of direction (x/z, y/z, 1) normalised: depth = distance / |ray|.
+    mesh_depth = np.where(hits.hit, hits.distance / np.linalg.norm(rays_cam, axis=1), np.inf)
+    view = TopView(depth=np.zeros((image_size, image_size)), mask=np.zeros((image_size, image_size), dtype=bool),
+                   normals_cam=np.zeros((image_size, image_size, 3)), intrinsics=K, T_world_cam=T_world_cam,
+                   T_obj_cam=T_obj_cam, table_z=float(table_z), far_depth=float(p_cam[:, 2].max()))
+    uv = np.stack([u, v], axis=-1).reshape(-1, 2).astype(np.float64)
+    background = view.background_at(uv)
+    mask = mesh_depth <= background
+    view.depth[...] = np.where(mask, mesh_depth, background).reshape(image_size, image_size)
+    view.mask[...] = mask.reshape(image_size, image_size)
+    view.normals_cam[...] = np.where(mask[:, None], hits.normal @ T_obj_cam[:3, :3], 0.0).reshape(
+        image_size, image_size, 3)
+    return view
 
 
 def render_top_view(
@@ -80,43 +179,6 @@ def render_top_view(
     camera_height: float,
     fov_margin: float,
 ) -> TopView:
-    """Return the depth view of the caster's mesh at ``T_world_obj`` from straight above its centre.
-
-    Args:
-        caster: ray caster of the object mesh (object frame).
-        T_world_obj: (4, 4) object pose (checked by the caller).
-        table_z: world height of the table plane.
-        image_size: the image is ``image_size`` x ``image_size`` pixels.
-        camera_height: camera distance above the object's highest point.
-        fov_margin: the image spans the object's horizontal extent times this factor.
-    """
-    verts_world = np.asarray(caster.mesh.vertices) @ T_world_obj[:3, :3].T + T_world_obj[:3, 3]
-    lo, hi = verts_world.min(axis=0), verts_world.max(axis=0)
-    if lo[2] < table_z - 0.01:
-        raise InputError("object pose", expected="the object on or above the table plane",
-                         got=f"its lowest point {table_z - lo[2]:.3f} m below the table (z = {table_z:.3f})")
-    centre = 0.5 * (lo + hi)
-    eye = np.array([centre[0], centre[1], hi[2] + camera_height])
-    # OpenCV axes: z down (world -z), x along world +x, y = z x x (world -y).
-    T_world_cam = np.eye(4)
-    T_world_cam[:3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
-    T_world_cam[:3, 3] = eye
-    half_extent = 0.5 * float(np.max(hi[:2] - lo[:2])) * fov_margin
-    # The object's top is the nearest part: fit the image to the extent there.
-    f = 0.5 * image_size * camera_height / max(half_extent, 1e-3)
-    c = (image_size - 1) / 2.0
-    K = CameraIntrinsics(width=image_size, height=image_size, fx=f, fy=f, cx=c, cy=c)
-    v, u = np.mgrid[0:image_size, 0:image_size]
-    rays_cam = np.stack([(u - c) / f, (v - c) / f, np.ones(u.shape)], axis=-1).reshape(-1, 3)
-    T_obj_cam = invert(T_world_obj) @ T_world_cam
-    rays_obj = rays_cam @ T_obj_cam[:3, :3].T
-    hits = caster.cast_from(T_obj_cam[:3, 3], rays_obj, cutoff=camera_height + (hi[2] - lo[2]) + 1.0)
-    # Distance along a ray of direction (x/z, y/z, 1) normalised: depth = distance / |ray|.
-    ray_norm = np.linalg.norm(rays_cam, axis=1)
-    table_depth = float(eye[2] - table_z)
-    depth = np.where(hits.hit, hits.distance / ray_norm, table_depth).reshape(image_size, image_size)
-    depth = np.minimum(depth, table_depth)
-    mask = hits.hit.reshape(image_size, image_size)
-    normals_cam = (hits.normal @ T_obj_cam[:3, :3]).reshape(image_size, image_size, 3)
-    return TopView(depth=depth, mask=mask, normals_cam=normals_cam, intrinsics=K, T_world_cam=T_world_cam,
-                   T_obj_cam=T_obj_cam, table_depth=table_depth)
+    """Return the paper's view: straight down (world -z) onto the object's centre (see :func:`render_view`)."""
+    return render_view(caster, T_world_obj, table_z=table_z, direction=np.array([0.0, 0.0, -1.0]),
+                       image_size=image_size, camera_height=camera_height, fov_margin=fov_margin)
