@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tests.grasping.conftest import box_on_table
 
 from regrasp.cli import main
 from regrasp.grasping import SupportGripper, sample_support_grasps
 from regrasp.grasping.figure import depth_panel, draw_support_grasps
-from tests.grasping.conftest import box_on_table
 
 
 def test_picture_has_both_panels(gripper):
@@ -44,3 +44,15 @@ def test_cli_show_writes_a_picture(tmp_path, capsys):
     status = main(["grasp", "show", "--category", "spray_bottle", "--seed", "3", "--out", str(out), "--size", "200"])
     text = capsys.readouterr().out
     assert status == 0 and out.exists() and "grasps" in text
+
+
+def test_public_api_of_grasping():
+    import regrasp.grasping as grasping
+
+    for name in ("Grasp", "SupportGripper", "SupportSamplerConfig", "SupportGraspResult", "sample_support_grasps",
+                 "MeshRayCaster", "select_greedy", "double_by_turning", "pad_contact", "robust_quality",
+                 "render_top_view", "REJECTIONS"):
+        assert hasattr(grasping, name), name
+    from regrasp.grasping.figure import draw_support_grasps as draw
+
+    assert callable(draw)

@@ -181,3 +181,24 @@ def test_too_large_object_names_the_reason(gripper):
         sample_support_grasps(slab, np.eye(4), rng=np.random.default_rng(0), gripper=gripper)
     assert "width 0" in str(info.value)
     assert info.value.result.grasps == []  # the diagnostics travel with the error
+
+
+def test_side_views_when_the_top_view_fails(gripper):
+    """A thin pole on a wide slab: from above only the pole's end shows (no room for the paired fingers)."""
+    slab = box_on_table((0.2, 0.2, 0.02))
+    pole = trimesh.creation.cylinder(radius=0.012, height=0.2, sections=48)
+    pole.apply_translation((0.0, 0.0, 0.02 + 0.1 - 0.001))
+    shape = trimesh.boolean.union([slab, pole])
+    assert shape.is_watertight
+    with pytest.raises(NoSupportGraspError):
+        sample_support_grasps(shape, np.eye(4), rng=np.random.default_rng(0), gripper=gripper,
+                              config=SupportSamplerConfig(extra_views=0))
+    cfg = SupportSamplerConfig(extra_views=2, side_elevation_deg=0.0)
+    r = sample_support_grasps(shape, np.eye(4), rng=np.random.default_rng(0), gripper=gripper, config=cfg)
+    assert r.counts["views"] == 3 and np.all(r.selected_view > 0)
+    for g in r.grasps:
+        c, z = g.T_obj_grasp[:3, 3], g.T_obj_grasp[:3, 2]
+        assert np.hypot(c[0], c[1]) < 0.013 and 0.03 < c[2] < 0.22  # on the pole
+        assert abs(g.width - 0.024) < 0.003
+        np.testing.assert_allclose(z[2], 0.0, atol=1e-9)  # the side view's approach: horizontal
+        assert abs(g.T_obj_grasp[2, 0]) < 0.2  # closing across the pole, nearly horizontal

@@ -1,10 +1,12 @@
 """The picture of supportive grasp sampling (the paper's Fig. 7).
 
-Left: the rendered virtual depth image with each selected grasp drawn as a line between its two edge
-contacts (red, the best one thickest) and, optionally, every candidate scored on the mesh (thin, grey
-for rejected, yellow for positive quality). Right: the mesh at its pose from an oblique viewpoint with
-the selected grasp frames (x red = closing, y green, z blue = approach) and the virtual camera's frame
-(the long axes, drawn just above the object rather than at its true height so that it stays in view).
+Left: the mesh at its pose from an oblique viewpoint with the selected grasp frames (x red = closing,
+y green, z blue = approach) and the virtual top camera's frame (the long axes, drawn just above the
+object rather than at its true height so that it stays in view). Right: the rendered virtual top depth
+image with each selected grasp drawn as a line between its two mesh contacts projected into it (red,
+the best one thickest) and, optionally, every top-view candidate scored on the mesh (thin: yellow for
+positive quality, else coloured by the check that rejected it; grasps from side views show only as red
+lines).
 
 The 3D view uses :class:`regrasp.sim.render.MeshRenderer`, imported when the picture is drawn: a
 picture is a consumer of the stage, not part of it.

@@ -3,7 +3,11 @@
 Pipeline (each step in its own module):
 
 1. :mod:`.topview` -- a virtual depth camera straight above the object's centre (world -z) renders
-   depth and mask of the (deformed) mesh lying on the table.
+   depth and mask of the (deformed) mesh lying on the table. When that view alone selects fewer than
+   ``extra_views_below`` grasps (a lying watering can whose spout points up leaves the palm no way
+   down), ``extra_views`` side views (``side_elevation_deg`` above the table's plane, evenly spaced in
+   azimuth) are added: the paper's "multiple image pairs with different virtual camera poses"; their
+   grasps approach along their viewing directions.
 2. :mod:`.sampler` -- Dex-Net-style antipodal pairs of depth-edge pixels within the friction cone and
    the gripper's opening, given a depth; palm, finger and table collisions rejected on the image.
 3. :mod:`.quality` -- on the mesh: finger-pad contact area (no grasp by a thin tip), then the robust
@@ -11,8 +15,8 @@ Pipeline (each step in its own module):
 4. :mod:`.selection` -- greedy choice with 1 cm horizontal separation, threshold stop after ten
    grasps, each grasp doubled by its 180-degree turn about the approach axis.
 
-Grasps come back in the object frame (``T_obj_grasp``; +z approach = world down at the given object
-pose, +x closing), with ``width`` the distance of the two mesh contacts, ``quality`` the score and
+Grasps come back in the object frame (``T_obj_grasp``; +z approach = the view's direction, world down
+for the top view, +x closing), with ``width`` the distance of the two mesh contacts, ``quality`` the score and
 ``contacts_obj`` the two contact points.
 """
 
