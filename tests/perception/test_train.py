@@ -60,3 +60,15 @@ def test_bad_training_input(scenes, tmp_path):
     with pytest.raises(ConfigError):
         train(scenes, tmp_path / "x.safetensors", config=TrainConfig(steps=1),
               network=NetworkConfig(class_names=("background", "mug")))
+
+
+def test_training_continues_from_given_weights(scenes, tmp_path):
+    first = train(scenes, tmp_path / "a.safetensors", network=TINY,
+                  config=TrainConfig(steps=2, batch_size=2, crop_h=96, crop_w=160, threads=1))
+    cont = train(scenes, tmp_path / "b.safetensors", network=TINY,
+                 config=TrainConfig(steps=2, batch_size=2, crop_h=96, crop_w=160, threads=1,
+                                    init_weights=str(first.weights)))
+    a, _ = load_weights(first.weights)
+    b, meta = load_weights(cont.weights)
+    assert a.config == b.config and meta["steps_done"] == "2"
+    assert any(not np.allclose(x.detach().numpy(), y.detach().numpy()) for x, y in zip(a.parameters(), b.parameters()))

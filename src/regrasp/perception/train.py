@@ -42,6 +42,7 @@ class TrainConfig:
     log_every: int = option(50, "Steps between loss reports.")
     crop_h: int = option(192, "Height of the random training crops, pixels (multiple of 32; 0 = whole image).")
     crop_w: int = option(320, "Width of the random training crops, pixels (multiple of 32; 0 = whole image).")
+    init_weights: str = option("", "Start from these weights (a safetensors file) instead of a fresh network.")
     checkpoint_every: int = option(250, "Steps between checkpoints written to the output file (0 = only at the end).")
 
     def __post_init__(self) -> None:
@@ -150,7 +151,15 @@ def train(
         raise ConfigError("training classes", expected=str(network.class_names), got=str(first.class_names))
     # Scenes are small (~0.2 MB each): load them all once instead of re-reading files every step.
     data = [scene_tensors(load_scene(p)) for p in scene_paths]
-    model = RegraspNet(network)
+    if config.init_weights:
+        from regrasp.perception.network import load_weights
+
+        model, _ = load_weights(config.init_weights)
+        if model.config.class_names != network.class_names:
+            raise ConfigError("init_weights classes", expected=str(network.class_names),
+                              got=str(model.config.class_names))
+    else:
+        model = RegraspNet(network)
     model.train()
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=config.lr, total_steps=config.steps, pct_start=0.05,
