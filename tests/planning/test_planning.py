@@ -62,11 +62,14 @@ def test_direct_functional_grasp_is_infeasible(world):
     assert np.mean(verdicts) <= 0.1
 
 
-def test_plan_replays_collision_free_in_mujoco(world, bottle):
-    scene, grasps, plan = _plan(world, bottle)
+@pytest.mark.parametrize(("category", "seed", "yaw"), [("spray_bottle", 1, -45.0), ("watering_can", 2, 0.0),
+                                                    ("mug", 1, 45.0)])
+def test_plan_replays_collision_free_in_mujoco(world, category, seed, yaw):
+    inst = get_category(category).generate(seed)
+    scene, grasps, plan = _plan(world, inst, yaw=yaw)
     robot = world.robot
     spec = robot.spec()
-    mesh = bottle.mesh
+    mesh = inst.mesh
     spec.add_mesh(name="held", uservert=mesh.vertices.astype(np.float32).ravel().tolist(),
                   userface=mesh.faces.astype(np.int32).ravel().tolist())
     body = spec.worldbody.add_body(name="held_object", pos=plan.T_world_obj[:3, 3].tolist())
@@ -97,7 +100,7 @@ def test_plan_replays_collision_free_in_mujoco(world, bottle):
                                plan.T_world_functional, atol=2e-3)
     # q* and f* keep the object's grasps: both equal the object pose times the grasp.
     np.testing.assert_allclose(plan.T_world_obj @ plan.grasp.T_obj_grasp, plan.T_world_support, atol=1e-9)
-    np.testing.assert_allclose(plan.T_obj_functional, bottle.T_obj_functional, atol=1e-9)
+    np.testing.assert_allclose(plan.T_obj_functional, inst.T_obj_functional, atol=1e-9)
 
 
 def test_plan_cost_is_eq2_by_hand(world, bottle):

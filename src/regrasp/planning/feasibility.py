@@ -31,11 +31,11 @@ from regrasp.robot.kinematics import ArmKinematics
 from regrasp.robot.model import RobotModel
 from regrasp.typing import FloatArray, check_array
 
-__all__ = ["ObjectSpheres", "PlanningWorld", "SEARCH_IK", "object_spheres"]
+__all__ = ["ObjectSpheres", "PlanningWorld", "SEARCH_IK", "hand_posture", "object_spheres"]
 
 #: IK budget of the searches: most candidate targets are out of reach, and a target the seed table and
 #: a few restarts cannot solve is dropped (a search has many more candidates than it needs).
-SEARCH_IK = IkConfig(table_seeds=3, random_seeds=2, iterations_per_seed=15)
+SEARCH_IK = IkConfig(table_seeds=3, random_seeds=1, iterations_per_seed=15)
 
 #: Supportive-arm links (from the palm back) that may touch the held object: the palm (the hand holds
 #: it) and the wrist links right behind it.

@@ -16,7 +16,11 @@
 3. All candidates of the batch go through the checks together, each stage only on the survivors of the
    previous one: supportive IK, functional IK, collision (arms with each other and the world, the object's
    sphere cover with the world and the arms' far links), functional pregrasp IK (seeded with the grasp's
-   solution) and its collisions. Survivors are scored with eq. (2) over both arms' 14 joints.
+   solution) and its collisions. Eq. (2) over both arms' 14 joints needs the joints only, so candidates
+   with both IK solutions are scored first and the collision and pregrasp checks run in order of cost,
+   ``check_chunk`` at a time, until one passes: the result is the batch's cheapest feasible candidate, as
+   with checking all, at a fraction of the collision checks (the hands are close at every handover, so
+   these checks dominate).
 4. After each batch, the search stops once the best cost is below ``c_stop`` (the paper's early stop).
 """
 
@@ -59,7 +63,8 @@ class HandoverConfig:
     guided_fraction: float = option(0.8, "Share of the transforms drawn from the arms' pose pools.")
     pool_size: int = option(50000, "Random configurations per arm the pose pools are drawn from.")
     pool_max_cost: float = option(0.25, "Eq. (2) cost (one arm) a pool configuration may have at most.")
-    filter_chunk: int = option(32, "Supportive grasps checked at the initial pose per batch (best quality first).")
+    check_chunk: int = option(16, "Candidates collision-checked at a time, cheapest first.")
+    filter_chunk: int = option(64, "Supportive grasps checked at the initial pose per batch (best quality first).")
     feasible_grasps_wanted: int = option(12, "The initial-pose check stops once this many grasps are feasible.")
     min_candidates: int = option(
         192, "Candidates per search at least: with few feasible grasps each gets more transforms.")
@@ -303,30 +308,40 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
             rejected["functional IK"] += int(np.count_nonzero(~ik_f.success))
             alive, q_f = alive[ik_f.success], ik_f.q[ik_f.success]
         if len(alive):
+            # The cost needs the joints only: score every kinematically feasible candidate, then run the
+            # expensive checks (collisions, functional pregrasp) in order of cost, a chunk at a time, and
+            # stop at the first chunk with a survivor; its cheapest survivor is the batch's best feasible
+            # candidate, exactly as if every candidate had been checked.
             q_s = ik_s.q[alive]
-            clear = np.minimum(world.arm_clearance(q_s, q_f),
-                               world.object_clearance(spheres, T_obj[alive], q_s, q_f))
-            free = clear >= 0.0
-            rejected["collision"] += int(np.count_nonzero(~free))
-            alive, q_s, q_f = alive[free], q_s[free], q_f[free]
-        if len(alive):
-            ik_p = world.solve(fun, _pregrasp(Tf[alive], off_f), rng=rng, seeds=q_f)
-            ok = ik_p.success.copy()
-            if np.any(ok):
-                sel = np.flatnonzero(ok)
-                clear = np.minimum(world.arm_clearance(q_s[sel], ik_p.q[sel]),
-                                   world.object_clearance(spheres, T_obj[alive[sel]], q_s[sel], ik_p.q[sel]))
-                ok[sel] = clear >= 0.0
-            rejected["functional pregrasp"] += int(np.count_nonzero(~ok))
-            alive, q_s, q_f, q_p = alive[ok], q_s[ok], q_f[ok], ik_p.q[ok]
-            if len(alive):
-                n_feas += len(alive)
-                cost = joint_limit_cost(np.concatenate([q_s, q_f], axis=1), lower, upper, epsilon=cfg.epsilon)
-                j = int(np.argmin(cost))
-                if best is None or cost[j] < best["cost"]:
-                    c = alive[j]
-                    best = {"cost": float(cost[j]), "k": int(k_idx[c]), "T_obj": T_obj[c], "Tq": Tq[c], "Tf": Tf[c],
-                            "q_s": q_s[j], "q_f": q_f[j], "q_p": q_p[j]}
+            cost_all = joint_limit_cost(np.concatenate([q_s, q_f], axis=1), lower, upper, epsilon=cfg.epsilon)
+            by_cost = np.argsort(cost_all, kind="stable")
+            if best is not None:  # candidates no cheaper than the best so far cannot win
+                by_cost = by_cost[cost_all[by_cost] < best["cost"]]  # type: ignore[operator]
+            for c0 in range(0, len(by_cost), cfg.check_chunk):
+                sel = by_cost[c0: c0 + cfg.check_chunk]
+                cand, qs, qf = alive[sel], q_s[sel], q_f[sel]
+                clear = np.minimum(world.arm_clearance(qs, qf), world.object_clearance(spheres, T_obj[cand], qs, qf))
+                free = clear >= 0.0
+                rejected["collision"] += int(np.count_nonzero(~free))
+                cand, qs, qf, sel = cand[free], qs[free], qf[free], sel[free]
+                if not len(cand):
+                    continue
+                ik_p = world.solve(fun, _pregrasp(Tf[cand], off_f), rng=rng, seeds=qf)
+                ok = ik_p.success.copy()
+                if np.any(ok):
+                    o = np.flatnonzero(ok)
+                    clear = np.minimum(world.arm_clearance(qs[o], ik_p.q[o]),
+                                       world.object_clearance(spheres, T_obj[cand[o]], qs[o], ik_p.q[o]))
+                    ok[o] = clear >= 0.0
+                rejected["functional pregrasp"] += int(np.count_nonzero(~ok))
+                if not np.any(ok):
+                    continue
+                n_feas += int(np.count_nonzero(ok))
+                j = int(np.flatnonzero(ok)[0])  # in order of cost: the first survivor is the cheapest
+                c = cand[j]
+                best = {"cost": float(cost_all[sel[j]]), "k": int(k_idx[c]), "T_obj": T_obj[c], "Tq": Tq[c],
+                        "Tf": Tf[c], "q_s": qs[j], "q_f": qf[j], "q_p": ik_p.q[j]}
+                break
         if best is not None and best["cost"] < cfg.c_stop:  # type: ignore[operator]
             early = start + cfg.grasps_per_batch < len(order)
             break

@@ -28,7 +28,8 @@ class HandoverPlan:
         cost: eq. (2) over both arms' handover joints (14 joints), in [0, 1].
         support_side, functional_side: the arms' sides.
         n_grasps_feasible: supportive grasps left after the initial-pose filter.
-        n_candidates, n_feasible: handover candidates evaluated, and those that passed every check.
+        n_candidates: handover candidates drawn; n_feasible: those found feasible (checks run in order of
+            cost and stop at the first survivor of a batch, so this counts the survivors of the chunks checked).
         early_stopped: the search stopped on ``cost < c_stop`` before trying every grasp.
         timings: seconds per stage ("initial_filter", "search", "total").
     """
