@@ -45,15 +45,22 @@ def perception_loss(
     *,
     w_direction: float = 1.0,
     w_depth: float = 1.0,
-    w_quaternion: float = 1.0,
+    w_quaternion: float = 0.5,
+    foreground_weight: float = 4.0,
 ) -> LossTerms:
-    """Return the training loss: cross-entropy + foreground-only pose terms.
+    """Return the training loss: class-weighted cross-entropy + foreground-only pose terms.
+
+    Objects cover a few percent of a tabletop image; without ``foreground_weight`` on the object
+    classes the cross-entropy is met by calling nearly everything background (seen in training: the
+    network collapsed onto background and the largest category).
 
     The quaternion term is ``1 - <q, q*>^2``, invariant to the sign of either quaternion (q and -q are
     the same rotation). Depth uses an L1 loss in decimetres, so that a few centimetres of error weigh
     about as much as the other terms near convergence without swamping them at the start.
     """
-    seg = F.cross_entropy(out.logits, target.labels)
+    weights = torch.full((out.logits.shape[1],), foreground_weight, dtype=out.logits.dtype, device=out.logits.device)
+    weights[0] = 1.0
+    seg = F.cross_entropy(out.logits, target.labels, weight=weights)
     fg = (target.labels > 0).unsqueeze(1).float()
     n_fg = fg.sum().clamp(min=1.0)
     direction = (F.smooth_l1_loss(out.direction, target.direction, reduction="none", beta=0.1) * fg).sum() / n_fg
