@@ -202,3 +202,40 @@ def test_side_views_when_the_top_view_fails(gripper):
         assert abs(g.width - 0.024) < 0.003
         np.testing.assert_allclose(z[2], 0.0, atol=1e-9)  # the side view's approach: horizontal
         assert abs(g.T_obj_grasp[2, 0]) < 0.2  # closing across the pole, nearly horizontal
+
+
+def test_tilted_views_approach_from_the_reference(gripper):
+    """A cylinder lying along y, the reference point on the -x side: the tilted views' grasps approach at the
+    configured tilts from straight down, their cameras at the configured azimuths about the reference's."""
+    mesh = _cylinder_on_side(0.03, 0.25)
+    T = yawed(0.0, (0.4, 0.0, 0.0))
+    cfg = SupportSamplerConfig(view_tilts_deg=(30.0, 50.0), view_azimuths_deg=(-20.0, 0.0, 20.0))
+    reference = np.array([-0.1, 0.0, 0.5])  # azimuth 180 deg from the object's centre
+    r = sample_support_grasps(mesh, T, rng=np.random.default_rng(0), gripper=gripper, config=cfg,
+                              reference_world=reference)
+    assert r.counts["views"] == 7
+    tilted = [g for g, v in zip(r.grasps[::2], r.selected_view) if v > 0]
+    assert tilted
+    for g, v in zip(r.grasps[::2], r.selected_view):
+        z = T[:3, :3] @ g.T_obj_grasp[:3, 2]
+        tilt, azimuth = np.degrees(np.arccos(-z[2])), np.degrees(np.arctan2(-z[1], -z[0]))
+        if v == 0:
+            assert tilt < 1e-6
+            continue
+        k = int(v) - 1  # views: top, then tilts x azimuths
+        assert tilt == pytest.approx(cfg.view_tilts_deg[k // 3], abs=1e-6)
+        assert (azimuth - 180.0 - cfg.view_azimuths_deg[k % 3] + 180.0) % 360.0 - 180.0 == pytest.approx(0.0, abs=1e-6)
+        # Contacts on the cylinder's surface, the centre inside it (depth computed in the view's frame).
+        c = g.T_obj_grasp[:3, 3]
+        assert np.hypot(c[0], c[2] - 0.03) < 0.03
+        for p in g.contacts_obj:
+            assert np.hypot(p[0], p[2] - 0.03) == pytest.approx(0.03, abs=2e-3)
+        assert abs(g.T_obj_grasp[1, 1]) > 0.9  # the paired fingers spread along the cylinder
+    # No reference: the paper's top view alone; no view at all is an error.
+    plain = sample_support_grasps(mesh, T, rng=np.random.default_rng(0), gripper=gripper, config=cfg)
+    assert plain.counts["views"] == 1
+    with pytest.raises(ConfigError):
+        sample_support_grasps(mesh, T, rng=np.random.default_rng(0), gripper=gripper,
+                              config=SupportSamplerConfig(top_view=False))
+    with pytest.raises(ConfigError):
+        SupportSamplerConfig(view_tilts_deg=(95.0,))

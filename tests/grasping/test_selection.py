@@ -94,3 +94,16 @@ def test_bad_selection_input():
         select_greedy(np.ones(3), np.zeros((3, 2)), min_count=5, max_count=2)
     with pytest.raises(ConfigError):
         select_greedy(np.ones(3), np.zeros((3, 2)), min_separation=-1.0)
+
+
+def test_separation_only_within_a_group():
+    """Two groups (views) at the same places: each keeps its own separated set; one group keeps one set."""
+    centres = np.array([[0.0, 0.0], [0.004, 0.0], [0.0, 0.0], [0.004, 0.0]])
+    q = np.array([0.9, 0.8, 0.7, 0.6])
+    one = select_greedy(q, centres, min_separation=0.01, min_count=4, max_count=4, threshold=0.0)
+    assert one.tolist() == [0]
+    two = select_greedy(q, centres, min_separation=0.01, min_count=4, max_count=4, threshold=0.0,
+                        groups=np.array([0, 0, 1, 1]))
+    assert two.tolist() == [0, 2]
+    with pytest.raises(ConfigError):
+        select_greedy(q, centres, groups=np.array([0, 1]))

@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 
 from regrasp.errors import ConfigError, InvalidPoseError, NoFeasibleHandoverError, NoSupportGraspError
+from regrasp.grasping.support import SupportSamplerConfig, sample_support_grasps
 from regrasp.objects import get_category
 from regrasp.planning.feasibility import PlanningWorld, object_spheres
 from regrasp.planning.handover import HandoverConfig, plan_handover, sample_transforms
 from regrasp.planning.scene import SCENE_YAWS_DEG, body_grasps, direct_functional_feasible, make_scene
 from regrasp.planning.view_pose import VIEW_DISTANCE, view_candidates
+from regrasp.robot.mjcf_builder import TABLE_HEIGHT
 from regrasp.robot.model import RobotModel
 
 FAST = HandoverConfig(samples_per_grasp=64, pool_size=6000)
@@ -67,6 +69,11 @@ def test_direct_functional_grasp_is_infeasible(world):
 def test_plan_replays_collision_free_in_mujoco(world, category, seed, yaw):
     inst = get_category(category).generate(seed)
     scene, grasps, plan = _plan(world, inst, yaw=yaw)
+    _assert_plan_replays(world, inst, plan)
+
+
+def _assert_plan_replays(world, inst, plan):
+    """The plan replayed in MuJoCo: within the joint limits, no contact but the hands' with the object, FK agrees."""
     robot = world.robot
     spec = robot.spec()
     mesh = inst.mesh
@@ -235,3 +242,32 @@ def test_approach_variants_keep_contacts_and_tilt_the_approach(bottle):
     inside = g.T_obj_grasp.copy()
     inside[:3, 3] = [0.0, 0.0, 0.10]  # centre in the body: the palm, 4.5 cm behind, is inside too
     assert len(approach_variants([Grasp(inside, 0.05, 0.7)], bottle.mesh, tilts_deg=(10.0,))) == 1
+
+
+def test_sampler_tilted_views_feed_the_planner(world, bottle):
+    """The V-B sampler with views tilted toward the supportive shoulder: a lying bottle gets grasps approaching
+    from the shoulder's side at the configured tilts and azimuths, and the planner finds a handover with them."""
+    cfg = SupportSamplerConfig()
+    rng = np.random.default_rng(0)
+    scene = make_scene(bottle.mesh, bottle.T_obj_functional, -45.0, rng)
+    shoulder = world.support_shoulder
+    assert shoulder[1] > 0.1 and shoulder[2] > TABLE_HEIGHT  # the left arm's shoulder, above the table
+    result = sample_support_grasps(bottle.mesh, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT,
+                                   reference_world=shoulder, config=cfg)
+    assert result.counts["views"] >= 1 + len(cfg.view_tilts_deg) * len(cfg.view_azimuths_deg)
+    verts = bottle.mesh.vertices @ scene.T_world_obj[:3, :3].T + scene.T_world_obj[:3, 3]
+    toward = shoulder[:2] - 0.5 * (verts.min(axis=0) + verts.max(axis=0))[:2]
+    azimuth0 = math.degrees(math.atan2(toward[1], toward[0]))
+    tilted = [g for g, v in zip(result.grasps[::2], result.selected_view) if v > 0]
+    assert len(tilted) >= 4
+    for g in tilted:
+        z = scene.T_world_obj[:3, :3] @ g.T_obj_grasp[:3, 2]
+        tilt = math.degrees(math.acos(-z[2]))
+        assert min(abs(tilt - t) for t in cfg.view_tilts_deg) < 1e-6
+        # The approach runs from the camera, placed toward the shoulder, to the object: -z points at the camera.
+        az = math.degrees(math.atan2(-z[1], -z[0]))
+        assert min(abs((az - azimuth0 - o + 180.0) % 360.0 - 180.0) for o in cfg.view_azimuths_deg) < 1e-6
+    plan = plan_handover(world, scene.T_world_obj, result.grasps, bottle.T_obj_functional,
+                         object_spheres(bottle.mesh), rng=rng, config=FAST)
+    assert result.selected_view[plan.grasp_index // 2] > 0  # a tilted view's grasp (or its turn) was chosen
+    _assert_plan_replays(world, bottle, plan)

@@ -3,11 +3,13 @@
 Each novel instance of a category lies on the table at the protocol's three yaws (-45, 0, 45 degrees,
 random shift and roll, see :mod:`regrasp.planning.scene`). Per scene: the direct functional grasp's
 verdict, supportive grasps (``--grasps sampler``: the V-B sampler of :mod:`regrasp.grasping`, from a top
-view; ``--grasps body``: :func:`regrasp.planning.scene.body_grasps`, approaches tilted up to 60 degrees),
+view and views tilted toward the supportive arm's shoulder, :attr:`PlanningWorld.support_shoulder`;
+``--grasps body``: :func:`regrasp.planning.scene.body_grasps`, approaches tilted up to 60 degrees),
 the handover search and the view pose.
 Planning uses the ground-truth mesh and functional grasp (allowed by issue 5; the JSON says so in
 ``shape_source``). Timings exclude the one-off construction of the planning world and the supportive pose
-pool (cached for every later plan).
+pool (cached for every later plan),
+and each instance's ray caster (shared by its three yaws).
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ import numpy as np
 from regrasp.config import option
 from regrasp.errors import PlanningError
 
-_SOURCES = {"sampler": "regrasp.grasping.support.sample_support_grasps (V-B, top view)",
+_SOURCES = {"sampler": "regrasp.grasping.support.sample_support_grasps (V-B: top view and views tilted toward the "
+                       "supportive shoulder)",
             "body": "regrasp.planning.scene.body_grasps (planning stand-in, approaches tilted up to 60 degrees)"}
 
 DESCRIPTION = "regrasp planning: direct-grasp infeasibility, handover search (Algorithm 1), view pose, timings"
@@ -42,6 +45,7 @@ class Config:
 
 def run(config: Config) -> dict[str, Any]:
     """Run the benchmark and return its JSON-able result."""
+    from regrasp.grasping.raycast import MeshRayCaster
     from regrasp.grasping.support import sample_support_grasps
     from regrasp.objects import get_category
     from regrasp.planning.feasibility import PlanningWorld, object_spheres
@@ -63,10 +67,12 @@ def run(config: Config) -> dict[str, Any]:
     tilts = tuple(float(t) for t in config.approach_tilts.split(",") if t.strip())
     category = get_category(config.category)
     rng = np.random.default_rng(config.seed)
+    shoulder = world.support_shoulder
     rows: list[dict[str, Any]] = []
     for i in range(config.instances):
         inst = category.generate(i)
         spheres = object_spheres(inst.mesh)
+        caster = MeshRayCaster(inst.mesh)  # one per instance: the three yaws share it
         for yaw in SCENE_YAWS_DEG:
             scene = make_scene(inst.mesh, inst.T_obj_functional, yaw, rng, name=inst.id)
             direct = direct_functional_feasible(scene, world, rng=rng)
@@ -75,7 +81,8 @@ def run(config: Config) -> dict[str, Any]:
             try:
                 t0 = time.perf_counter()
                 if config.grasps == "sampler":
-                    grasps = sample_support_grasps(inst.mesh, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT).grasps
+                    grasps = sample_support_grasps(caster, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT,
+                                                   reference_world=shoulder).grasps
                 else:
                     grasps = body_grasps(scene, max_width=max_width)
                 if tilts:

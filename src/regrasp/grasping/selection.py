@@ -28,6 +28,7 @@ def select_greedy(
     min_count: int = 10,
     max_count: int = 40,
     threshold: float = 0.5,
+    groups: object | None = None,
 ) -> np.ndarray:
     """Return the indices (K,) of the selected candidates, best first.
 
@@ -38,6 +39,8 @@ def select_greedy(
         min_count: take at least this many (when there are that many separated candidates).
         max_count: take at most this many.
         threshold: once ``min_count`` are in, stop at the first candidate scoring below it.
+        groups: (N,) int labels; the separation applies only between candidates of the same label
+            (grasps of different views approach from different directions: not duplicates). None: one group.
     """
     q = check_array("quality", quality, ("N",))
     c = check_array("centres_h", centres_h, ("N", 2))
@@ -48,18 +51,24 @@ def select_greedy(
     if min_count < 0 or max_count < 1 or min_count > max_count:
         raise ConfigError("selection counts", expected="0 <= min_count <= max_count, max_count >= 1",
                           got=f"min_count={min_count}, max_count={max_count}")
+    g = np.zeros(len(q), dtype=np.int64) if groups is None else np.asarray(groups, dtype=np.int64)
+    if g.shape != q.shape:
+        raise ConfigError("groups", expected=f"({len(q)},) labels, one per quality", got=f"shape {g.shape}")
     order = np.argsort(-q, kind="stable")
     order = order[q[order] > 0.0]
     chosen: list[int] = []
     taken = np.zeros((0, 2))
+    taken_group = np.zeros(0, dtype=np.int64)
     sep2 = min_separation**2
     for idx in order:  # greedy: each choice depends on the ones before
         if len(chosen) >= max_count or (len(chosen) >= min_count and q[idx] < threshold):
             break
-        if len(taken) and np.min(np.sum((taken - c[idx]) ** 2, axis=1)) < sep2:
+        same = taken_group == g[idx]
+        if np.any(same) and np.min(np.sum((taken[same] - c[idx]) ** 2, axis=1)) < sep2:
             continue
         chosen.append(int(idx))
         taken = np.vstack([taken, c[idx]])
+        taken_group = np.append(taken_group, g[idx])
     return np.asarray(chosen, dtype=np.int64)
 
 

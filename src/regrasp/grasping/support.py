@@ -3,17 +3,22 @@
 Pipeline (each step in its own module):
 
 1. :mod:`.topview` -- a virtual depth camera straight above the object's centre (world -z) renders
-   depth and mask of the (deformed) mesh lying on the table. When that view alone selects fewer than
-   ``extra_views_below`` grasps (a lying watering can whose spout points up leaves the palm no way
-   down), ``extra_views`` side views (``side_elevation_deg`` above the table's plane, evenly spaced in
-   azimuth) are added: the paper's "multiple image pairs with different virtual camera poses"; their
-   grasps approach along their viewing directions.
+   depth and mask of the (deformed) mesh lying on the table (``top_view``). Given a reference point
+   (``reference_world``: the supportive arm's shoulder, which reaches a table object only with
+   approaches tilted toward its own side), tilted views are added: cameras ``view_tilts_deg`` from
+   straight down at the azimuths ``view_azimuths_deg`` about the direction from the object toward the
+   reference, looking at the object's centre -- the paper's "multiple image pairs with different
+   virtual camera poses"; their grasps approach along their viewing directions. When the views so far
+   select fewer than ``extra_views_below`` grasps (a lying watering can whose spout points up leaves
+   the palm no way down), ``extra_views`` side views (``side_elevation_deg`` above the table's plane,
+   evenly spaced in azimuth) are added as well.
 2. :mod:`.sampler` -- Dex-Net-style antipodal pairs of depth-edge pixels within the friction cone and
    the gripper's opening, given a depth; palm, finger and table collisions rejected on the image.
 3. :mod:`.quality` -- on the mesh: finger-pad contact area (no grasp by a thin tip), then the robust
    antipodal margin under pose noise times a gravity-torque factor (replacing GQ-CNN's prior).
-4. :mod:`.selection` -- greedy choice with 1 cm horizontal separation, threshold stop after ten
-   grasps, each grasp doubled by its 180-degree turn about the approach axis.
+4. :mod:`.selection` -- greedy choice with 1 cm horizontal separation (among the grasps of one view
+   with ``separate_views``), threshold stop after ten grasps, every view keeping at least
+   ``min_grasps_per_view``, each grasp doubled by its 180-degree turn about the approach axis.
 
 Grasps come back in the object frame (``T_obj_grasp``; +z approach = the view's direction, world down
 for the top view, +x closing), with ``width`` the distance of the two mesh contacts, ``quality`` the score and
@@ -40,7 +45,7 @@ from regrasp.grasping.sampler import REJECTIONS as IMAGE_REJECTIONS
 from regrasp.grasping.sampler import ImageSamplerParams, sample_image_candidates
 from regrasp.grasping.selection import double_by_turning, horizontal_coordinates, select_greedy
 from regrasp.grasping.topview import TopView, render_view, view_direction
-from regrasp.typing import FloatArray
+from regrasp.typing import FloatArray, check_array
 
 #: Why a sampled candidate was not selectable (index = ``SupportGraspResult.candidate_reason``):
 #: the image checks (:data:`regrasp.grasping.sampler.REJECTIONS`), then the finger-pad contact test
@@ -75,6 +80,19 @@ class SupportSamplerConfig:
     extra_views: int = option(2, "Side views around the object, added when the top view gives few grasps.")
     extra_views_below: int = option(3, "Add the side views when the top view alone selects fewer grasps than this.")
     side_elevation_deg: float = option(30.0, "Elevation of the side views above the table's plane (deg).")
+    view_tilts_deg: tuple[float, ...] = option(
+        (30.0, 45.0, 75.0), "Tilted views: their viewing directions' angles from straight down (deg), each at every "
+        "azimuth of view_azimuths_deg; used only when the caller gives a reference point.", cli=False)
+    view_azimuths_deg: tuple[float, ...] = option(
+        (-60.0, -30.0, 0.0), "Tilted views: azimuths (deg, about world z) of the cameras relative to the direction "
+        "from the object toward the reference point (the supportive shoulder).", cli=False)
+    top_view: bool = option(True, "Sample the paper's straight-down view as well as the tilted ones.")
+    separate_views: bool = option(True, "The separation applies among the grasps of one view only (those of "
+                                  "different views approach from different directions).")
+    min_grasps_per_view: int = option(4, "With separate_views: every view keeps at least this many of its best "
+                                      "separated grasps (after the threshold stop of the whole set).")
+    tilted_image_size: int = option(96, "Image size (pixels, square) of the tilted views.")
+    tilted_max_candidates: int = option(60, "Image survivors of each tilted view scored on the mesh.")
 
     def __post_init__(self) -> None:
         if self.image_size < 16:
@@ -92,16 +110,26 @@ class SupportSamplerConfig:
         if self.extra_views < 0 or not -10.0 <= self.side_elevation_deg < 90.0:
             raise ConfigError("side views", expected="extra_views >= 0, elevation in [-10, 90) deg",
                               got=f"{self.extra_views}, {self.side_elevation_deg}")
-        for name in ("max_edge_points", "max_candidates", "n_noise_samples", "max_grasps"):
+        if not all(np.isfinite(t) and 0.0 < t < 90.0 for t in self.view_tilts_deg):
+            raise ConfigError("view_tilts_deg", expected="angles in (0, 90) deg from straight down",
+                              got=repr(self.view_tilts_deg))
+        if not all(np.isfinite(a) for a in self.view_azimuths_deg):
+            raise ConfigError("view_azimuths_deg", expected="finite angles (deg)", got=repr(self.view_azimuths_deg))
+        if self.min_grasps_per_view < 0:
+            raise ConfigError("min_grasps_per_view", expected=">= 0", got=repr(self.min_grasps_per_view))
+        if self.tilted_image_size < 16:
+            raise ConfigError("tilted_image_size", expected=">= 16 pixels", got=repr(self.tilted_image_size))
+        for name in ("max_edge_points", "max_candidates", "tilted_max_candidates", "n_noise_samples", "max_grasps"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, expected=">= 1", got=repr(getattr(self, name)))
         if not 0 <= self.min_grasps <= self.max_grasps:
             raise ConfigError("min_grasps", expected=f"in [0, max_grasps={self.max_grasps}]", got=repr(self.min_grasps))
 
-    def image_params(self) -> ImageSamplerParams:
-        """The image stage's parameters."""
+    def image_params(self, *, tilted: bool = False) -> ImageSamplerParams:
+        """The image stage's parameters (of a tilted view with ``tilted``)."""
         return ImageSamplerParams(friction_coef=self.friction_coef, edge_slope=self.edge_slope,
-                                  max_edge_points=self.max_edge_points, max_candidates=self.max_candidates,
+                                  max_edge_points=self.max_edge_points,
+                                  max_candidates=self.tilted_max_candidates if tilted else self.max_candidates,
                                   depth_fraction=self.depth_fraction)
 
     def quality_params(self) -> QualityParams:
@@ -118,8 +146,9 @@ class SupportGraspResult:
 
     Attributes:
         grasps: the selected grasps, each followed by its 180-degree turn (object frame), best first.
-        view: the paper's top view (depth image, mask, camera) the candidates were first sampled on.
-        views: every view used (the top view first; side views when ``extra_views`` were needed).
+        view: the first view (the paper's top view unless ``top_view`` is off): depth image, mask, camera.
+        views: every view used (the top view, the tilted views tilt by tilt, then the side views when
+            ``extra_views`` were needed).
         candidates_uv: (N, 2, 2) pixel coordinates (u, v) of the two edge contacts of every sampled
             candidate of the top view (after merging duplicates).
         candidate_quality: (N,) their quality (0 where rejected).
@@ -177,6 +206,7 @@ def sample_support_grasps(
     table_z: float | None = None,
     gripper: SupportGripper | None = None,
     config: SupportSamplerConfig | None = None,
+    reference_world: object | None = None,
 ) -> SupportGraspResult:
     """Return the supportive grasp set Q of ``mesh`` lying at ``T_world_obj`` (paper V-B).
 
@@ -188,6 +218,10 @@ def sample_support_grasps(
         table_z: world height of the support plane; default: the mesh's lowest point.
         gripper: the supportive hand; default: the default robot's (:meth:`SupportGripper.default`).
         config: sampler settings.
+        reference_world: (3,) a world point the hand comes from, the supportive arm's shoulder
+            (:attr:`regrasp.planning.feasibility.PlanningWorld.support_shoulder`): the tilted views
+            (``view_tilts_deg`` x ``view_azimuths_deg``) look at the object from its side, so that their
+            grasps approach from there. None: no tilted views (the paper's top view only).
 
     Raises:
         MeshError: the mesh is empty, not finite or not watertight.
@@ -212,27 +246,31 @@ def sample_support_grasps(
     up_obj = T_world_obj[2, :3].copy()  # the world's up axis in the object frame
     com = _centre_of_mass(caster.mesh)
     counts: dict[str, int] = {}
-    directions = [np.array([0.0, 0.0, -1.0])]
+    planned = _planned_views(caster, T_world_obj, cfg, reference_world)
+    n_planned = len(planned)
     scored: list[_ViewScores] = []
     views: list[TopView] = []
     k = 0
-    while k < len(directions):
+    while k < len(planned):
+        direction, size, tilted = planned[k]
         tv = time.perf_counter()
-        view = render_view(caster, T_world_obj, table_z=float(table_z), direction=directions[k],
-                           image_size=cfg.image_size, camera_height=cfg.camera_height, fov_margin=cfg.fov_margin)
+        view = render_view(caster, T_world_obj, table_z=float(table_z), direction=direction,
+                           image_size=size, camera_height=cfg.camera_height, fov_margin=cfg.fov_margin)
         _add_time(timings, "render", time.perf_counter() - tv)
         views.append(view)
         scored.append(_score_view(view, caster, grip, cfg, rng, up_obj=up_obj, centre_of_mass=com,
-                                  counts=counts, timings=timings))
-        if k == 0 and cfg.extra_views > 0:
-            # More views only when the paper's top view alone yields too few separated grasps: each
-            # costs as much as the top view.
-            n_top = len(select_greedy(scored[0].score, horizontal_coordinates(scored[0].centre, up_obj),
+                                  counts=counts, timings=timings, tilted=tilted))
+        if k == n_planned - 1 and cfg.extra_views > 0:
+            # The fallback side views only when the planned views yield too few separated grasps: each
+            # costs as much as a planned view.
+            so_far = np.concatenate([v.score for v in scored])
+            centres = np.concatenate([v.centre for v in scored])
+            n_sel = len(select_greedy(so_far, horizontal_coordinates(centres, up_obj),
                                       min_separation=cfg.min_separation, min_count=cfg.min_grasps,
                                       max_count=cfg.max_grasps, threshold=cfg.quality_threshold))
-            if n_top < cfg.extra_views_below:
-                directions += [view_direction(360.0 * i / cfg.extra_views, cfg.side_elevation_deg)
-                               for i in range(cfg.extra_views)]
+            if n_sel < cfg.extra_views_below:
+                planned += [(view_direction(360.0 * i / cfg.extra_views, cfg.side_elevation_deg), cfg.image_size,
+                             False) for i in range(cfg.extra_views)]
         k += 1
     counts["views"] = len(views)
     ts = time.perf_counter()
@@ -240,9 +278,12 @@ def sample_support_grasps(
     score = np.concatenate([v.score for v in scored])
     source = np.concatenate([np.full(len(v.score), i) for i, v in enumerate(scored)]).astype(np.int64)
     local = np.concatenate([np.arange(len(v.score)) for v in scored]).astype(np.int64)
-    chosen_idx = select_greedy(score, horizontal_coordinates(T_all[:, :3, 3], up_obj),
-                               min_separation=cfg.min_separation, min_count=cfg.min_grasps,
-                               max_count=cfg.max_grasps, threshold=cfg.quality_threshold)
+    coords = horizontal_coordinates(T_all[:, :3, 3], up_obj)
+    chosen_idx = select_greedy(score, coords, min_separation=cfg.min_separation, min_count=cfg.min_grasps,
+                               max_count=cfg.max_grasps, threshold=cfg.quality_threshold,
+                               groups=source if cfg.separate_views else None)
+    if cfg.separate_views and cfg.min_grasps_per_view > 0 and len(scored) > 1:
+        chosen_idx = _at_least_per_view(chosen_idx, score, coords, source, cfg)
     chosen = [scored[source[c]].grasp(local[c], grip) for c in chosen_idx]
     grasps = double_by_turning(chosen)
     top = scored[0]
@@ -261,6 +302,46 @@ def sample_support_grasps(
         err.result = result  # type: ignore[attr-defined]  # diagnostics for a picture of what went wrong
         raise err
     return result
+
+
+def _at_least_per_view(chosen: np.ndarray, score: FloatArray, coords: FloatArray, source: np.ndarray,
+                       cfg: SupportSamplerConfig) -> np.ndarray:
+    """Extend the selection ``chosen`` so that every view keeps its ``min_grasps_per_view`` best separated grasps.
+
+    The threshold stop of the whole set would otherwise leave the views of lower quality (the tilted
+    ones, whose grasps the supportive arm can reach) with none. Within one view the greedy order is that
+    of the whole set's selection (separation per view), so its choice there is a prefix of this one.
+    """
+    extra: list[np.ndarray] = [chosen]
+    for v in np.unique(source):
+        idx = np.flatnonzero(source == v)
+        have = int(np.count_nonzero(source[chosen] == v))
+        want = max(have, cfg.min_grasps_per_view)
+        if want > have:
+            sel = select_greedy(score[idx], coords[idx], min_separation=cfg.min_separation, min_count=want,
+                                max_count=want, threshold=cfg.quality_threshold)
+            extra.append(idx[sel[have:]])
+    out = np.concatenate(extra).astype(np.int64)
+    return out[np.argsort(-score[out], kind="stable")]
+
+
+def _planned_views(caster: MeshRayCaster, T_world_obj: FloatArray, cfg: SupportSamplerConfig,
+                   reference_world: object | None) -> list[tuple[FloatArray, int, bool]]:
+    """Return the viewing directions (world), image sizes and tilted flags of the views to sample, in order."""
+    planned: list[tuple[FloatArray, int, bool]] = []
+    if cfg.top_view:
+        planned.append((np.array([0.0, 0.0, -1.0]), cfg.image_size, False))
+    if reference_world is not None and cfg.view_tilts_deg and cfg.view_azimuths_deg:
+        ref = check_array("reference_world", reference_world, (3,))
+        verts = np.asarray(caster.mesh.vertices) @ T_world_obj[:3, :3].T + T_world_obj[:3, 3]
+        toward = ref[:2] - 0.5 * (verts.min(axis=0) + verts.max(axis=0))[:2]
+        azimuth = float(np.degrees(np.arctan2(toward[1], toward[0])))
+        planned += [(view_direction(azimuth + offset, 90.0 - tilt), cfg.tilted_image_size, True)
+                    for tilt in cfg.view_tilts_deg for offset in cfg.view_azimuths_deg]
+    if not planned:
+        raise ConfigError("supportive grasp views", expected="the top view or a reference point for tilted views",
+                          got="top_view=False and no reference_world")
+    return planned
 
 
 def _add_time(timings: dict[str, float], key: str, dt: float) -> None:
@@ -303,10 +384,11 @@ def _score_view(
     centre_of_mass: FloatArray,
     counts: dict[str, int],
     timings: dict[str, float],
+    tilted: bool = False,
 ) -> _ViewScores:
     """Image stage, pad test and quality of one view; adds to ``counts`` and ``timings``."""
     t = time.perf_counter()
-    cands = sample_image_candidates(view, grip, cfg.image_params(), rng, caster=caster)
+    cands = sample_image_candidates(view, grip, cfg.image_params(tilted=tilted), rng, caster=caster)
     for key, value in {**cands.counts, "pads": 0, "no_closure": 0}.items():
         counts[key] = counts.get(key, 0) + value
     _add_time(timings, "image", time.perf_counter() - t)

@@ -19,6 +19,9 @@ def register(sub: Any) -> None:
     show.add_argument("--seed", type=int, default=0, help="novel instance seed (default: 0)")
     show.add_argument("--yaw", type=float, default=0.0, help="the object's yaw on the table, degrees (default: 0)")
     show.add_argument("--scene-seed", type=int, default=0, help="seed of the placement and the search (default: 0)")
+    show.add_argument("--grasps", choices=("sampler", "body"), default="sampler",
+                      help="supportive grasps: the V-B sampler with views tilted toward the supportive shoulder, "
+                           "or the planning stand-in (default: sampler)")
     show.add_argument("--out", required=True, metavar="FILE.png", help="where to write the picture")
     show.add_argument("--width", type=int, default=800, help="width of each panel in pixels (default: 800)")
     show.add_argument("--height", type=int, default=600, help="panel height in pixels (default: 600)")
@@ -30,11 +33,13 @@ def _show(args: argparse.Namespace) -> int:
     from PIL import Image
 
     from regrasp.errors import PlanningError
+    from regrasp.grasping.support import sample_support_grasps
     from regrasp.objects import get_category
     from regrasp.planning.feasibility import PlanningWorld, object_spheres
     from regrasp.planning.handover import plan_handover
     from regrasp.planning.picture import render_plan
     from regrasp.planning.scene import body_grasps, direct_functional_feasible, make_scene
+    from regrasp.robot.mjcf_builder import TABLE_HEIGHT
     from regrasp.robot.model import RobotModel
 
     robot = RobotModel.default()
@@ -45,8 +50,12 @@ def _show(args: argparse.Namespace) -> int:
     direct = direct_functional_feasible(scene, world, rng=rng)
     print(f"{inst.id} at yaw {args.yaw:g}: direct functional grasp "
           f"{'feasible' if direct.feasible else 'infeasible (' + direct.reason + ')'}")
-    grasps = body_grasps(scene, max_width=robot.arm("supportive").hand.max_opening)
     try:
+        if args.grasps == "sampler":
+            grasps = sample_support_grasps(inst.mesh, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT,
+                                           reference_world=world.support_shoulder).grasps
+        else:
+            grasps = body_grasps(scene, max_width=robot.arm("supportive").hand.max_opening)
         plan = plan_handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, object_spheres(inst.mesh),
                              rng=rng)
     except PlanningError as exc:

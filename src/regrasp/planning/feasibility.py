@@ -180,6 +180,17 @@ class PlanningWorld:
             cls._CACHE[key] = world
         return world
 
+    @property
+    def support_shoulder(self) -> FloatArray:
+        """(3,) world position of the supportive arm's shoulder: the origin of its chain's first link.
+
+        The supportive grasp sampler's tilted views look from there (``reference_world`` of
+        :func:`regrasp.grasping.support.sample_support_grasps`): its hand reaches a table object from that side.
+        """
+        kin = self.kinematics[self.support_side]
+        T_base_link = kin.link_frames(self.home[self.support_side][None])[0, 0]
+        return (kin.T_world_base @ T_base_link)[:3, 3].copy()
+
     # ------------------------------------------------------------------------------------------ IK
 
     def solve(self, side: str, T_world_grasp: object, *, rng: np.random.Generator, seeds: object | None = None,
