@@ -25,6 +25,7 @@ Definitions:
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -78,7 +79,7 @@ def _summary(rows: list[dict[str, float]], n_gt: int, inter: np.ndarray, union: 
     }
 
 
-def _evaluate(detector: Any, scenes: list[Any], *, min_px: int, use_network: bool) -> dict[str, Any]:
+def _evaluate(detector: Any, scenes: Iterable[Any], *, min_px: int, use_network: bool) -> dict[str, Any]:
     from regrasp.perception.frame import RGBDFrame
 
     rows: list[dict[str, float]] = []
@@ -210,12 +211,12 @@ def run(config: Config) -> dict[str, Any]:
                            config=synth) for i in track(range(config.scenes), "rendering scenes")]
     result: dict[str, Any] = {"n_scenes": len(scenes), "notes": __doc__.split("Definitions:")[1].strip()}
     detector = Detector(config.weights or None)
-    result.update(_evaluate(detector, list(track(scenes, "network detector")), min_px=config.min_visible_px,
+    result.update(_evaluate(detector, track(scenes, "network detector"), min_px=config.min_visible_px,
                             use_network=True))
     result.update(_inhand_cases(config, instances))
     result["weights"] = {k: v for k, v in detector.metadata.items() if k != "config"}
     if config.baseline:
         classical = ClassicalDetector(canonical=detector._canonical)
-        result["baseline_classical"] = _evaluate(classical, list(track(scenes, "classical baseline")),
+        result["baseline_classical"] = _evaluate(classical, track(scenes, "classical baseline"),
                                                  min_px=config.min_visible_px, use_network=False)
     return result
