@@ -32,7 +32,9 @@ __all__ = [
     "NoSupportGraspError",
     "NoFeasibleHandoverError",
     "UnreachableError",
+    "NoPathError",
     "SimulationError",
+    "ExecutionError",
     "OptionalDependencyError",
 ]
 
@@ -149,8 +151,16 @@ class UnreachableError(PlanningError):
     """A target pose is outside what the arm can reach."""
 
 
+class NoPathError(PlanningError):
+    """No collision-free joint-space path between two configurations was found."""
+
+
 class SimulationError(RegraspError):
     """The simulation could not be built or stepped (bad model, unstable physics)."""
+
+
+class ExecutionError(SimulationError):
+    """A motion could not be executed as planned (tracking error, unexpected contact)."""
 
 
 class OptionalDependencyError(RegraspError, ImportError):
