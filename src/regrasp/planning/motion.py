@@ -1,0 +1,508 @@
+"""Collision-checked joint-space motions of both arms between waypoints, with RRT-Connect where needed.
+
+:func:`plan_motion` moves the arms whose start and goal differ (7 or 14 joints) while the others hold
+still. It first tries the straight joint-space segment; where that collides it plans with OMPL's
+RRT-Connect (``ompl`` package) in the joint space of the moving arms, optionally shortcuts the path, and
+re-checks the result. A path is a list of waypoints; the motion between two waypoints is their linear
+joint-space interpolation, which every check samples with a largest joint step of ``resolution``.
+
+What a configuration is checked against (valid when the smallest gap is >= ``clearance``):
+
+* both arms with each other and the static world (:meth:`PlanningWorld.arm_clearance`);
+* a held object (:class:`HeldObject`, carried rigidly by one hand) against the static world and the arm
+  links: never against the hand that holds it (its palm and the wrist links right behind it, as in
+  :meth:`PlanningWorld.object_clearance`), and against the other hand unless ``ignore_hand_object``;
+* an object lying on the table (``obstacles_obj``) against every arm link, the hands included unless
+  ``ignore_hand_object`` (the caller's last approach segment, pregrasp -> grasp, touches it on purpose:
+  check it with :func:`check_path`).
+
+The object checks use the collision model's geom clusters as bounding spheres and go down to the
+spheres only where a cluster comes near, so a whole segment is checked in a few batched calls. The
+RRT's motion validator checks a segment's samples coarse-first (every fourth), then the rest.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from regrasp.config import option
+from regrasp.errors import ConfigError, NoPathError, OptionalDependencyError, UnknownNameError
+from regrasp.geometry.transforms import check_pose
+from regrasp.planning.feasibility import (
+    _FUNCTIONAL_LINKS_NEAR_OBJECT,
+    _SUPPORT_LINKS_NEAR_OBJECT,
+    ObjectSpheres,
+    PlanningWorld,
+)
+from regrasp.typing import FloatArray, Pose, check_array
+
+__all__ = ["HeldObject", "MotionConfig", "MotionPlan", "PathCheck", "check_path", "interpolate_path",
+           "plan_motion"]
+
+#: Joint values this far outside the limits (rad) still count as inside (IK solutions sit on them).
+_LIMIT_TOLERANCE = 1e-6
+#: Configurations per collision call: bounds the (B, spheres, ...) temporaries.
+_BATCH = 256
+#: The motion validator checks every this-many-th sample first: most colliding segments fail there.
+_COARSE_STRIDE = 4
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Options of the motion planner."""
+
+    resolution: float = option(0.02, "Largest joint step (rad) between checked configurations along a segment.")
+    clearance: float = option(0.0, "Smallest gap (m) a path must keep to everything it is checked against.")
+    planner_time: float = option(1.0, "RRT-Connect's time limit (s).")
+    simplify: bool = option(True, "Shortcut and smooth the RRT-Connect path (OMPL's PathSimplifier).")
+    simplify_time: float = option(0.2, "Time limit of the path simplification (s).")
+    planner_range: float = option(
+        0.0, "RRT-Connect's extension step (rad, joint-space Euclidean); 0 = OMPL's default (a fifth of the "
+        "joint space's extent).")
+
+    def __post_init__(self) -> None:
+        if not (self.resolution > 0 and self.planner_time > 0 and self.simplify_time >= 0 and self.planner_range >= 0
+                and math.isfinite(self.clearance)):
+            raise ConfigError("MotionConfig", expected="resolution > 0, planner_time > 0, simplify_time >= 0, "
+                              "planner_range >= 0, finite clearance",
+                              got=f"{self.resolution}, {self.planner_time}, {self.simplify_time}, "
+                              f"{self.planner_range}, {self.clearance}")
+
+
+class HeldObject(NamedTuple):
+    """An object carried rigidly by a hand.
+
+    spheres: its sphere cover (object frame), :func:`regrasp.planning.feasibility.object_spheres`.
+    T_grasp_obj: (4, 4) the object's pose in the holding arm's grasp frame.
+    side: the arm that holds it; None = the supportive arm (``world.support_side``).
+    """
+
+    spheres: ObjectSpheres
+    T_grasp_obj: Pose
+    side: str | None = None
+
+
+class MotionPlan(NamedTuple):
+    """A collision-checked joint-space path.
+
+    path: side -> (K, 7) waypoints of every arm (same K); row 0 is the start, row K-1 the goal; the motion
+        between rows is their linear interpolation.
+    planner: "straight" (K = 2) or "rrt_connect".
+    seconds: compute time of :func:`plan_motion`.
+    min_clearance: the smallest gap (m) over every checked configuration of the path (a lower bound where
+        nothing is near).
+    """
+
+    path: dict[str, FloatArray]
+    planner: str
+    seconds: float
+    min_clearance: float
+
+
+class PathCheck(NamedTuple):
+    """Verdict of :func:`check_path`.
+
+    ok: every checked configuration keeps the clearance.
+    min_clearance: the smallest gap (m) over the checked configurations.
+    first_bad_index: -1 when ok; else the first row i whose configuration, or the segment from row i-1 to
+        it, has a configuration below the clearance (0: the first row itself).
+    first_bad_fraction: -1.0 when ok; else where on that segment the first bad configuration lies (0..1,
+        1.0 for row 0).
+    """
+
+    ok: bool
+    min_clearance: float
+    first_bad_index: int
+    first_bad_fraction: float = -1.0
+
+
+# ------------------------------------------------------------------------------------------ the check
+
+
+class _Checker:
+    """Clearance of configurations of the moving arms, the others held at fixed values."""
+
+    def __init__(self, world: PlanningWorld, fixed: Mapping[str, FloatArray], moving: tuple[str, ...], *,
+                 held: HeldObject | None, obstacles_obj: tuple[ObjectSpheres, Pose] | None,
+                 ignore_hand_object: bool, threshold: float) -> None:
+        self.world = world
+        self.sides = (world.support_side, world.functional_side)
+        self.fixed = {s: np.asarray(fixed[s], dtype=np.float64) for s in self.sides}
+        self.moving = moving
+        self.threshold = threshold
+        cm = world.collision
+        self._arm_index = {s: cm.arm_names.index(s) for s in self.sides}
+        near = {world.support_side: _SUPPORT_LINKS_NEAR_OBJECT, world.functional_side: _FUNCTIONAL_LINKS_NEAR_OBJECT}
+        last = {s: len(world.kinematics[s].link_names) - 1 for s in self.sides}
+
+        def clusters(exclude: set[str]) -> np.ndarray:
+            """Cluster indices of both arms without the hand links of the sides in ``exclude``."""
+            keep = np.ones(len(cm.cluster_arm), dtype=bool)
+            for s in exclude:
+                keep &= ~((cm.cluster_arm == self._arm_index[s]) & (cm.cluster_link > last[s] - near[s]))
+            return np.flatnonzero(keep)
+
+        self.held = held
+        if held is not None:
+            hside = held.side or world.support_side
+            if hside not in self.sides:
+                raise UnknownNameError("held object's side", expected=f"one of {list(self.sides)}", got=hside)
+            self._held_side = hside
+            self._T_grasp_obj = check_pose("held.T_grasp_obj", held.T_grasp_obj)
+            self._held_clusters = clusters(set(self.sides) if ignore_hand_object else {hside})
+        self.obstacle = obstacles_obj
+        if obstacles_obj is not None:
+            sph, T = obstacles_obj
+            T = check_pose("obstacles_obj pose", T)
+            T_base_obj = world.T_base_world @ T
+            self._obstacle_centers = sph.centers @ T_base_obj[:3, :3].T + T_base_obj[:3, 3]  # (K, 3) base frame
+            self._obstacle_clusters = clusters(set(self.sides) if ignore_hand_object else set())
+
+    # q: side -> (B, 7) of both arms
+    def full(self, x: FloatArray) -> dict[str, FloatArray]:
+        """Return both arms' configurations (B, 7) for moving-arm states x: (B, 7 * len(moving))."""
+        B = x.shape[0]
+        q: dict[str, FloatArray] = {s: np.repeat(self.fixed[s][None], B, axis=0) for s in self.sides}
+        for i, s in enumerate(self.moving):
+            q[s] = x[:, 7 * i: 7 * i + 7]
+        return q
+
+    def parts(self, q: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
+        """Return the gaps (B,) of every part of the check, by name."""
+        w = self.world
+        q_s, q_f = q[w.support_side], q[w.functional_side]
+        out = {"arms with each other and the world": w.arm_clearance(q_s, q_f)}
+        if self.held is None and self.obstacle is None:
+            return out
+        frames = {s: w.kinematics[s].link_frames(q[s]) for s in self.sides}  # (B, L, 4, 4) base frame
+        if self.held is not None:
+            T_base_grasp = w.T_base_world @ w.grasp_poses(self._held_side, q[self._held_side])
+            T = T_base_grasp @ self._T_grasp_obj  # (B, 4, 4) base frame
+            sph = self.held.spheres
+            c = np.einsum("bij,kj->bki", T[:, :3, :3], sph.centers) + T[:, None, :3, 3]  # (B, K, 3)
+            gap = np.full(c.shape[0], np.inf)
+            for fld in w.collision.fields:
+                d = fld.distance(c.reshape(-1, 3)).reshape(c.shape[:2]) - sph.radii
+                gap = np.minimum(gap, d.min(axis=1))
+            out["held object with the world"] = gap
+            out["held object with the arms"] = self._object_arm_gap(frames, c, sph.radii, self._held_clusters)
+        if self.obstacle is not None:
+            B = q_s.shape[0]
+            c = np.broadcast_to(self._obstacle_centers, (B, *self._obstacle_centers.shape))
+            out["object on the table with the arms"] = self._object_arm_gap(frames, c, self.obstacle[0].radii,
+                                                                          self._obstacle_clusters)
+        return out
+
+    def _object_arm_gap(self, frames: Mapping[str, FloatArray], centers: FloatArray, radii: FloatArray,
+                        clusters: np.ndarray) -> FloatArray:
+        """Return (B,) the smallest gap of object spheres (B, K, 3) to the arm spheres of ``clusters``.
+
+        Clusters whose bounding sphere stays farther than the threshold plus the model's margin count with
+        their bounding gap (a lower bound); nearer ones sphere by sphere.
+        """
+        cm = self.world.collision
+        B = centers.shape[0]
+        cpos = np.empty((B, len(clusters), 3))
+        for s in self.sides:
+            sel = cm.cluster_arm[clusters] == self._arm_index[s]
+            if np.any(sel):
+                g = clusters[sel]
+                T = frames[s][:, cm.cluster_link[g]]  # (B, G, 4, 4)
+                cpos[:, sel] = np.einsum("bgij,gj->bgi", T[:, :, :3, :3], cm.cluster_center[g]) + T[:, :, :3, 3]
+        d = np.linalg.norm(centers[:, :, None, :] - cpos[:, None, :, :], axis=3)
+        bound = d - radii[None, :, None] - cm.cluster_radius[clusters][None, None, :]  # (B, K, G)
+        near_cluster = bound.min(axis=1) < self.threshold + cm.margin  # (B, G)
+        gap = np.where(near_cluster, np.inf, bound.min(axis=1)).min(axis=1, initial=np.inf)
+        b_idx, g_idx = np.nonzero(near_cluster)
+        if len(b_idx):
+            members = cm.cluster_members[clusters[g_idx]]  # (R, Kmax), -1 padded
+            valid = members >= 0
+            m = np.where(valid, members, 0)
+            arm = cm.sphere_arm[m]
+            link = cm.sphere_link[m]
+            pos = np.empty(m.shape + (3,))
+            for s in self.sides:
+                sel = arm == self._arm_index[s]
+                if np.any(sel):
+                    rows = np.broadcast_to(b_idx[:, None], m.shape)[sel]
+                    T = frames[s][rows, link[sel]]  # (n, 4, 4)
+                    pos[sel] = np.einsum("nij,nj->ni", T[:, :3, :3], cm.sphere_center[m[sel]]) + T[:, :3, 3]
+            dd = np.linalg.norm(centers[b_idx][:, :, None, :] - pos[:, None, :, :], axis=3)  # (R, K, Kmax)
+            fine = dd - radii[None, :, None] - cm.sphere_radius[m][:, None, :]
+            fine = np.where(valid[:, None, :], fine, np.inf).min(axis=(1, 2))
+            np.minimum.at(gap, b_idx, fine)
+        return gap
+
+    def clearance(self, x: FloatArray) -> FloatArray:
+        """Return (B,) the smallest gap of moving-arm states x: (B, d), in batches."""
+        out = np.empty(x.shape[0])
+        for b0 in range(0, x.shape[0], _BATCH):
+            parts = self.parts(self.full(x[b0: b0 + _BATCH]))
+            out[b0: b0 + _BATCH] = np.min(np.stack(list(parts.values())), axis=0)
+        return out
+
+    def describe(self, x: FloatArray) -> tuple[float, str]:
+        """Return (gap, name of the part that sets it) of one state x: (d,)."""
+        parts = self.parts(self.full(x[None]))
+        name = min(parts, key=lambda k: float(parts[k][0]))
+        return float(parts[name][0]), name
+
+    def segment_samples(self, a: FloatArray, b: FloatArray, resolution: float) -> FloatArray:
+        """Return (n, d) states from a to b (a excluded, b included), largest joint step <= resolution."""
+        n = max(1, int(math.ceil(float(np.max(np.abs(b - a))) / resolution - 1e-9)))
+        t = np.arange(1, n + 1) / n
+        return a[None] + t[:, None] * (b - a)[None]
+
+    def segment_valid(self, a: FloatArray, b: FloatArray, resolution: float) -> bool:
+        """Return whether every sample of the segment a -> b keeps the threshold (coarse samples first)."""
+        x = self.segment_samples(a, b, resolution)
+        coarse = np.zeros(len(x), dtype=bool)
+        coarse[_COARSE_STRIDE - 1:: _COARSE_STRIDE] = True
+        coarse[-1] = True
+        for sel in (coarse, ~coarse):
+            if np.any(sel) and np.any(self.clearance(x[sel]) < self.threshold):
+                return False
+        return True
+
+
+# ------------------------------------------------------------------------------------------ inputs
+
+
+def _configurations(world: PlanningWorld, name: str, value: Mapping[str, Any]) -> dict[str, FloatArray]:
+    sides = (world.support_side, world.functional_side)
+    if not isinstance(value, Mapping) or set(value) != set(sides):
+        got = sorted(value) if isinstance(value, Mapping) else type(value).__name__
+        raise UnknownNameError(f"{name} configurations", expected=f"a mapping with keys {list(sides)}", got=f"{got}")
+    out = {}
+    for s in sides:
+        q = check_array(f"{name}['{s}']", value[s], (7,))
+        lim = world.limits[s]
+        bad = np.flatnonzero((q < lim[:, 0] - _LIMIT_TOLERANCE) | (q > lim[:, 1] + _LIMIT_TOLERANCE))
+        if len(bad):
+            j = int(bad[0])
+            raise NoPathError(f"motion {name}", expected=f"arm '{s}' within its joint limits",
+                              got=f"joint {j} at {q[j]:.4f} rad outside [{lim[j, 0]:.4f}, {lim[j, 1]:.4f}]")
+        out[s] = q.copy()
+    return out
+
+
+def _require_valid(checker: _Checker, name: str, x: FloatArray) -> float:
+    gap, part = checker.describe(x)
+    if not gap >= checker.threshold:
+        hint = ("pass ignore_hand_object=True where a hand is meant to touch the object" if "object" in part
+                else "start and goal must be collision-free")
+        raise NoPathError(f"motion {name}", expected=f"clearance >= {checker.threshold:.4f} m",
+                          got=f"{gap:.4f} m ({part})", hint=hint)
+    return gap
+
+
+# ------------------------------------------------------------------------------------------ public API
+
+
+def interpolate_path(path: Mapping[str, object], resolution: float) -> dict[str, FloatArray]:
+    """Return the path's linear interpolation: side -> (N, 7), largest joint step <= ``resolution``.
+
+    Row 0 is the path's first row; every waypoint is kept. Steps are counted over all arms together.
+    """
+    sides = list(path)
+    rows = {s: check_array(f"path['{s}']", path[s], ("K", 7)) for s in sides}
+    K = rows[sides[0]].shape[0]
+    for s in sides:
+        if rows[s].shape[0] != K:
+            raise ConfigError("path", expected=f"{K} rows for every arm", got=f"{rows[s].shape[0]} for '{s}'")
+    X = np.concatenate([rows[s] for s in sides], axis=1)
+    out = [X[:1]]
+    for i in range(1, K):
+        n = max(1, int(math.ceil(float(np.max(np.abs(X[i] - X[i - 1]))) / resolution - 1e-9)))
+        t = np.arange(1, n + 1) / n
+        out.append(X[i - 1][None] + t[:, None] * (X[i] - X[i - 1])[None])
+    D = np.concatenate(out)
+    return {s: D[:, 7 * i: 7 * i + 7].copy() for i, s in enumerate(sides)}
+
+
+def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldObject | None = None,
+               obstacles_obj: tuple[ObjectSpheres, Pose] | None = None, ignore_hand_object: bool = False,
+               config: MotionConfig | None = None) -> PathCheck:
+    """Return whether a path keeps ``config.clearance`` at every configuration checked at ``config.resolution``.
+
+    Args:
+        world: the robot's planning world.
+        path: side -> (K, 7) waypoints of both arms (K >= 1); segments between rows are linear.
+        held, obstacles_obj, ignore_hand_object: what else is checked, as in :func:`plan_motion`.
+        config: resolution and clearance.
+    """
+    cfg = config or MotionConfig()
+    sides = (world.support_side, world.functional_side)
+    if not isinstance(path, Mapping) or set(path) != set(sides):
+        raise UnknownNameError("path", expected=f"a mapping with keys {list(sides)}",
+                               got=f"{sorted(path) if isinstance(path, Mapping) else type(path).__name__}")
+    rows = {s: check_array(f"path['{s}']", path[s], ("K", 7)) for s in sides}
+    if rows[sides[0]].shape[0] != rows[sides[1]].shape[0] or rows[sides[0]].shape[0] < 1:
+        raise ConfigError("path", expected="the same K >= 1 rows for both arms",
+                          got=f"{rows[sides[0]].shape[0]}, {rows[sides[1]].shape[0]}")
+    checker = _Checker(world, {s: rows[s][0] for s in sides}, sides, held=held, obstacles_obj=obstacles_obj,
+                       ignore_hand_object=ignore_hand_object, threshold=cfg.clearance)
+    X = np.concatenate([rows[s] for s in sides], axis=1)
+    samples = [X[:1]]
+    row_of = [np.zeros(1, dtype=np.int64)]
+    frac = [np.ones(1)]
+    for i in range(1, len(X)):
+        seg = checker.segment_samples(X[i - 1], X[i], cfg.resolution)
+        samples.append(seg)
+        row_of.append(np.full(len(seg), i, dtype=np.int64))
+        frac.append(np.arange(1, len(seg) + 1) / len(seg))
+    gaps = checker.clearance(np.concatenate(samples))
+    bad = np.flatnonzero(~(gaps >= cfg.clearance))
+    if not len(bad):
+        return PathCheck(True, float(gaps.min()), -1, -1.0)
+    first = int(bad[0])
+    return PathCheck(False, float(np.nanmin(gaps)), int(np.concatenate(row_of)[first]),
+                     float(np.concatenate(frac)[first]))
+
+
+def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping[str, object], *,
+                held: HeldObject | None = None, obstacles_obj: tuple[ObjectSpheres, Pose] | None = None,
+                ignore_hand_object: bool = False, rng: np.random.Generator,
+                config: MotionConfig | None = None) -> MotionPlan:
+    """Return a collision-checked joint-space path from ``start`` to ``goal`` (see the module docstring).
+
+    Args:
+        world: the robot's planning world.
+        start, goal: side -> (7,) configurations of both arms; an arm whose start equals its goal holds still.
+        held: an object carried rigidly by a hand (default the supportive one), checked along the path.
+        obstacles_obj: (sphere cover, (4, 4) T_world_obj) of an object lying on the table.
+        ignore_hand_object: do not check the hands against the held object or the obstacle object.
+        rng: seeds the planner's sampling.
+        config: resolution, clearance, time limits.
+
+    Raises:
+        NoPathError: start or goal outside the joint limits or below the clearance (the message names which,
+            with the gap and what sets it), or no path found within ``config.planner_time``.
+        UnknownNameError: start/goal not keyed by both arms' sides.
+    """
+    cfg = config or MotionConfig()
+    t0 = time.perf_counter()
+    q0 = _configurations(world, "start", start)
+    q1 = _configurations(world, "goal", goal)
+    sides = (world.support_side, world.functional_side)
+    moving = tuple(s for s in sides if np.any(q0[s] != q1[s]))
+    checker = _Checker(world, q0, moving, held=held, obstacles_obj=obstacles_obj,
+                       ignore_hand_object=ignore_hand_object, threshold=cfg.clearance)
+    x0 = np.concatenate([q0[s] for s in moving]) if moving else np.zeros(0)
+    x1 = np.concatenate([q1[s] for s in moving]) if moving else np.zeros(0)
+    gap0 = _require_valid(checker, "start", x0)
+    if not moving:
+        path = {s: np.stack([q0[s], q1[s]]) for s in sides}
+        return MotionPlan(path, "straight", time.perf_counter() - t0, gap0)
+    _require_valid(checker, "goal", x1)
+    straight = checker.clearance(checker.segment_samples(x0, x1, cfg.resolution))
+    if np.all(straight >= cfg.clearance):
+        path = {s: np.stack([q0[s], q1[s]]) for s in sides}
+        return MotionPlan(path, "straight", time.perf_counter() - t0, float(min(gap0, straight.min())))
+    lower = np.concatenate([np.minimum(world.limits[s][:, 0], np.minimum(q0[s], q1[s])) for s in moving])
+    upper = np.concatenate([np.maximum(world.limits[s][:, 1], np.maximum(q0[s], q1[s])) for s in moving])
+    seed = int(rng.integers(1, 2**31 - 1))
+    states, status = _rrt_connect(checker, x0, x1, lower, upper, cfg, seed)
+    if states is None:
+        raise NoPathError("joint-space path", expected=f"one found by RRT-Connect within {cfg.planner_time} s",
+                          got=f"{status} (the straight segment reaches {float(straight.min()):.4f} m)",
+                          hint="raise planner_time, or check that start and goal lie in one free region")
+    states[0], states[-1] = x0, x1
+    X = np.stack(states)
+    path = {s: (X[:, 7 * moving.index(s): 7 * moving.index(s) + 7].copy() if s in moving
+                else np.repeat(q0[s][None], len(X), axis=0)) for s in sides}
+    verdict = check_path(world, path, held=held, obstacles_obj=obstacles_obj, ignore_hand_object=ignore_hand_object,
+                         config=cfg)
+    if not verdict.ok:  # the planner checks exactly these segments: this would be a bug, not bad luck
+        raise NoPathError("joint-space path", expected="the planned path collision-free when re-checked",
+                          got=f"row {verdict.first_bad_index} at {verdict.min_clearance:.4f} m")
+    return MotionPlan(path, "rrt_connect", time.perf_counter() - t0, verdict.min_clearance)
+
+
+# ------------------------------------------------------------------------------------------ OMPL
+
+
+def _ompl() -> tuple[Any, Any, Any]:
+    try:
+        from ompl import base as ob
+        from ompl import geometric as og
+        from ompl import util as ou
+    except ImportError:
+        raise OptionalDependencyError("ompl", expected="OMPL's Python bindings for RRT-Connect",
+                                      hint="pip install ompl") from None
+    if not getattr(_ompl, "quiet", False):
+        ou.setLogLevel(ou.LOG_WARN)  # OMPL informs on stderr about every solve; library code stays quiet
+        _ompl.quiet = True  # type: ignore[attr-defined]
+    return ob, og, ou
+
+
+def _rrt_connect(checker: _Checker, x0: FloatArray, x1: FloatArray, lower: FloatArray, upper: FloatArray,
+                 cfg: MotionConfig, seed: int) -> tuple[list[FloatArray] | None, str]:
+    """Return (waypoints (d,) from x0 to x1 or None, the planner's status) of OMPL's RRT-Connect."""
+    ob, og, ou = _ompl()
+    d = len(x0)
+
+    def vec(s: Any) -> FloatArray:
+        return np.array([s[i] for i in range(d)])
+
+    class BatchMotionValidator(ob.MotionValidator):  # type: ignore[name-defined]
+        """Checks a segment's samples in a few batched calls instead of one call per state."""
+
+        def checkMotion(self, s1: Any, s2: Any) -> bool:  # noqa: N802 (OMPL's name)
+            return checker.segment_valid(vec(s1), vec(s2), cfg.resolution)
+
+    def state_valid(s: Any) -> bool:
+        return bool(checker.clearance(vec(s)[None])[0] >= checker.threshold)
+
+    # OMPL derives every sampler's seed from this one; it complains (harmlessly) once sampling has started.
+    level = ou.getLogLevel()
+    ou.setLogLevel(ou.LOG_NONE)
+    ou.RNG.setSeed(seed)
+    ou.setLogLevel(level)
+    space = ob.RealVectorStateSpace(d)
+    bounds = ob.RealVectorBounds(d)
+    for i in range(d):
+        bounds.setLow(i, float(lower[i]))
+        bounds.setHigh(i, float(upper[i]))
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+    si.setStateValidityChecker(state_valid)
+    validator = BatchMotionValidator(si)
+    si.setMotionValidator(validator)
+    si.setup()
+
+    def state(x: FloatArray) -> Any:
+        s = space.allocState()
+        for i in range(d):
+            s[i] = float(x[i])
+        return s
+
+    setup = og.SimpleSetup(si)
+    planner = og.RRTConnect(si)
+    if cfg.planner_range > 0:
+        planner.setRange(cfg.planner_range)
+    setup.setPlanner(planner)
+    setup.setStartAndGoalStates(state(x0), state(x1))
+    status = setup.solve(cfg.planner_time)
+    if not setup.haveExactSolutionPath():
+        return None, status.asString()
+    path = setup.getSolutionPath()
+    if cfg.simplify and cfg.simplify_time > 0:
+        # Vertex shortcuts, then shortcuts between points inside edges (one joint subset at a time), while
+        # time is left. Not PathSimplifier.simplify: its B-spline pass checks many short motions and overruns
+        # its time limit by seconds with a Python motion validator, for little shorter paths here.
+        ps = og.PathSimplifier(si)
+        deadline = time.perf_counter() + cfg.simplify_time
+        ps.reduceVertices(path)
+        if time.perf_counter() < deadline:
+            ps.partialShortcutPath(path)
+        if time.perf_counter() < deadline:
+            ps.reduceVertices(path)
+    return [vec(s) for s in path.getStates()], status.asString()
+

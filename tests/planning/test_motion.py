@@ -1,0 +1,207 @@
+"""Joint-space motions: straight where free, RRT-Connect around obstacles, re-checked finely and independently."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from regrasp.errors import ConfigError, NoPathError
+from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
+from regrasp.planning.motion import HeldObject, MotionConfig, check_path, plan_motion
+from regrasp.robot.mjcf_builder import TABLE_FRONT_X, TABLE_HEIGHT
+from regrasp.robot.model import RobotModel
+
+FINE = 0.004  # rad: five times finer than the planner's default resolution
+
+
+@pytest.fixture(scope="module")
+def world() -> PlanningWorld:
+    return PlanningWorld.for_robot(RobotModel.default())
+
+
+def _dense(path: dict[str, np.ndarray], step: float) -> dict[str, np.ndarray]:
+    """The path's linear interpolation with every joint moving at most ``step`` per sample (test's own)."""
+    sides = list(path)
+    X = np.concatenate([path[s] for s in sides], axis=1)
+    out = [X[:1]]
+    for a, b in zip(X[:-1], X[1:]):
+        n = max(1, int(np.ceil(np.abs(b - a).max() / step)))
+        out.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
+    D = np.concatenate(out)
+    return {s: D[:, 7 * i: 7 * i + 7] for i, s in enumerate(sides)}
+
+
+def _arm_gaps(world: PlanningWorld, path: dict[str, np.ndarray]) -> np.ndarray:
+    d = _dense(path, FINE)
+    return world.arm_clearance(d[world.support_side], d[world.functional_side])
+
+
+def _sphere_gaps(world: PlanningWorld, path: dict[str, np.ndarray], center_world: np.ndarray, radius: float):
+    """Smallest gap of every arm sphere (hands included) to a ball, along the finely interpolated path."""
+    d = _dense(path, FINE)
+    cm = world.collision
+    pos = cm.sphere_positions(d)  # (B, S, 3) base frame
+    c = world.T_base_world[:3, :3] @ center_world + world.T_base_world[:3, 3]
+    return (np.linalg.norm(pos - c, axis=2) - cm.sphere_radius - radius).min(axis=1)
+
+
+def _free_configurations(world: PlanningWorld, count: int, seed: int, *, min_gap: float = 0.01) -> np.ndarray:
+    """Random supportive-arm configurations, the functional arm at home, at least ``min_gap`` from everything."""
+    rng = np.random.default_rng(seed)
+    q = world.kinematics[world.support_side].random_configurations(count, rng)
+    gap = world.arm_clearance(q, np.repeat(world.home[world.functional_side][None], count, axis=0))
+    return q[gap >= min_gap]
+
+
+def _both(world: PlanningWorld, q_support: np.ndarray, q_functional: np.ndarray | None = None) -> dict:
+    f = world.home[world.functional_side] if q_functional is None else q_functional
+    return {world.support_side: np.asarray(q_support, dtype=float), world.functional_side: np.asarray(f, dtype=float)}
+
+
+def _tilted_pose(p: tuple[float, float, float], approach: tuple[float, float, float]) -> np.ndarray:
+    z = np.asarray(approach, dtype=float)
+    z /= np.linalg.norm(z)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    T[:3, 3] = p
+    return T
+
+
+def test_straight_motion_of_both_arms_is_straight_and_keeps_the_clearance(world: PlanningWorld) -> None:
+    sup, fun = world.support_side, world.functional_side
+    lim_s, lim_f = world.limits[sup], world.limits[fun]
+    step = np.array([0.15, 0.1, 0.1, -0.2, 0.1, 0.1, 0.1])
+    start = _both(world, world.home[sup], world.home[fun])
+    goal = _both(world, np.clip(world.home[sup] + step, lim_s[:, 0], lim_s[:, 1]),
+                 np.clip(world.home[fun] + step, lim_f[:, 0], lim_f[:, 1]))
+    cfg = MotionConfig(clearance=0.005)
+    plan = plan_motion(world, start, goal, rng=np.random.default_rng(0), config=cfg)
+    assert plan.planner == "straight"
+    for s in (sup, fun):
+        assert plan.path[s].shape == (2, 7)
+        np.testing.assert_array_equal(plan.path[s][0], start[s])
+        np.testing.assert_array_equal(plan.path[s][-1], goal[s])
+    fine = _arm_gaps(world, plan.path)
+    assert fine.min() >= cfg.clearance
+    # The reported minimum comes from the coarser samples: never below the fine one's minimum.
+    assert plan.min_clearance >= fine.min() - 1e-9
+    assert plan.seconds < 1.0
+
+
+def test_an_object_in_the_way_makes_rrt_connect_go_round_it(world: PlanningWorld) -> None:
+    sup = world.support_side
+    free = _free_configurations(world, 200, seed=3, min_gap=0.02)
+    T = world.grasp_poses(sup, free)
+    # Two free configurations whose hands are 25-45 cm apart and whose straight segment is free.
+    for i in range(len(free)):
+        for j in range(i + 1, len(free)):
+            dist = np.linalg.norm(T[i, :3, 3] - T[j, :3, 3])
+            if 0.25 < dist < 0.45 and check_path(world, _both2(world, free[i], free[j])).ok:
+                a, b = free[i], free[j]
+                break
+        else:
+            continue
+        break
+    # A ball where the grasp frame passes halfway along the straight segment.
+    mid = world.grasp_poses(sup, (0.5 * (a + b))[None])[0, :3, 3]
+    ball = ObjectSpheres(mid[None], np.array([0.05]))
+    T_world_obj = np.eye(4)
+    assert not check_path(world, _both2(world, a, b), obstacles_obj=(ball, T_world_obj)).ok
+    plan = plan_motion(world, _both(world, a), _both(world, b), obstacles_obj=(ball, T_world_obj),
+                       rng=np.random.default_rng(1), config=MotionConfig(planner_time=5.0))
+    assert plan.planner == "rrt_connect"
+    assert len(plan.path[sup]) >= 3
+    np.testing.assert_array_equal(plan.path[sup][0], a)
+    np.testing.assert_array_equal(plan.path[sup][-1], b)
+    np.testing.assert_array_equal(plan.path[world.functional_side],
+                                  np.repeat(world.home[world.functional_side][None], len(plan.path[sup]), axis=0))
+    assert _sphere_gaps(world, plan.path, mid, 0.05).min() >= 0.0
+    assert _arm_gaps(world, plan.path).min() >= 0.0
+    assert plan.min_clearance >= 0.0
+
+
+def _both2(world: PlanningWorld, a: np.ndarray, b: np.ndarray) -> dict:
+    return {world.support_side: np.stack([a, b]),
+            world.functional_side: np.repeat(world.home[world.functional_side][None], 2, axis=0)}
+
+
+def test_a_segment_through_the_static_world_is_replanned_collision_free(world: PlanningWorld) -> None:
+    sup = world.support_side
+    free = _free_configurations(world, 60, seed=11)
+    pairs = [(free[i], free[i + 1]) for i in range(0, len(free) - 1, 2)]
+    blocked = [(a, b) for a, b in pairs if _arm_gaps(world, _both2(world, a, b)).min() < -0.01]
+    assert blocked, "the seed should give a pair whose straight segment hits the table or the torso"
+    a, b = blocked[0]
+    plan = plan_motion(world, _both(world, a), _both(world, b), rng=np.random.default_rng(2),
+                       config=MotionConfig(planner_time=5.0))
+    assert plan.planner == "rrt_connect"
+    np.testing.assert_array_equal(plan.path[sup][0], a)
+    np.testing.assert_array_equal(plan.path[sup][-1], b)
+    assert _arm_gaps(world, plan.path).min() >= 0.0
+    # Same seed, same path: the planner's sampling follows rng.
+    again = plan_motion(world, _both(world, a), _both(world, b), rng=np.random.default_rng(2),
+                        config=MotionConfig(planner_time=5.0))
+    np.testing.assert_allclose(again.path[sup], plan.path[sup])
+
+
+def test_invalid_start_or_goal_is_named(world: PlanningWorld) -> None:
+    sup = world.support_side
+    rng = np.random.default_rng(5)
+    q = world.kinematics[sup].random_configurations(200, rng)
+    gap = world.arm_clearance(q, np.repeat(world.home[world.functional_side][None], 200, axis=0))
+    bad, good = q[np.argmin(gap)], q[np.argmax(gap)]
+    assert gap.min() < 0
+    with pytest.raises(NoPathError, match="start") as err:
+        plan_motion(world, _both(world, bad), _both(world, good), rng=rng)
+    assert f"{gap.min():.4f}" in str(err.value)  # the clearance it found
+    with pytest.raises(NoPathError, match="goal"):
+        plan_motion(world, _both(world, good), _both(world, bad), rng=rng)
+    out = good.copy()
+    out[0] = world.limits[sup][0, 1] + 0.1
+    with pytest.raises(NoPathError, match="goal.*joint limits"):
+        plan_motion(world, _both(world, good), _both(world, out), rng=rng)
+    # A clearance the start cannot keep.
+    with pytest.raises(NoPathError, match="start"):
+        plan_motion(world, _both(world, good), _both(world, good), rng=rng,
+                    config=MotionConfig(clearance=float(gap.max()) + 0.01))
+    with pytest.raises(ConfigError):
+        MotionConfig(resolution=0.0)
+
+
+def test_a_held_object_swept_through_the_table_is_rejected(world: PlanningWorld) -> None:
+    sup, fun = world.support_side, world.functional_side
+    approach = (1.0, -0.5, -1.0)  # forward, down and across: within the supportive arm's reach over the table
+    T_high = _tilted_pose((TABLE_FRONT_X + 0.15, 0.2, TABLE_HEIGHT + 0.30), approach)
+    T_low = _tilted_pose((TABLE_FRONT_X + 0.15, 0.2, TABLE_HEIGHT + 0.10), approach)
+    rng = np.random.default_rng(0)
+    ik_high = world.solve(sup, T_high[None], rng=rng)
+    ik_low = world.solve(sup, T_low[None], rng=rng, seeds=ik_high.q)
+    assert ik_high.success[0] and ik_low.success[0]
+    q_high, q_low = ik_high.q[0], ik_low.q[0]
+    # A ball 12 cm along the approach, in front of the fingers: at the low pose it reaches into the table.
+    held = HeldObject(ObjectSpheres(np.array([[0.0, 0.0, 0.12]]), np.array([0.05])), np.eye(4))
+    centre_low = (T_low @ np.array([0.0, 0.0, 0.12, 1.0]))[2]
+    assert centre_low - 0.05 < TABLE_HEIGHT < (T_high @ np.array([0.0, 0.0, 0.12, 1.0]))[2] - 0.05
+    down_and_up = {sup: np.stack([q_high, q_low, q_high]), fun: np.repeat(world.home[fun][None], 3, axis=0)}
+    without = check_path(world, down_and_up)
+    assert without.ok and without.first_bad_index == -1
+    verdict = check_path(world, down_and_up, held=held)
+    assert not verdict.ok
+    assert verdict.first_bad_index == 1 and 0.0 < verdict.first_bad_fraction <= 1.0
+    assert verdict.min_clearance < 0.0
+    # The same arm motion plans without the object and is refused with it (the goal puts it in the table).
+    assert plan_motion(world, _both(world, q_high), _both(world, q_low), rng=rng).planner == "straight"
+    with pytest.raises(NoPathError, match="goal.*held object with the world"):
+        plan_motion(world, _both(world, q_high), _both(world, q_low), held=held, rng=rng)
+    # The object is carried: the same check through PlanningWorld.object_clearance at the low pose agrees.
+    T_obj = world.grasp_poses(sup, q_low[None]) @ held.T_grasp_obj
+    assert world.object_clearance(held.spheres, T_obj, q_low[None], world.home[fun][None])[0] < 0.0
+
+
+def test_no_motion_is_a_trivial_straight_plan(world: PlanningWorld) -> None:
+    start = _both(world, world.home[world.support_side])
+    plan = plan_motion(world, start, start, rng=np.random.default_rng(0))
+    assert plan.planner == "straight" and plan.path[world.support_side].shape == (2, 7)
+    assert plan.min_clearance >= 0.0
