@@ -1,0 +1,303 @@
+"""The regrasp pipeline's computations (paper Fig. 3), from sensor data to plans; no robot motion here.
+
+:class:`RegraspPipeline` holds what is built once per robot and category (the perception network,
+the category's shape space, the planning world and its pose pools) and offers one call per stage
+of the paper, each timed under its Table II row (:data:`regrasp.episode.outcome.TABLE_II_STAGES`):
+
+* :meth:`perceive` -- segmentation and class-level pose from an RGB-D frame (IV), ICP on the
+  canonical model, then shape-space registration (V-A) carrying the functional grasp onto the instance;
+* :meth:`plan_initial` -- supportive grasps (V-B) on the registered mesh, the handover search
+  (Algorithm 1, V-C) and the observation pose (V-D);
+* :meth:`correct_in_hand` -- the in-hand pose correction from a view at the observation pose and the
+  handover re-solved for the measured grasp (V-D).
+
+It sees only what a real robot has: camera frames (with the camera pose from its own kinematics), its
+joint states, the category name and its own model of the static world (the table height is part of
+the robot description). Ground truth never enters.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from regrasp.config import option
+from regrasp.errors import NoDetectionError, PerceptionError, RegistrationError, UnknownNameError
+from regrasp.geometry.transforms import check_pose, invert
+from regrasp.grasping.grasp import Grasp
+from regrasp.grasping.support import SupportGraspResult
+from regrasp.perception.detector import Detection
+from regrasp.perception.frame import RGBDFrame
+from regrasp.perception.inhand import InHandResult
+from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
+from regrasp.planning.plan import HandoverPlan, ViewPose
+from regrasp.robot.model import RobotModel
+from regrasp.shape.registration import ShapeFit
+from regrasp.typing import FloatArray, Pose
+
+__all__ = ["PipelineConfig", "Perceived", "InitialPlan", "InHandCorrection", "RegraspPipeline", "StageTimer"]
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Options of the pipeline's computations."""
+
+    detector: str = option("auto", "Object detector: the network, the classical baseline, or the network with the "
+                           "classical one as fallback when it finds nothing.", choices=("auto", "network", "classical"))
+    weights: str = option("", "Perception network weights (safetensors); empty: the shipped model.")
+    min_icp_inliers: float = option(0.5, "A detection whose ICP inlier fraction is below this counts as failed and the "
+                                    "fallback detector is tried (auto).")
+    table_margin: float = option(0.006, "Observed points lower than this above the table plane are dropped (m).")
+    support_separation: float = option(0.06, "Supportive grasp centres at least this far from the functional grasp "
+                                       "(m).")
+    threads: int = option(2, "torch threads of the network.")
+
+
+class StageTimer:
+    """Accumulates compute seconds per named stage (several calls of one stage add up)."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    def add(self, stage: str, seconds: float) -> None:
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + float(seconds)
+
+    @contextmanager
+    def __call__(self, stage: str) -> Iterator[None]:
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.add(stage, time.perf_counter() - t0)
+
+
+@dataclass(frozen=True, eq=False)
+class Perceived:
+    """The object as the pipeline believes it is after perception and registration.
+
+    Attributes:
+        detection: the detection (mask, points, rigid pose).
+        fit: the shape-space fit.
+        mesh: the registered (deformed) mesh in the fitted object frame.
+        T_world_obj: (4, 4) the fitted object pose on the table.
+        T_obj_functional: (4, 4) the functional grasp carried onto the instance (fitted object frame).
+        spheres: the registered mesh's sphere cover for collision checks.
+        model_points: (M, 3) surface samples of the registered mesh (object frame) for the in-hand ICP.
+        detector: which detector found it ("network" or "classical").
+    """
+
+    detection: Detection
+    fit: ShapeFit
+    mesh: trimesh.Trimesh
+    T_world_obj: Pose
+    T_obj_functional: Pose
+    spheres: ObjectSpheres
+    model_points: FloatArray
+    detector: str
+
+
+@dataclass(frozen=True, eq=False)
+class InitialPlan:
+    """Supportive grasps, the handover plan and the observation pose for the object on the table."""
+
+    support: SupportGraspResult
+    grasps: list[Grasp]
+    handover: HandoverPlan
+    view: ViewPose
+
+
+@dataclass(frozen=True, eq=False)
+class InHandCorrection:
+    """The measured in-hand pose and the handover re-solved for it.
+
+    Attributes:
+        measurement: the in-hand ICP result.
+        T_grasp_obj: (4, 4) the object's measured pose in the supportive grasp frame.
+        grasp: the supportive grasp as measured (object frame).
+        handover: the re-solved handover plan (its initial pose is the observation pose).
+    """
+
+    measurement: InHandResult
+    T_grasp_obj: Pose
+    grasp: Grasp
+    handover: HandoverPlan
+
+
+def _on_table(fit: ShapeFit, table_z: float, *, reach: float = 0.02) -> ShapeFit:
+    """Return the fit moved vertically so that its mesh rests on the table, when it is within ``reach`` of it.
+
+    Registration leaves the object a few millimetres into or above the table (noise, the partial view);
+    it lies on the table, and the grasp sampler's table plane and the collision checks need it there.
+    """
+    import dataclasses
+
+    low = float((fit.mesh.vertices @ fit.T_world_obj[2, :3] + fit.T_world_obj[2, 3]).min())
+    if abs(low - table_z) > reach:
+        return fit
+    T = fit.T_world_obj.copy()
+    T[2, 3] += table_z - low + 1e-4
+    return dataclasses.replace(fit, T_world_obj=T)
+
+
+@dataclass
+class RegraspPipeline:
+    """The pipeline's models for one robot and category (see the module docstring).
+
+    Args:
+        robot: the robot model.
+        category: the object category (its shape space and canonical model are built on first use).
+        config: options.
+    """
+
+    robot: RobotModel
+    category: str
+    config: PipelineConfig = field(default_factory=PipelineConfig)
+
+    def __post_init__(self) -> None:
+        from regrasp.objects import get_category
+        from regrasp.planning.handover import HandoverConfig, pose_pool
+        from regrasp.shape.space import ShapeSpace
+
+        get_category(self.category)  # UnknownNameError with the known names
+        self.world = PlanningWorld.for_robot(self.robot)
+        self.handover_config = HandoverConfig(min_grasp_separation=self.config.support_separation)
+        for side in (self.world.support_side, self.world.functional_side):
+            pose_pool(self.world, side, self.handover_config)
+        self.space = ShapeSpace.for_category(self.category)
+        self.table_z = float(self.robot.description.table_height)
+        self._detectors: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------------------- perception
+
+    def _detector(self, kind: str) -> Any:
+        if kind not in self._detectors:
+            if kind == "network":
+                from regrasp.perception.detector import Detector, DetectorConfig
+
+                self._detectors[kind] = Detector(self.config.weights or None,
+                                                 config=DetectorConfig(threads=self.config.threads))
+            else:
+                from regrasp.perception.classical import ClassicalDetector
+
+                self._detectors[kind] = ClassicalDetector()
+        return self._detectors[kind]
+
+    def _detect(self, frame: RGBDFrame, rng: np.random.Generator, timer: StageTimer) -> tuple[Detection, str]:
+        kinds = {"auto": ("network", "classical"), "network": ("network",), "classical": ("classical",)}
+        last: Exception | None = None
+        for kind in kinds[self.config.detector]:
+            try:
+                det = self._detector(kind).detect_one(frame, self.category, rng=rng)
+            except UnknownNameError:
+                if kind == "network" and self.config.detector == "auto":
+                    continue  # a user category the network was not trained on: the classical detector serves
+                raise
+            except NoDetectionError as exc:
+                last = exc
+                continue
+            # Both detectors time network/voting (the classical one: plane fit and clustering) and pose/icp.
+            t = det.timings
+            timer.add("semantic_segmentation", t.get("network", 0.0) + t.get("voting", 0.0))
+            timer.add("pose_estimation_icp", t.get("pose", 0.0) + t.get("icp", 0.0))
+            ok = np.isfinite(det.icp_inlier_fraction) and det.icp_inlier_fraction >= self.config.min_icp_inliers
+            if ok or kind == kinds[self.config.detector][-1]:
+                return det, kind
+            last = PerceptionError(f"{kind} detection", expected=f"ICP inliers >= {self.config.min_icp_inliers}",
+                                   got=f"{det.icp_inlier_fraction:.2f}")
+        raise last if last is not None else NoDetectionError(self.category, expected="a detection", got="none")
+
+    def perceive(self, frame: RGBDFrame, *, rng: np.random.Generator, timer: StageTimer) -> Perceived:
+        """Detect the object in ``frame``, estimate its pose and register the shape space to it.
+
+        Raises:
+            NoDetectionError, PerceptionError: nothing (credible) detected.
+            RegistrationError, TooFewPointsError: the registration failed.
+        """
+        from regrasp.perception.consistency import choose_consistent_pose
+        from regrasp.planning.feasibility import object_spheres
+        from regrasp.shape.registration import register
+
+        det, kind = self._detect(frame, rng, timer)
+        points = det.points_world[det.points_world[:, 2] > self.table_z + self.config.table_margin]
+        with timer("pose_estimation_icp"):
+            # The fit alone cannot tell a lying object from itself turned about its axes; the depth image's
+            # free space and the table can (regrasp.perception.consistency).
+            target = self._detector(kind).canonical(self.category).target
+            T_world_obj, _, _ = choose_consistent_pose(frame, points, target, det.T_world_obj, table_z=self.table_z)
+        with timer("mesh_registration"):
+            fit = register(self.space, points, T_world_obj, camera_position=frame.T_world_cam[:3, 3])
+            fit = _on_table(fit, self.table_z)
+            mesh = fit.mesh
+            if not mesh.is_watertight:
+                raise RegistrationError("registered mesh", expected="a closed surface", got="holes after warping")
+            T_obj_functional = fit.transfer_functional().T_obj_functional
+            spheres = object_spheres(mesh)
+            model_points = np.asarray(trimesh.sample.sample_surface_even(mesh, 3000, seed=0)[0])
+        return Perceived(det, fit, mesh, fit.T_world_obj, T_obj_functional, spheres, model_points, kind)
+
+    # --------------------------------------------------------------------------------- planning
+
+    def plan_initial(self, perceived: Perceived, *, rng: np.random.Generator, timer: StageTimer,
+                     exclude: tuple[Pose, ...] = (), exclude_radius: float = 0.025) -> InitialPlan:
+        """Sample supportive grasps on the registered mesh, search the handover, plan the observation pose.
+
+        ``exclude``: (4, 4) object-frame poses of supportive grasps that already failed; candidates whose
+        centre lies within ``exclude_radius`` of one are dropped.
+
+        Raises:
+            NoSupportGraspError, NoFeasibleHandoverError, UnreachableError: a stage found nothing.
+        """
+        from regrasp.grasping.support import sample_support_grasps
+        from regrasp.planning.handover import plan_handover
+        from regrasp.planning.view_pose import plan_view_pose
+
+        with timer("supportive_grasp_sampling"):
+            support = sample_support_grasps(perceived.mesh, perceived.T_world_obj, rng=rng, table_z=self.table_z,
+                                            reference_world=self.world.support_shoulder)
+        grasps = [g for g in support.grasps
+                  if all(np.linalg.norm(g.T_obj_grasp[:3, 3] - T[:3, 3]) > exclude_radius for T in exclude)]
+        with timer("handover_pose_computation"):
+            handover = plan_handover(self.world, perceived.T_world_obj, grasps, perceived.T_obj_functional,
+                                     perceived.spheres, rng=rng, config=self.handover_config)
+        with timer("observation_pose_computation"):
+            view = plan_view_pose(self.world, handover.grasp, perceived.T_obj_functional, perceived.spheres, rng=rng)
+        return InitialPlan(support, grasps, handover, view)
+
+    def correct_in_hand(self, frame: RGBDFrame, perceived: Perceived, q_support: FloatArray,
+                        T_grasp_obj_expected: Pose, *, rng: np.random.Generator,
+                        timer: StageTimer) -> InHandCorrection:
+        """Measure the object in the supportive hand from ``frame`` and re-solve the handover for it.
+
+        Args:
+            frame: the head camera's view with the object at the observation pose.
+            perceived: the registered object.
+            q_support: (7,) the supportive arm's measured joints.
+            T_grasp_obj_expected: (4, 4) where the plan has the object in the supportive grasp frame.
+
+        Raises:
+            TooFewPointsError: the object is not in view in the hand.
+            NoFeasibleHandoverError, NoSupportGraspError: no handover for the measured grasp.
+        """
+        from regrasp.perception.inhand import refine_in_hand
+        from regrasp.planning.handover import plan_handover
+
+        side = self.world.support_side
+        T_world_grasp = self.world.grasp_poses(side, np.asarray(q_support, dtype=np.float64)[None])[0]
+        T_exp = T_world_grasp @ check_pose("T_grasp_obj_expected", T_grasp_obj_expected)
+        # The hand's cuboid is centred a little behind the grasp centre, on the palm side.
+        T_hand = T_world_grasp.copy()
+        T_hand[:3, 3] -= 0.04 * T_world_grasp[:3, 2]
+        with timer("in_hand_pose_correction"):
+            meas = refine_in_hand(frame, perceived.model_points, T_exp, T_hand)
+        T_grasp_obj = invert(T_world_grasp) @ meas.T_world_obj
+        g = Grasp(invert(T_grasp_obj), width=0.0, quality=1.0)
+        with timer("handover_pose_computation"):
+            handover = plan_handover(self.world, meas.T_world_obj, [g], perceived.T_obj_functional, perceived.spheres,
+                                     rng=rng, config=self.handover_config)
+        return InHandCorrection(meas, T_grasp_obj, g, handover)

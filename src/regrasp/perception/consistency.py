@@ -1,0 +1,129 @@
+"""Physical consistency of a pose hypothesis with the depth image and the table.
+
+ICP scores a pose by how well the observed points lie on the model; a single view of a nearly
+symmetric object fits several poses about as well (a lying spray bottle turned 180 degrees about its
+axis puts its grip where the grip was and its trigger into the table). Two facts a fit does not use
+tell them apart:
+
+* free space: wherever the camera measured depth ``d`` at a pixel, nothing lies between the camera
+  and ``d``; model points that project there in front of the measurement (by more than a tolerance)
+  contradict the image;
+* support: the object rests on the table, so no model point lies below the table plane.
+
+:func:`view_consistency` measures both; :func:`choose_consistent_pose` refines a few turned copies of a
+pose by ICP and keeps the one with the best fit minus its violations.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import minimum_filter
+
+from regrasp.geometry.icp import RegistrationTarget, register
+from regrasp.geometry.transforms import check_pose, invert
+from regrasp.perception.frame import RGBDFrame
+from regrasp.typing import FloatArray, Pose, check_points
+
+_log = logging.getLogger(__name__)
+
+__all__ = ["Consistency", "view_consistency", "turned_copies", "choose_consistent_pose"]
+
+
+@dataclass(frozen=True)
+class Consistency:
+    """How well a pose agrees with the image and the table.
+
+    Attributes:
+        free_space: fraction of the model points seen in the image that lie in front of the measured depth.
+        below_table: fraction of the model points below the table plane.
+        inlier_fraction: observed points on the model surface (the ICP fit), NaN when not measured.
+    """
+
+    free_space: float
+    below_table: float
+    inlier_fraction: float = float("nan")
+
+    @property
+    def score(self) -> float:
+        """Fit minus violations (higher is better)."""
+        fit = 0.0 if not np.isfinite(self.inlier_fraction) else self.inlier_fraction
+        return fit - 2.0 * self.free_space - 10.0 * self.below_table
+
+
+def view_consistency(frame: RGBDFrame, model_points_obj: object, T_world_obj: object, *, table_z: float | None,
+                     tolerance: float = 0.015, table_tolerance: float = 0.005) -> Consistency:
+    """Return the free-space and support violations of the model placed at ``T_world_obj``.
+
+    Args:
+        frame: the view the pose was estimated from.
+        model_points_obj: (M, 3) surface samples of the model (object frame).
+        T_world_obj: (4, 4) the hypothesis.
+        table_z: height of the table plane (None: no support check).
+        tolerance: depth slack (m) before a model point counts as in free space (sensor noise, model error).
+        table_tolerance: how far (m) below the plane a point may lie before it counts.
+    """
+    pts = check_points("model_points_obj", model_points_obj)
+    T = check_pose("T_world_obj", T_world_obj)
+    world = pts @ T[:3, :3].T + T[:3, 3]
+    below = float(np.mean(world[:, 2] < table_z - table_tolerance)) if table_z is not None else 0.0
+    T_cam_world = invert(frame.T_world_cam)
+    cam = world @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+    K = frame.intrinsics
+    z = cam[:, 2]
+    front = z > 1e-3
+    u = np.round(K.fx * cam[front, 0] / z[front] + K.cx).astype(np.int64)
+    v = np.round(K.fy * cam[front, 1] / z[front] + K.cy).astype(np.int64)
+    inside = (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    if not np.any(inside):
+        return Consistency(free_space=1.0, below_table=below)
+    # The nearest reading around each pixel: a model point on the silhouette that rounds onto a pixel
+    # seeing the table behind is not a contradiction.
+    near = minimum_filter(np.where(frame.depth > 0, frame.depth, np.inf), size=3)
+    d = near[v[inside], u[inside]]
+    zm = z[front][inside]
+    measured = np.isfinite(d)
+    if not np.any(measured):
+        return Consistency(free_space=0.0, below_table=below)
+    violation = zm[measured] < d[measured] - tolerance
+    return Consistency(free_space=float(np.mean(violation)), below_table=below)
+
+
+def turned_copies(T_world_obj: object, centre_obj: object) -> FloatArray:
+    """Return (4, 4, 4): the pose, then turned by 180 degrees about the object's x, y, z axes through a centre."""
+    T = check_pose("T_world_obj", T_world_obj)
+    c = np.asarray(centre_obj, dtype=np.float64).reshape(3)
+    out = [T]
+    for axis in range(3):
+        R = -np.eye(3)
+        R[axis, axis] = 1.0  # 180 degrees about that axis
+        M = np.eye(4)
+        M[:3, :3], M[:3, 3] = R, c - R @ c
+        out.append(T @ M)
+    return np.stack(out)
+
+
+def choose_consistent_pose(frame: RGBDFrame, points_world: object, target: RegistrationTarget, T_world_obj: object, *,
+                           table_z: float | None, max_distance: float = 0.02, final_distance: float = 0.005,
+                           voxel: float = 0.004) -> tuple[Pose, Consistency, int]:
+    """Refine the pose and its three 180-degree turns by ICP; return the most consistent (pose, score, index).
+
+    Index 0 is the given pose; it wins ties, so that a pose that is already consistent stays.
+    """
+    obs = check_points("points_world", points_world, min_points=10)
+    candidates = turned_copies(T_world_obj, target.centroid)
+    best: tuple[Pose, Consistency, int] | None = None
+    for k, T0 in enumerate(candidates):
+        res = register(obs, target, T_init=invert(T0), max_correspondence_distance=max_distance,
+                       final_distance=final_distance, voxel=voxel, inlier_distance=0.006,
+                       viewpoint=frame.T_world_cam[:3, 3])
+        T = invert(res.T_target_source)
+        c = view_consistency(frame, target.points, T, table_z=table_z)
+        c = Consistency(c.free_space, c.below_table, res.inlier_fraction)
+        _log.debug("pose hypothesis %d: %s, score %.3f", k, c, c.score)
+        if best is None or c.score > best[1].score + 0.01:
+            best = (T, c, k)
+    assert best is not None
+    return best
