@@ -19,6 +19,7 @@ BENCHMARKS: dict[str, str] = {
     "perception": "regrasp.bench.perception",
     "plan": "regrasp.bench.plan",
     "support": "regrasp.bench.support",
+    "motion": "regrasp.bench.motion",
 }
 
 

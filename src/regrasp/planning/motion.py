@@ -18,7 +18,8 @@ What a configuration is checked against (valid when the smallest gap is >= ``cle
 
 The object checks use the collision model's geom clusters as bounding spheres and go down to the
 spheres only where a cluster comes near, so a whole segment is checked in a few batched calls. The
-RRT's motion validator checks a segment's samples coarse-first (every fourth), then the rest.
+straight segment and the RRT's motion validator scan a segment's samples spread out, in growing batches,
+and stop at the first one in collision.
 """
 
 from __future__ import annotations
@@ -49,8 +50,8 @@ __all__ = ["HeldObject", "MotionConfig", "MotionPlan", "PathCheck", "check_path"
 _LIMIT_TOLERANCE = 1e-6
 #: Configurations per collision call: bounds the (B, spheres, ...) temporaries.
 _BATCH = 256
-#: The motion validator checks every this-many-th sample first: most colliding segments fail there.
-_COARSE_STRIDE = 4
+#: States in the first batch of a segment scan (then 2x, 4x, ...).
+_FIRST_SCAN = 8
 
 
 @dataclass(frozen=True)
@@ -259,16 +260,38 @@ class _Checker:
         t = np.arange(1, n + 1) / n
         return a[None] + t[:, None] * (b - a)[None]
 
+    def scan(self, x: FloatArray) -> float:
+        """Return the smallest gap of states x: (n, d), or the first one found below the threshold.
+
+        The states go in spread-out order (bit-reversed indices: the segment's middle, quarters, eighths,
+        ...) in batches that double from a few states: a colliding segment usually shows it in the first
+        batch, and configurations deep in collision are the expensive ones to check (every nearby sphere
+        pair is refined), so few of them are ever evaluated.
+        """
+        order = _spread_order(len(x))
+        low = math.inf
+        b0, size = 0, _FIRST_SCAN
+        while b0 < len(order):
+            gaps = self.clearance(x[order[b0: b0 + size]])
+            low = min(low, float(gaps.min()))
+            if not low >= self.threshold:
+                return low
+            b0, size = b0 + size, 2 * size
+        return low
+
     def segment_valid(self, a: FloatArray, b: FloatArray, resolution: float) -> bool:
-        """Return whether every sample of the segment a -> b keeps the threshold (coarse samples first)."""
-        x = self.segment_samples(a, b, resolution)
-        coarse = np.zeros(len(x), dtype=bool)
-        coarse[_COARSE_STRIDE - 1:: _COARSE_STRIDE] = True
-        coarse[-1] = True
-        for sel in (coarse, ~coarse):
-            if np.any(sel) and np.any(self.clearance(x[sel]) < self.threshold):
-                return False
-        return True
+        """Return whether every sample of the segment a -> b (b included) keeps the threshold."""
+        return self.scan(self.segment_samples(a, b, resolution)) >= self.threshold
+
+
+def _spread_order(n: int) -> np.ndarray:
+    """Return 0..n-1 ordered by their bit-reversed value (a van der Corput sequence over the indices)."""
+    bits = max(1, (n - 1).bit_length())
+    idx = np.arange(n)
+    rev = np.zeros(n, dtype=np.int64)
+    for b in range(bits):
+        rev |= ((idx >> b) & 1) << (bits - 1 - b)
+    return idx[np.argsort(rev, kind="stable")]
 
 
 # ------------------------------------------------------------------------------------------ inputs
@@ -401,17 +424,17 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
         path = {s: np.stack([q0[s], q1[s]]) for s in sides}
         return MotionPlan(path, "straight", time.perf_counter() - t0, gap0)
     _require_valid(checker, "goal", x1)
-    straight = checker.clearance(checker.segment_samples(x0, x1, cfg.resolution))
-    if np.all(straight >= cfg.clearance):
+    straight = checker.scan(checker.segment_samples(x0, x1, cfg.resolution))
+    if straight >= cfg.clearance:
         path = {s: np.stack([q0[s], q1[s]]) for s in sides}
-        return MotionPlan(path, "straight", time.perf_counter() - t0, float(min(gap0, straight.min())))
+        return MotionPlan(path, "straight", time.perf_counter() - t0, float(min(gap0, straight)))
     lower = np.concatenate([np.minimum(world.limits[s][:, 0], np.minimum(q0[s], q1[s])) for s in moving])
     upper = np.concatenate([np.maximum(world.limits[s][:, 1], np.maximum(q0[s], q1[s])) for s in moving])
     seed = int(rng.integers(1, 2**31 - 1))
     states, status = _rrt_connect(checker, x0, x1, lower, upper, cfg, seed)
     if states is None:
         raise NoPathError("joint-space path", expected=f"one found by RRT-Connect within {cfg.planner_time} s",
-                          got=f"{status} (the straight segment reaches {float(straight.min()):.4f} m)",
+                          got=f"{status} (the straight segment reaches {straight:.4f} m)",
                           hint="raise planner_time, or check that start and goal lie in one free region")
     states[0], states[-1] = x0, x1
     X = np.stack(states)
