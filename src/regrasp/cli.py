@@ -30,6 +30,7 @@ _GROUPS: tuple[str, ...] = (
     "regrasp.grasping.cli",
     "regrasp.bench.cli",
     "regrasp.planning.cli",
+    "regrasp.eval.cli",
 )
 
 

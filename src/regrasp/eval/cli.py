@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +54,9 @@ def register(sub: Any) -> None:
         description="Evaluate the functional regrasp over many novel instances and yaws (the paper's Tables I, II).",
         epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    # "--yaws -45,0,45": let a comma list of negative numbers be a value, as argparse does for "-45" alone.
+    if hasattr(p, "_negative_number_matcher"):
+        p._negative_number_matcher = re.compile(r"^-\d*\.?\d+([,\s]+[-+]?\d*\.?\d+)*[,\s]*$")
     p.add_argument("--category", metavar="C", help="object category: spray_bottle, watering_can, mug (required)")
     p.add_argument("--instances", default="3", metavar="N|DIR",
                    help="N: the generator's test seeds 0..N-1; DIR: every annotated object file (<id>.json) in a "

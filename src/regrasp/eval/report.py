@@ -51,7 +51,7 @@ def _e(value: Any) -> str:
 
 
 def _pct(num: int, den: int) -> str:
-    return f"{num} ({100.0 * num / den:.0f}%)" if den else "-"
+    return f"{num} ({100.0 * num / den:.1f}%)" if den else "-"
 
 
 def _sec(mean: float | None, std: float | None) -> str:

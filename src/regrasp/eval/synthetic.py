@@ -15,7 +15,7 @@ from pathlib import Path
 
 from regrasp.episode.outcome import TABLE_II_STAGES, TrialOutcome, TrialSpec
 
-__all__ = ["synthetic_trial", "crash_once_trial", "raising_trial", "CRASH_MARKER", "write_png"]
+__all__ = ["synthetic_trial", "crash_once_trial", "crash_always_trial", "raising_trial", "CRASH_MARKER", "write_png"]
 
 #: crash_once_trial kills its worker when this file is missing from the trial folder (and creates it).
 CRASH_MARKER = "crashed-once.marker"
@@ -73,6 +73,11 @@ def crash_once_trial(spec: TrialSpec, *, out_dir: Path | None = None) -> TrialOu
         (out_dir / CRASH_MARKER).write_text("killed its worker once\n")
         os._exit(17)  # what a segfault in a native library looks like to the harness
     return synthetic_trial(spec, out_dir=out_dir)
+
+
+def crash_always_trial(spec: TrialSpec, *, out_dir: Path | None = None) -> TrialOutcome:
+    """Kill the worker process every time (a trial that segfaults deterministically)."""
+    os._exit(17)
 
 
 def raising_trial(spec: TrialSpec, *, out_dir: Path | None = None) -> TrialOutcome:
