@@ -200,6 +200,39 @@ def test_a_held_object_swept_through_the_table_is_rejected(world: PlanningWorld)
     assert world.object_clearance(held.spheres, T_obj, q_low[None], world.home[fun][None])[0] < 0.0
 
 
+def test_endpoint_contact_lifts_an_object_off_the_table_but_no_deeper(world: PlanningWorld) -> None:
+    sup, fun = world.support_side, world.functional_side
+    approach = (1.0, -0.5, -1.0)
+    T = np.stack([_tilted_pose((TABLE_FRONT_X + 0.15, 0.2, TABLE_HEIGHT + h), approach) for h in (0.30, 0.10, 0.07)])
+    rng = np.random.default_rng(0)
+    first = world.solve(sup, T[:1], rng=rng)
+    ik = world.solve(sup, T, rng=rng, seeds=np.repeat(first.q, 3, axis=0))
+    assert ik.success.all()
+    q_high, q_low, q_lower = ik.q
+    held = HeldObject(ObjectSpheres(np.array([[0.0, 0.0, 0.12]]), np.array([0.05])), np.eye(4))
+    T_obj = world.grasp_poses(sup, ik.q)
+    gaps = world.object_clearance(held.spheres, T_obj, ik.q, np.repeat(world.home[fun][None], 3, axis=0))
+    assert gaps[0] > 0.0 > gaps[1] > gaps[2] + 0.01  # in the table at the low pose, deeper at the lower one
+    with pytest.raises(NoPathError, match="start.*held object with the world.*endpoint_contact"):
+        plan_motion(world, _both(world, q_low), _both(world, q_high), held=held, rng=rng)
+    lift = plan_motion(world, _both(world, q_low), _both(world, q_high), held=held, endpoint_contact=True, rng=rng)
+    cfg = MotionConfig()
+    assert gaps[1] - cfg.contact_slack <= lift.min_clearance <= gaps[1] + 1e-9
+    # Re-checked finely: the object never goes deeper than at the start, less the slack (a joint-space
+    # segment between the two IK solutions dips a little: then the planner finds one that does not).
+    d = _dense(lift.path, FINE)
+    fine = world.object_clearance(held.spheres, world.grasp_poses(sup, d[sup]), d[sup], d[fun])
+    assert fine.min() >= gaps[1] - cfg.contact_slack - 1e-3
+    assert _arm_gaps(world, lift.path).min() >= 0.0
+    # Through the lower pose the object goes deeper than at either end: refused even with endpoint_contact.
+    rows = {sup: np.stack([q_low, q_lower, q_high]), fun: np.repeat(world.home[fun][None], 3, axis=0)}
+    verdict = check_path(world, rows, held=held, endpoint_contact=True)
+    assert not verdict.ok and verdict.first_bad_index == 1
+    assert check_path(world, lift.path, held=held, endpoint_contact=True).ok
+    without = check_path(world, lift.path, held=held)
+    assert not without.ok and without.first_bad_index == 0  # the start itself is in the table
+
+
 def test_no_motion_is_a_trivial_straight_plan(world: PlanningWorld) -> None:
     start = _both(world, world.home[world.support_side])
     plan = plan_motion(world, start, start, rng=np.random.default_rng(0))

@@ -16,6 +16,11 @@ What a configuration is checked against (valid when the smallest gap is >= ``cle
   ``ignore_hand_object`` (the caller's last approach segment, pregrasp -> grasp, touches it on purpose:
   check it with :func:`check_path`).
 
+Contact that is meant to be (the object lies on the table at the start of a lift, a hand waits at its
+pregrasp next to the object, which the conservative sphere covers already overlap) is ``endpoint_contact``:
+each object part may then come as near as it is at the start or goal (less a small slack) and no nearer;
+the arms' own clearance is never relaxed.
+
 The object checks use the collision model's geom clusters as bounding spheres and go down to the
 spheres only where a cluster comes near, so a whole segment is checked in a few batched calls. The
 straight segment and the RRT's motion validator scan a segment's samples spread out, in growing batches,
@@ -50,6 +55,8 @@ __all__ = ["HeldObject", "MotionConfig", "MotionPlan", "PathCheck", "check_path"
 _LIMIT_TOLERANCE = 1e-6
 #: Configurations per collision call: bounds the (B, spheres, ...) temporaries.
 _BATCH = 256
+#: Name of the arms' own part of the check (never relaxed).
+_ARMS = "arms with each other and the world"
 #: States in the first batch of a segment scan (then 2x, 4x, ...).
 _FIRST_SCAN = 8
 
@@ -61,19 +68,20 @@ class MotionConfig:
     resolution: float = option(0.02, "Largest joint step (rad) between checked configurations along a segment.")
     clearance: float = option(0.0, "Smallest gap (m) a path must keep to everything it is checked against.")
     planner_time: float = option(1.0, "RRT-Connect's time limit (s).")
-    simplify: bool = option(True, "Shortcut and smooth the RRT-Connect path (OMPL's PathSimplifier).")
-    simplify_time: float = option(0.2, "Time limit of the path simplification (s).")
+    simplify: bool = option(True, "Shortcut the RRT-Connect path (OMPL's PathSimplifier).")
+    contact_slack: float = option(
+        0.005, "With endpoint_contact: how much nearer than at its start or goal an object may come (m).")
     planner_range: float = option(
         0.0, "RRT-Connect's extension step (rad, joint-space Euclidean); 0 = OMPL's default (a fifth of the "
         "joint space's extent).")
 
     def __post_init__(self) -> None:
-        if not (self.resolution > 0 and self.planner_time > 0 and self.simplify_time >= 0 and self.planner_range >= 0
-                and math.isfinite(self.clearance)):
-            raise ConfigError("MotionConfig", expected="resolution > 0, planner_time > 0, simplify_time >= 0, "
-                              "planner_range >= 0, finite clearance",
-                              got=f"{self.resolution}, {self.planner_time}, {self.simplify_time}, "
-                              f"{self.planner_range}, {self.clearance}")
+        if not (self.resolution > 0 and self.planner_time > 0 and self.planner_range >= 0
+                and math.isfinite(self.clearance) and self.contact_slack >= 0):
+            raise ConfigError("MotionConfig", expected="resolution > 0, planner_time > 0, planner_range >= 0, "
+                              "finite clearance, contact_slack >= 0",
+                              got=f"{self.resolution}, {self.planner_time}, {self.planner_range}, {self.clearance}, "
+                              f"{self.contact_slack}")
 
 
 class HeldObject(NamedTuple):
@@ -97,7 +105,7 @@ class MotionPlan(NamedTuple):
     planner: "straight" (K = 2) or "rrt_connect".
     seconds: compute time of :func:`plan_motion`.
     min_clearance: the smallest gap (m) over every checked configuration of the path (a lower bound where
-        nothing is near).
+        nothing is near; below the clearance, even negative, where ``endpoint_contact`` let an object touch).
     """
 
     path: dict[str, FloatArray]
@@ -109,7 +117,7 @@ class MotionPlan(NamedTuple):
 class PathCheck(NamedTuple):
     """Verdict of :func:`check_path`.
 
-    ok: every checked configuration keeps the clearance.
+    ok: every checked configuration is valid (keeps the clearance, or its relaxed floor).
     min_clearance: the smallest gap (m) over the checked configurations.
     first_bad_index: -1 when ok; else the first row i whose configuration, or the segment from row i-1 to
         it, has a configuration below the clearance (0: the first row itself).
@@ -137,6 +145,7 @@ class _Checker:
         self.fixed = {s: np.asarray(fixed[s], dtype=np.float64) for s in self.sides}
         self.moving = moving
         self.threshold = threshold
+        self.floors: dict[str, float] = {}  # part name -> smallest valid gap, where not the threshold
         cm = world.collision
         self._arm_index = {s: cm.arm_names.index(s) for s in self.sides}
         near = {world.support_side: _SUPPORT_LINKS_NEAR_OBJECT, world.functional_side: _FUNCTIONAL_LINKS_NEAR_OBJECT}
@@ -178,7 +187,7 @@ class _Checker:
         """Return the gaps (B,) of every part of the check, by name."""
         w = self.world
         q_s, q_f = q[w.support_side], q[w.functional_side]
-        out = {"arms with each other and the world": w.arm_clearance(q_s, q_f)}
+        out = {_ARMS: w.arm_clearance(q_s, q_f)}
         if self.held is None and self.obstacle is None:
             return out
         frames = {s: w.kinematics[s].link_frames(q[s]) for s in self.sides}  # (B, L, 4, 4) base frame
@@ -240,19 +249,38 @@ class _Checker:
             np.minimum.at(gap, b_idx, fine)
         return gap
 
-    def clearance(self, x: FloatArray) -> FloatArray:
-        """Return (B,) the smallest gap of moving-arm states x: (B, d), in batches."""
-        out = np.empty(x.shape[0])
+    def relax_to_endpoints(self, ends: list[FloatArray], slack: float) -> None:
+        """Let every object part go as low as its gap at the given states (less ``slack``), if below the threshold.
+
+        Where the object is meant to touch at the start or goal (it lies on the table, a hand is at its
+        pregrasp, which the conservative sphere covers already overlap), the path may not bring it deeper.
+        """
+        parts = self.parts(self.full(np.stack(ends)))
+        for name, gaps in parts.items():
+            low = float(gaps.min())
+            if name != _ARMS and low < self.threshold:
+                self.floors[name] = low - slack
+
+    def evaluate(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Return (gap, margin) (B,) of moving-arm states x: (B, d), in batches.
+
+        gap: the smallest gap over every part; margin: the smallest part gap less that part's floor (the
+        threshold, or lower after :meth:`relax_to_endpoints`); a state is valid when margin >= 0.
+        """
+        gap, margin = np.empty(x.shape[0]), np.empty(x.shape[0])
         for b0 in range(0, x.shape[0], _BATCH):
             parts = self.parts(self.full(x[b0: b0 + _BATCH]))
-            out[b0: b0 + _BATCH] = np.min(np.stack(list(parts.values())), axis=0)
-        return out
+            gap[b0: b0 + _BATCH] = np.min(np.stack(list(parts.values())), axis=0)
+            margin[b0: b0 + _BATCH] = np.min(np.stack([v - self.floors.get(k, self.threshold)
+                                                       for k, v in parts.items()]), axis=0)
+        return gap, margin
 
-    def describe(self, x: FloatArray) -> tuple[float, str]:
-        """Return (gap, name of the part that sets it) of one state x: (d,)."""
+    def describe(self, x: FloatArray) -> tuple[float, float, str]:
+        """Return (margin, gap, name) of the part of one state x: (d,) nearest to its floor."""
         parts = self.parts(self.full(x[None]))
-        name = min(parts, key=lambda k: float(parts[k][0]))
-        return float(parts[name][0]), name
+        name = min(parts, key=lambda k: float(parts[k][0]) - self.floors.get(k, self.threshold))
+        gap = float(parts[name][0])
+        return gap - self.floors.get(name, self.threshold), gap, name
 
     def segment_samples(self, a: FloatArray, b: FloatArray, resolution: float) -> FloatArray:
         """Return (n, d) states from a to b (a excluded, b included), largest joint step <= resolution."""
@@ -260,8 +288,8 @@ class _Checker:
         t = np.arange(1, n + 1) / n
         return a[None] + t[:, None] * (b - a)[None]
 
-    def scan(self, x: FloatArray) -> float:
-        """Return the smallest gap of states x: (n, d), or the first one found below the threshold.
+    def scan(self, x: FloatArray) -> tuple[float, float]:
+        """Return (smallest gap, smallest margin) of states x: (n, d), stopping at the first invalid one found.
 
         The states go in spread-out order (bit-reversed indices: the segment's middle, quarters, eighths,
         ...) in batches that double from a few states: a colliding segment usually shows it in the first
@@ -269,19 +297,19 @@ class _Checker:
         pair is refined), so few of them are ever evaluated.
         """
         order = _spread_order(len(x))
-        low = math.inf
+        low_gap = low_margin = math.inf
         b0, size = 0, _FIRST_SCAN
         while b0 < len(order):
-            gaps = self.clearance(x[order[b0: b0 + size]])
-            low = min(low, float(gaps.min()))
-            if not low >= self.threshold:
-                return low
+            gap, margin = self.evaluate(x[order[b0: b0 + size]])
+            low_gap, low_margin = min(low_gap, float(gap.min())), min(low_margin, float(margin.min()))
+            if not low_margin >= 0.0:
+                break
             b0, size = b0 + size, 2 * size
-        return low
+        return low_gap, low_margin
 
     def segment_valid(self, a: FloatArray, b: FloatArray, resolution: float) -> bool:
-        """Return whether every sample of the segment a -> b (b included) keeps the threshold."""
-        return self.scan(self.segment_samples(a, b, resolution)) >= self.threshold
+        """Return whether every sample of the segment a -> b (b included) is valid."""
+        return self.scan(self.segment_samples(a, b, resolution))[1] >= 0.0
 
 
 def _spread_order(n: int) -> np.ndarray:
@@ -316,13 +344,14 @@ def _configurations(world: PlanningWorld, name: str, value: Mapping[str, Any]) -
 
 
 def _require_valid(checker: _Checker, name: str, x: FloatArray) -> float:
-    gap, part = checker.describe(x)
-    if not gap >= checker.threshold:
-        hint = ("pass ignore_hand_object=True where a hand is meant to touch the object" if "object" in part
+    margin, gap, part = checker.describe(x)
+    if not margin >= 0.0:
+        hint = ("pass endpoint_contact=True where the object is meant to touch there (lying on the table, a hand "
+                "at its pregrasp), ignore_hand_object=True for a hand's own grasp" if part != _ARMS
                 else "start and goal must be collision-free")
-        raise NoPathError(f"motion {name}", expected=f"clearance >= {checker.threshold:.4f} m",
+        raise NoPathError(f"motion {name}", expected=f"clearance >= {gap - margin:.4f} m",
                           got=f"{gap:.4f} m ({part})", hint=hint)
-    return gap
+    return float(checker.evaluate(x[None])[0][0])
 
 
 # ------------------------------------------------------------------------------------------ public API
@@ -351,13 +380,14 @@ def interpolate_path(path: Mapping[str, object], resolution: float) -> dict[str,
 
 def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldObject | None = None,
                obstacles_obj: tuple[ObjectSpheres, Pose] | None = None, ignore_hand_object: bool = False,
-               config: MotionConfig | None = None) -> PathCheck:
+               endpoint_contact: bool = False, config: MotionConfig | None = None) -> PathCheck:
     """Return whether a path keeps ``config.clearance`` at every configuration checked at ``config.resolution``.
 
     Args:
         world: the robot's planning world.
         path: side -> (K, 7) waypoints of both arms (K >= 1); segments between rows are linear.
-        held, obstacles_obj, ignore_hand_object: what else is checked, as in :func:`plan_motion`.
+        held, obstacles_obj, ignore_hand_object, endpoint_contact: what else is checked, as in
+            :func:`plan_motion` (the first and last rows are the path's ends).
         config: resolution and clearance.
     """
     cfg = config or MotionConfig()
@@ -372,6 +402,8 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
     checker = _Checker(world, {s: rows[s][0] for s in sides}, sides, held=held, obstacles_obj=obstacles_obj,
                        ignore_hand_object=ignore_hand_object, threshold=cfg.clearance)
     X = np.concatenate([rows[s] for s in sides], axis=1)
+    if endpoint_contact:
+        checker.relax_to_endpoints([X[0], X[-1]], cfg.contact_slack)
     samples = [X[:1]]
     row_of = [np.zeros(1, dtype=np.int64)]
     frac = [np.ones(1)]
@@ -380,8 +412,8 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
         samples.append(seg)
         row_of.append(np.full(len(seg), i, dtype=np.int64))
         frac.append(np.arange(1, len(seg) + 1) / len(seg))
-    gaps = checker.clearance(np.concatenate(samples))
-    bad = np.flatnonzero(~(gaps >= cfg.clearance))
+    gaps, margins = checker.evaluate(np.concatenate(samples))
+    bad = np.flatnonzero(~(margins >= 0.0))
     if not len(bad):
         return PathCheck(True, float(gaps.min()), -1, -1.0)
     first = int(bad[0])
@@ -391,7 +423,7 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
 
 def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping[str, object], *,
                 held: HeldObject | None = None, obstacles_obj: tuple[ObjectSpheres, Pose] | None = None,
-                ignore_hand_object: bool = False, rng: np.random.Generator,
+                ignore_hand_object: bool = False, endpoint_contact: bool = False, rng: np.random.Generator,
                 config: MotionConfig | None = None) -> MotionPlan:
     """Return a collision-checked joint-space path from ``start`` to ``goal`` (see the module docstring).
 
@@ -400,7 +432,13 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
         start, goal: side -> (7,) configurations of both arms; an arm whose start equals its goal holds still.
         held: an object carried rigidly by a hand (default the supportive one), checked along the path.
         obstacles_obj: (sphere cover, (4, 4) T_world_obj) of an object lying on the table.
-        ignore_hand_object: do not check the hands against the held object or the obstacle object.
+        ignore_hand_object: do not check the hands against the held object or the obstacle object (a hand's
+            own grasp: the last approach segment, pregrasp -> grasp).
+        endpoint_contact: the object may be as near (or as deep in the conservative sphere covers) as it is
+            at the start or the goal, less ``config.contact_slack``, and no nearer: for a lift off or a
+            placing on the table with a held object, and for a hand's move to or from a pregrasp next to
+            the object. The arms' own clearance is never relaxed. Without it, an object part below the
+            clearance at the start or goal makes them invalid.
         rng: seeds the planner's sampling.
         config: resolution, clearance, time limits.
 
@@ -419,13 +457,15 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
                        ignore_hand_object=ignore_hand_object, threshold=cfg.clearance)
     x0 = np.concatenate([q0[s] for s in moving]) if moving else np.zeros(0)
     x1 = np.concatenate([q1[s] for s in moving]) if moving else np.zeros(0)
+    if endpoint_contact:
+        checker.relax_to_endpoints([x0, x1], cfg.contact_slack)
     gap0 = _require_valid(checker, "start", x0)
     if not moving:
         path = {s: np.stack([q0[s], q1[s]]) for s in sides}
         return MotionPlan(path, "straight", time.perf_counter() - t0, gap0)
     _require_valid(checker, "goal", x1)
-    straight = checker.scan(checker.segment_samples(x0, x1, cfg.resolution))
-    if straight >= cfg.clearance:
+    straight, straight_margin = checker.scan(checker.segment_samples(x0, x1, cfg.resolution))
+    if straight_margin >= 0.0:
         path = {s: np.stack([q0[s], q1[s]]) for s in sides}
         return MotionPlan(path, "straight", time.perf_counter() - t0, float(min(gap0, straight)))
     lower = np.concatenate([np.minimum(world.limits[s][:, 0], np.minimum(q0[s], q1[s])) for s in moving])
@@ -441,7 +481,7 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
     path = {s: (X[:, 7 * moving.index(s): 7 * moving.index(s) + 7].copy() if s in moving
                 else np.repeat(q0[s][None], len(X), axis=0)) for s in sides}
     verdict = check_path(world, path, held=held, obstacles_obj=obstacles_obj, ignore_hand_object=ignore_hand_object,
-                         config=cfg)
+                         endpoint_contact=endpoint_contact, config=cfg)
     if not verdict.ok:  # the planner checks exactly these segments: this would be a bug, not bad luck
         raise NoPathError("joint-space path", expected="the planned path collision-free when re-checked",
                           got=f"row {verdict.first_bad_index} at {verdict.min_clearance:.4f} m")
@@ -481,7 +521,7 @@ def _rrt_connect(checker: _Checker, x0: FloatArray, x1: FloatArray, lower: Float
             return checker.segment_valid(vec(s1), vec(s2), cfg.resolution)
 
     def state_valid(s: Any) -> bool:
-        return bool(checker.clearance(vec(s)[None])[0] >= checker.threshold)
+        return bool(checker.evaluate(vec(s)[None])[1][0] >= 0.0)
 
     # OMPL derives every sampler's seed from this one; it complains (harmlessly) once sampling has started.
     level = ou.getLogLevel()
@@ -516,16 +556,15 @@ def _rrt_connect(checker: _Checker, x0: FloatArray, x1: FloatArray, lower: Float
     if not setup.haveExactSolutionPath():
         return None, status.asString()
     path = setup.getSolutionPath()
-    if cfg.simplify and cfg.simplify_time > 0:
-        # Vertex shortcuts, then shortcuts between points inside edges (one joint subset at a time), while
-        # time is left. Not PathSimplifier.simplify: its B-spline pass checks many short motions and overruns
-        # its time limit by seconds with a Python motion validator, for little shorter paths here.
+    if cfg.simplify:
+        # Vertex shortcuts, shortcuts between points inside edges (a subset of the joints at a time), vertex
+        # shortcuts again: each pass makes as many attempts as the path has states, so the result does not
+        # depend on the machine's speed (a time limit would). Not PathSimplifier.simplify: its B-spline pass
+        # checks many short motions and overruns its time limit by seconds with a Python motion validator,
+        # for paths hardly shorter here.
         ps = og.PathSimplifier(si)
-        deadline = time.perf_counter() + cfg.simplify_time
         ps.reduceVertices(path)
-        if time.perf_counter() < deadline:
-            ps.partialShortcutPath(path)
-        if time.perf_counter() < deadline:
-            ps.reduceVertices(path)
+        ps.partialShortcutPath(path)
+        ps.reduceVertices(path)
     return [vec(s) for s in path.getStates()], status.asString()
 
