@@ -6,8 +6,9 @@ handover workspace; a solution is kept when it is collision-free with the other 
 come in five kinds: the supportive arm alone, the functional arm alone, both arms together (14 joints),
 the supportive arm carrying an object (a 20 cm cylinder across its grasp frame, checked against the
 world and the arms), and the supportive arm with that cylinder as an obstacle where the hand would pass
-halfway along the straight segment (hand travel >= 20 cm), which forces a detour. Each motion is planned
-once (straight segment, RRT-Connect where it collides);
+halfway along the straight segment (hand travel >= 20 cm), which forces a detour. Then the seven motions
+of a regrasp (:data:`PIPELINE_STEPS`) on protocol scenes with their Algorithm-1 handover plans. Each
+motion is planned once (straight segment, RRT-Connect where it collides);
 the figures are the share solved, the share straight, planning times (median, p90) per planner and the
 paths' smallest clearance.
 """
@@ -40,6 +41,7 @@ class Config:
     clearance: float = option(0.0, "Clearance (m) a path must keep.")
     planner_time: float = option(1.0, "RRT-Connect's time limit (s).")
     seed: int = option(2026, "Random seed of the poses and the planner.")
+    scenes: int = option(6, "Scenes (spray bottle, watering can, mug in turn) whose regrasp motions are planned.")
 
 
 def _endpoints(world: Any, side: str, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -62,6 +64,74 @@ def _endpoints(world: Any, side: str, count: int, rng: np.random.Generator) -> n
     home = np.repeat(world.home[other][None], len(q), axis=0)
     gap = world.arm_clearance(q, home) if side == world.support_side else world.arm_clearance(home, q)
     return q[gap >= 0.0]
+
+
+#: The motions of one regrasp, in order, with what :func:`plan_motion` is told about the object.
+PIPELINE_STEPS = (
+    "home -> supportive pregrasp (object on the table, endpoint_contact)",
+    "supportive pregrasp -> grasp (object on the table, ignore_hand_object)",
+    "lift 10 cm (held, endpoint_contact)",
+    "lifted -> handover, functional arm at home (held)",
+    "functional home -> pregrasp (held, endpoint_contact)",
+    "functional pregrasp -> grasp (held, ignore_hand_object)",
+    "supportive retreat to home (held by the functional hand, endpoint_contact)",
+)
+
+
+def _pipeline_records(world: Any, config: Config, cfg: Any, rng: np.random.Generator) -> list[dict[str, Any]]:
+    """Return one record per motion of :data:`PIPELINE_STEPS` for each scene whose handover plan exists.
+
+    Scenes follow the planning protocol (object lying on its side, :func:`make_scene`), supportive grasps
+    are the planning stand-in (:func:`body_grasps`), the handover comes from Algorithm 1.
+    """
+    from regrasp.errors import PlanningError
+    from regrasp.objects import get_category
+    from regrasp.planning.feasibility import object_spheres
+    from regrasp.planning.handover import HandoverConfig, plan_handover
+    from regrasp.planning.motion import HeldObject, plan_motion
+    from regrasp.planning.scene import SCENE_YAWS_DEG, body_grasps, make_scene
+
+    sup, fun = world.support_side, world.functional_side
+    categories = ("spray_bottle", "watering_can", "mug")
+    records: list[dict[str, Any]] = []
+    for i in range(config.scenes):
+        inst = get_category(categories[i % 3]).generate(1 + i // 3)
+        scene = make_scene(inst.mesh, inst.T_obj_functional, SCENE_YAWS_DEG[i % len(SCENE_YAWS_DEG)], rng)
+        spheres = object_spheres(inst.mesh)
+        try:
+            plan = plan_handover(world, scene.T_world_obj, body_grasps(scene, max_width=0.11), inst.T_obj_functional,
+                                 spheres, rng=rng, config=HandoverConfig(pool_size=10000))
+        except PlanningError:
+            continue
+        T_lift = world.grasp_poses(sup, plan.q_support_initial_grasp[None])
+        T_lift[0, 2, 3] += 0.10
+        ik = world.solve(sup, T_lift, rng=rng, seeds=plan.q_support_initial_grasp[None])
+        on_table = (spheres, scene.T_world_obj)
+        held = HeldObject(spheres, np.linalg.inv(plan.grasp.T_obj_grasp))
+        held_f = HeldObject(spheres, np.asarray(np.linalg.inv(plan.T_obj_functional), dtype=np.float64), side=fun)
+        h_s, h_f = world.home[sup], world.home[fun]
+        pre, grasp, lift = plan.q_support_initial_pregrasp, plan.q_support_initial_grasp, ik.q[0]
+        hs, hf, hp = plan.q_support, plan.q_functional, plan.q_functional_pregrasp
+        steps: list[tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray], dict[str, Any]]] = [
+            ((h_s, h_f), (pre, h_f), {"obstacles_obj": on_table, "endpoint_contact": True}),
+            ((pre, h_f), (grasp, h_f), {"obstacles_obj": on_table, "ignore_hand_object": True}),
+            ((grasp, h_f), (lift, h_f), {"held": held, "endpoint_contact": True}),
+            ((lift, h_f), (hs, h_f), {"held": held}),
+            ((hs, h_f), (hs, hp), {"held": held, "endpoint_contact": True}),
+            ((hs, hp), (hs, hf), {"held": held, "ignore_hand_object": True}),
+            ((hs, hf), (h_s, hf), {"held": held_f, "endpoint_contact": True}),
+        ]
+        for name, (a, b, kw) in zip(PIPELINE_STEPS, steps):
+            rec: dict[str, Any] = {"kind": f"pipeline: {name}", "scene": f"{inst.category}/{1 + i // 3}"}
+            t = time.perf_counter()
+            try:
+                p = plan_motion(world, {sup: a[0], fun: a[1]}, {sup: b[0], fun: b[1]}, rng=rng, config=cfg, **kw)
+                rec.update(solved=True, planner=p.planner, seconds=p.seconds, waypoints=len(p.path[sup]),
+                           min_clearance=p.min_clearance)
+            except NoPathError as exc:
+                rec.update(solved=False, planner="none", seconds=time.perf_counter() - t, reason=str(exc)[:200])
+            records.append(rec)
+    return records
 
 
 def run(config: Config) -> dict[str, Any]:
@@ -131,6 +201,8 @@ def run(config: Config) -> dict[str, Any]:
                 rec.update(solved=False, planner="none", seconds=time.perf_counter() - t, reason=str(exc)[:200])
             records.append(rec)
 
+    records.extend(_pipeline_records(world, config, cfg, rng))
+
     def summary(rs: list[dict[str, Any]]) -> dict[str, Any]:
         solved = [r for r in rs if r["solved"]]
         straight = [r["seconds"] for r in solved if r["planner"] == "straight"]
@@ -152,6 +224,9 @@ def run(config: Config) -> dict[str, Any]:
     return {
         **{k: v for k, v in summary(records).items() if k != "failures"},
         "per_kind": {kind: summary([r for r in records if r["kind"] == kind]) for kind in KINDS},
+        "pipeline_steps": {step: summary([r for r in records if r["kind"] == f"pipeline: {step}"])
+                           for step in PIPELINE_STEPS},
+        "pipeline_scenes_planned": sum(1 for r in records if r["kind"] == f"pipeline: {PIPELINE_STEPS[0]}"),
         "endpoints_per_arm": {s: len(ends[s]) for s in (sup, fun)},
         "world_build_s": t_world,
         "motion_config": asdict(cfg),
