@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -72,3 +75,28 @@ def test_unreachable_ray_address_is_one_clear_error(tmp_path: Path, capsys):
     assert code == 2 and len(err.splitlines()) == 1
     assert "--ray-address '127.0.0.1:1'" in err and "reachable" in err
     assert time.perf_counter() - start < 20.0  # not Ray's own minutes of retries
+
+
+def test_ctrl_c_then_rerun_completes_every_trial_once(tmp_path: Path):
+    out = tmp_path / "run"
+    # The eval command alone (`regrasp` itself also imports every other group: seconds per start).
+    driver = ("import argparse, sys; from regrasp.eval.cli import register; p = argparse.ArgumentParser(); "
+              "register(p.add_subparsers()); a = p.parse_args(sys.argv[1:]); sys.exit(a.func(a))")
+    cmd = [sys.executable, "-c", driver, "eval", "--category", "mug", "--instances", "4", "--workers", "2",
+           "--trial-fn", "regrasp.eval.synthetic:sleepy_trial", "--no-report", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    results = out / "results.jsonl"
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline and (not results.exists() or len(results.read_text().splitlines()) < 2):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "rerun the same command" in stdout and "Traceback" not in stderr
+    finished = len(results.read_text().splitlines())
+    assert 2 <= finished < 12
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert f"resumed: {finished}" in done.stdout
+    keys = [json.loads(line)["key"] for line in results.read_text().splitlines()]
+    assert len(keys) == len(set(keys)) == 12

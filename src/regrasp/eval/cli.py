@@ -130,13 +130,15 @@ def _run(args: argparse.Namespace) -> int:
     with Progress(*columns, transient=False) as bar:
         task = bar.add_task(f"eval {args.category}", total=len(plan.specs), grasp="-", functional="-")
 
-        def on_result(outcome: Any, tally: Tally) -> None:
-            bar.update(task, completed=tally.done, grasp=f"{100 * tally.grasp_rate:.0f}%",
-                       functional=f"{100 * tally.functional_rate:.0f}%")
+        def on_progress(tally: Tally) -> None:
+            if tally.done:
+                bar.update(task, completed=tally.done, grasp=f"{100 * tally.grasp_rate:.0f}%",
+                           functional=f"{100 * tally.functional_rate:.0f}%")
 
         try:
             run = run_eval(plan, args.out, backend=args.backend, workers=args.workers, ray_address=args.ray_address,
-                           trial_fn=args.trial_fn, max_retries=args.max_retries, on_result=on_result)
+                           trial_fn=args.trial_fn, max_retries=args.max_retries, on_start=on_progress,
+                           on_result=lambda _outcome, tally: on_progress(tally))
         except KeyboardInterrupt:
             bar.stop()
             print(f"regrasp: interrupted; finished trials are in {args.out / 'results.jsonl'}: "

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import signal
 from collections import deque
 from collections.abc import Generator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -31,6 +32,9 @@ def _init_worker() -> None:
     # Runs before the worker imports numpy or torch (this module and trialfn import neither).
     for name in _THREAD_VARS:
         os.environ.setdefault(name, "1")
+    # Ctrl-C reaches the whole process group: the parent alone handles it (and stops the workers), so
+    # that the terminal shows one line, not a traceback per worker.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _pool(workers: int) -> ProcessPoolExecutor:

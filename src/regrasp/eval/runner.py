@@ -92,12 +92,13 @@ def run_eval(
     ray_address: str | None = None,
     trial_fn: str = DEFAULT_TRIAL_FN,
     max_retries: int = DEFAULT_MAX_RETRIES,
+    on_start: Callable[[Tally], None] | None = None,
     on_result: Callable[[TrialOutcome, Tally], None] | None = None,
 ) -> EvalRun:
     """Run the plan's trials that ``folder`` has no results for yet; return the run with its summary.
 
-    ``on_result`` is called in this process after each trial's line is on disk (resumed trials are
-    counted in the tally before the first call). The summary is written even when the run is
+    ``on_start`` is called once with the tally of the resumed trials, ``on_result`` in this process
+    after each trial's line is on disk. The summary is written even when the run is
     interrupted (KeyboardInterrupt propagates), covering the trials finished so far.
 
     Raises:
@@ -130,6 +131,8 @@ def run_eval(
     tally = Tally(done=0, total=len(plan.specs))
     for outcome in resumed.values():
         tally.add(outcome)
+    if on_start is not None:
+        on_start(tally)
     ran: dict[str, TrialOutcome] = {}
     try:
         stream = _backend(backend, jobs, fn_path=trial_fn, workers=workers, max_retries=max_retries,

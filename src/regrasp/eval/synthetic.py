@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import os
 import struct
+import time
 import zlib
 from pathlib import Path
 
 from regrasp.episode.outcome import TABLE_II_STAGES, TrialOutcome, TrialSpec
 
-__all__ = ["synthetic_trial", "crash_once_trial", "crash_always_trial", "raising_trial", "CRASH_MARKER", "write_png"]
+__all__ = ["synthetic_trial", "crash_once_trial", "crash_always_trial", "sleepy_trial", "raising_trial", "CRASH_MARKER",
+           "write_png"]
 
 #: crash_once_trial kills its worker when this file is missing from the trial folder (and creates it).
 CRASH_MARKER = "crashed-once.marker"
@@ -78,6 +80,12 @@ def crash_once_trial(spec: TrialSpec, *, out_dir: Path | None = None) -> TrialOu
 def crash_always_trial(spec: TrialSpec, *, out_dir: Path | None = None) -> TrialOutcome:
     """Kill the worker process every time (a trial that segfaults deterministically)."""
     os._exit(17)
+
+
+def sleepy_trial(spec: TrialSpec, *, out_dir: Path | None = None) -> TrialOutcome:
+    """As :func:`synthetic_trial`, after half a second of sleep (to interrupt a run in the middle)."""
+    time.sleep(0.5)
+    return synthetic_trial(spec, out_dir=out_dir)
 
 
 def raising_trial(spec: TrialSpec, *, out_dir: Path | None = None) -> TrialOutcome:
