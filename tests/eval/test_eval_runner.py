@@ -128,3 +128,10 @@ def test_bad_run_settings(tmp_path: Path):
         run_eval(PLAN, tmp_path, trial_fn="regrasp.eval.synthetic:nothing_here")
     with pytest.raises(ConfigError, match="module:function"):
         run_eval(PLAN, tmp_path, trial_fn="regrasp.eval.synthetic")
+
+
+def test_a_folder_keeps_its_trial_function(tmp_path: Path):
+    plan = plan_trials("spray_bottle", 1, (0,), 1, 0)
+    run_eval(plan, tmp_path, trial_fn=SYNTHETIC)
+    with pytest.raises(ConfigError, match="trial function of its results"):
+        run_eval(plan, tmp_path, trial_fn="regrasp.eval.synthetic:raising_trial")

@@ -83,6 +83,20 @@ def _backend(name: str, jobs: list[Job], *, fn_path: str, workers: int, max_retr
     return run_ray(jobs, fn_path=fn_path, workers=workers, max_retries=max_retries, address=ray_address)
 
 
+def _check_same_trial_fn(folder: Path, trial_fn: str) -> None:
+    """Refuse to mix outcomes of two trial functions in one results file (a synthetic try, then the real run)."""
+    path = folder / PLAN_FILE
+    if not path.exists():
+        return
+    try:
+        before = json.loads(path.read_text(encoding="utf-8"))["config"]["trial_fn"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return  # an unreadable plan is rewritten; the results lines carry no trial function to compare
+    if before != trial_fn:
+        raise ConfigError(f"run folder {folder}", expected=f"the trial function of its results ({before})",
+                          got=trial_fn, hint="use another --out for another trial function")
+
+
 def run_eval(
     plan: TrialPlan,
     folder: Path,
@@ -103,7 +117,8 @@ def run_eval(
 
     Raises:
         ConfigError: unknown backend, workers < 1, a ray address with the local backend, a trial
-            function that does not import, an unreachable ray address.
+            function that does not import or differs from the one of the folder's results, an
+            unreachable ray address.
         OptionalDependencyError: the ray backend without ray installed.
     """
     if backend not in BACKENDS:
@@ -117,6 +132,7 @@ def run_eval(
     resolve_trial_fn(trial_fn)  # fail here, once, rather than in every worker
 
     folder = Path(folder).resolve()
+    _check_same_trial_fn(folder, trial_fn)
     config = {**plan.config, "trial_fn": trial_fn, "backend": backend, "workers": workers,
               "ray_address": ray_address}
     write_json_atomic(folder / PLAN_FILE, {
