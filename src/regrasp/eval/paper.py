@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 __all__ = ["PAPER_CITATION", "PaperRow", "PAPER_TABLE_I", "PAPER_TABLE_I_OVERALL", "PAPER_TABLE_II",
-           "PAPER_TABLE_II_COMPLETE"]
+           "PAPER_TABLE_II_COMPLETE", "PAPER_STAGE_NAMES"]
 
 PAPER_CITATION = (
     "Pavlichenko, Rodriguez, Lenz, Schwarz, Behnke: Autonomous Bimanual Functional Regrasping of "
@@ -48,6 +48,17 @@ PAPER_TABLE_II: dict[str, dict[str, tuple[float, float]]] = {
     "handover_pose_computation": {"spray_bottle": (0.81, 0.43), "watering_can": (1.75, 0.50)},
     "observation_pose_computation": {"spray_bottle": (0.07, 0.01), "watering_can": (0.07, 0.01)},
     "in_hand_pose_correction": {"spray_bottle": (2.09, 0.19), "watering_can": (5.17, 0.88)},
+}
+#: The component names of Table II's rows, per stage of TABLE_II_STAGES (motion planning is ours only).
+PAPER_STAGE_NAMES: dict[str, str] = {
+    "semantic_segmentation": "Semantic Segmentation",
+    "pose_estimation_icp": "Pose Estimation + ICP",
+    "mesh_registration": "Mesh Registration",
+    "supportive_grasp_sampling": "Supportive Grasp Sampling",
+    "handover_pose_computation": "Handover Pose Computation",
+    "observation_pose_computation": "Observation Pose Computation",
+    "in_hand_pose_correction": "In-Hand Pose Correction (ICP)",
+    "motion_planning": "Motion Planning (not timed in the paper)",
 }
 #: Table II "Complete Pipeline" row.
 PAPER_TABLE_II_COMPLETE: dict[str, tuple[float, float]] = {

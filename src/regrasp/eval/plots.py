@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from regrasp.episode.outcome import TABLE_II_STAGES, TrialOutcome
-from regrasp.eval.paper import PAPER_TABLE_I_OVERALL, PAPER_TABLE_II
+from regrasp.eval.paper import PAPER_STAGE_NAMES, PAPER_TABLE_I_OVERALL, PAPER_TABLE_II
 
 __all__ = ["PLOT_FILES", "write_plots", "yaw_rates"]
 
@@ -24,7 +24,7 @@ _OURS, _PAPER = "#1f77b4", "#bbbbbb"
 
 
 def _label(stage: str) -> str:
-    return stage.replace("_", " ").replace("icp", "ICP")
+    return PAPER_STAGE_NAMES.get(stage, stage.replace("_", " "))
 
 
 def yaw_rates(outcomes: Sequence[TrialOutcome]) -> list[tuple[float, int, float, float, float]]:

@@ -17,6 +17,7 @@ from regrasp.episode.outcome import TABLE_II_STAGES, TrialOutcome
 from regrasp.eval.files import write_atomic
 from regrasp.eval.paper import (
     PAPER_CITATION,
+    PAPER_STAGE_NAMES,
     PAPER_TABLE_I,
     PAPER_TABLE_I_OVERALL,
     PAPER_TABLE_II,
@@ -134,17 +135,19 @@ def _table_i(summary: dict[str, Any], category: str) -> str:
     return f"<div class='side'>{ours}{paper}</div>"
 
 
-def _table_ii(summary: dict[str, Any], category: str) -> str:
+def _table_ii(summary: dict[str, Any], category: str, outcomes: Sequence[TrialOutcome]) -> str:
     rows = []
     for stage in TABLE_II_STAGES:
         ours = summary["stage_s"][stage]
         paper = PAPER_TABLE_II.get(stage, {}).get(category)
-        rows.append(f"<tr><td>{_e(stage.replace('_', ' '))}</td><td>{_sec(ours['mean'], ours['std'])}</td>"
-                    f"<td>{_sec(*paper) if paper else '-'}</td></tr>")
+        reached = sum(stage in o.timings for o in outcomes)
+        rows.append(f"<tr><td>{_e(PAPER_STAGE_NAMES.get(stage, stage))}</td><td>{_sec(ours['mean'], ours['std'])}</td>"
+                    f"<td>{reached}</td><td>{_sec(*paper) if paper else '-'}</td></tr>")
     complete = PAPER_TABLE_II_COMPLETE.get(category)
-    rows.append(f"<tr><th>complete pipeline</th><th>{_sec(summary['pipeline_s_mean'], summary['pipeline_s_std'])}"
-                f"</th><th>{_sec(*complete) if complete else '-'}</th></tr>")
-    return ("<table><tr><th>component</th><th>ours [s]</th><th>paper [s]</th></tr>" + "".join(rows) + "</table>"
+    rows.append(f"<tr><th>Complete Pipeline</th><th>{_sec(summary['pipeline_s_mean'], summary['pipeline_s_std'])}"
+                f"</th><th>{summary['trials']}</th><th>{_sec(*complete) if complete else '-'}</th></tr>")
+    return ("<table><tr><th>component</th><th>ours [s]</th><th>trials</th><th>paper [s]</th></tr>" + "".join(rows)
+            + "</table>"
             "<p>Ours: compute seconds per trial, mean ± sample std over the trials that reached the stage "
             "(complete pipeline: every trial).</p>")
 
@@ -178,7 +181,7 @@ def write_report(folder: Path, summary: dict[str, Any], outcomes: Sequence[Trial
 <p>{summary['trials']} trials: {headline}. Compute per trial {compute} s.
 Raw data: <a href='summary.json'>summary.json</a>, <a href='results.jsonl'>results.jsonl</a>.</p>
 <h2>Table I: regrasping success</h2>{_table_i(summary, category)}
-<h2>Table II: runtime per pipeline component</h2>{_table_ii(summary, category)}
+<h2>Table II: runtime per pipeline component</h2>{_table_ii(summary, category, outcomes)}
 <p>Paper figures: {_e(PAPER_CITATION)}.</p>
 <h2>Plots</h2><div class='plots'>{plots}</div>
 <div class='side'><table><caption>by yaw</caption><tr><th>yaw</th><th>trials</th><th>grasp</th><th>functional</th>
