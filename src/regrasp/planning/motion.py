@@ -431,7 +431,8 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
         world: the robot's planning world.
         start, goal: side -> (7,) configurations of both arms; an arm whose start equals its goal holds still.
         held: an object carried rigidly by a hand (default the supportive one), checked along the path.
-        obstacles_obj: (sphere cover, (4, 4) T_world_obj) of an object lying on the table.
+        obstacles_obj: (sphere cover, (4, 4) T_world_obj) of an object lying on the table (checked against the
+            arms; not against a held object).
         ignore_hand_object: do not check the hands against the held object or the obstacle object (a hand's
             own grasp: the last approach segment, pregrasp -> grasp).
         endpoint_contact: the object may be as near (or as deep in the conservative sphere covers) as it is
