@@ -233,6 +233,23 @@ def test_endpoint_contact_lifts_an_object_off_the_table_but_no_deeper(world: Pla
     assert not without.ok and without.first_bad_index == 0  # the start itself is in the table
 
 
+def test_the_other_hand_is_checked_against_a_held_object_unless_ignored(world: PlanningWorld) -> None:
+    sup, fun = world.support_side, world.functional_side
+    q = {sup: world.home[sup], fun: world.home[fun]}
+    T_sup, T_fun = world.grasp_poses(sup, q[sup][None])[0], world.grasp_poses(fun, q[fun][None])[0]
+    # An object carried by the supportive hand but sitting in the functional hand's grasp.
+    held = HeldObject(ObjectSpheres(np.zeros((1, 3)), np.array([0.03])), np.linalg.inv(T_sup) @ T_fun)
+    one = {s: q[s][None] for s in q}
+    verdict = check_path(world, one, held=held)
+    assert not verdict.ok and verdict.first_bad_index == 0
+    assert check_path(world, one, held=held, ignore_hand_object=True).ok
+    # PlanningWorld.object_clearance leaves the functional hand out too (it is the one to grasp the object).
+    assert world.object_clearance(held.spheres, (T_sup @ held.T_grasp_obj)[None], one[sup], one[fun])[0] > 0.0
+    # Held by the functional hand instead: its own hand is left out, the supportive one is far.
+    in_fun = HeldObject(held.spheres, np.eye(4), side=fun)
+    assert check_path(world, one, held=in_fun).ok
+
+
 def test_no_motion_is_a_trivial_straight_plan(world: PlanningWorld) -> None:
     start = _both(world, world.home[world.support_side])
     plan = plan_motion(world, start, start, rng=np.random.default_rng(0))

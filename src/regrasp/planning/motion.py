@@ -55,6 +55,8 @@ __all__ = ["HeldObject", "MotionConfig", "MotionPlan", "PathCheck", "check_path"
 _LIMIT_TOLERANCE = 1e-6
 #: Configurations per collision call: bounds the (B, spheres, ...) temporaries.
 _BATCH = 256
+#: (configuration, cluster) rows refined sphere by sphere at a time.
+_REFINE_ROWS = 2048
 #: Name of the arms' own part of the check (never relaxed).
 _ARMS = "arms with each other and the world"
 #: States in the first batch of a segment scan (then 2x, 4x, ...).
@@ -229,16 +231,17 @@ class _Checker:
         bound = d - radii[None, :, None] - cm.cluster_radius[clusters][None, None, :]  # (B, K, G)
         near_cluster = bound.min(axis=1) < self.threshold + cm.margin  # (B, G)
         gap = np.where(near_cluster, np.inf, bound.min(axis=1)).min(axis=1, initial=np.inf)
-        b_idx, g_idx = np.nonzero(near_cluster)
-        if len(b_idx):
+        b_all, g_all = np.nonzero(near_cluster)
+        for r0 in range(0, len(b_all), _REFINE_ROWS):  # (config, cluster) rows, in chunks: bounded temporaries
+            b_idx, g_idx = b_all[r0: r0 + _REFINE_ROWS], g_all[r0: r0 + _REFINE_ROWS]
             members = cm.cluster_members[clusters[g_idx]]  # (R, Kmax), -1 padded
             valid = members >= 0
             m = np.where(valid, members, 0)
             arm = cm.sphere_arm[m]
             link = cm.sphere_link[m]
-            pos = np.empty(m.shape + (3,))
+            pos = np.zeros(m.shape + (3,))
             for s in self.sides:
-                sel = arm == self._arm_index[s]
+                sel = valid & (arm == self._arm_index[s])
                 if np.any(sel):
                     rows = np.broadcast_to(b_idx[:, None], m.shape)[sel]
                     T = frames[s][rows, link[sel]]  # (n, 4, 4)
