@@ -7,7 +7,7 @@ import pytest
 
 from regrasp.errors import ConfigError, NoPathError
 from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
-from regrasp.planning.motion import HeldObject, MotionConfig, check_path, plan_motion
+from regrasp.planning.motion import HeldObject, MotionConfig, check_path, interpolate_path, plan_motion
 from regrasp.robot.mjcf_builder import TABLE_FRONT_X, TABLE_HEIGHT
 from regrasp.robot.model import RobotModel
 
@@ -189,7 +189,7 @@ def test_a_held_object_swept_through_the_table_is_rejected(world: PlanningWorld)
     assert without.ok and without.first_bad_index == -1
     verdict = check_path(world, down_and_up, held=held)
     assert not verdict.ok
-    assert verdict.first_bad_index == 1 and 0.0 < verdict.first_bad_fraction <= 1.0
+    assert verdict.first_bad_index == 1
     assert verdict.min_clearance < 0.0
     # The same arm motion plans without the object and is refused with it (the goal puts it in the table).
     assert plan_motion(world, _both(world, q_high), _both(world, q_low), rng=rng).planner == "straight"
@@ -255,3 +255,14 @@ def test_no_motion_is_a_trivial_straight_plan(world: PlanningWorld) -> None:
     plan = plan_motion(world, start, start, rng=np.random.default_rng(0))
     assert plan.planner == "straight" and plan.path[world.support_side].shape == (2, 7)
     assert plan.min_clearance >= 0.0
+
+
+def test_interpolate_path_keeps_waypoints_and_the_step() -> None:
+    rng = np.random.default_rng(4)
+    path = {"left": rng.uniform(-1, 1, (4, 7)), "right": rng.uniform(-1, 1, (4, 7))}
+    dense = interpolate_path(path, 0.05)
+    X = np.concatenate([dense["left"], dense["right"]], axis=1)
+    assert np.abs(np.diff(X, axis=0)).max() <= 0.05 + 1e-12
+    for s in path:  # every waypoint is a row, in order, first and last included
+        idx = [int(np.flatnonzero(np.all(np.isclose(dense[s], row), axis=1))[0]) for row in path[s]]
+        assert idx[0] == 0 and idx[-1] == len(dense[s]) - 1 and idx == sorted(idx)

@@ -123,14 +123,11 @@ class PathCheck(NamedTuple):
     min_clearance: the smallest gap (m) over the checked configurations.
     first_bad_index: -1 when ok; else the first row i whose configuration, or the segment from row i-1 to
         it, has a configuration below the clearance (0: the first row itself).
-    first_bad_fraction: -1.0 when ok; else where on that segment the first bad configuration lies (0..1,
-        1.0 for row 0).
     """
 
     ok: bool
     min_clearance: float
     first_bad_index: int
-    first_bad_fraction: float = -1.0
 
 
 # ------------------------------------------------------------------------------------------ the check
@@ -409,19 +406,15 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
         checker.relax_to_endpoints([X[0], X[-1]], cfg.contact_slack)
     samples = [X[:1]]
     row_of = [np.zeros(1, dtype=np.int64)]
-    frac = [np.ones(1)]
     for i in range(1, len(X)):
         seg = checker.segment_samples(X[i - 1], X[i], cfg.resolution)
         samples.append(seg)
         row_of.append(np.full(len(seg), i, dtype=np.int64))
-        frac.append(np.arange(1, len(seg) + 1) / len(seg))
     gaps, margins = checker.evaluate(np.concatenate(samples))
     bad = np.flatnonzero(~(margins >= 0.0))
     if not len(bad):
-        return PathCheck(True, float(gaps.min()), -1, -1.0)
-    first = int(bad[0])
-    return PathCheck(False, float(np.nanmin(gaps)), int(np.concatenate(row_of)[first]),
-                     float(np.concatenate(frac)[first]))
+        return PathCheck(True, float(gaps.min()), -1)
+    return PathCheck(False, float(np.nanmin(gaps)), int(np.concatenate(row_of)[int(bad[0])]))
 
 
 def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping[str, object], *,
