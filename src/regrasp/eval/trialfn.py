@@ -15,6 +15,7 @@ import dataclasses
 import functools
 import importlib
 import logging
+import os
 import traceback
 from collections.abc import Callable
 from pathlib import Path
@@ -65,6 +66,8 @@ def run_one(fn_path: str, spec_json: dict[str, Any], out_dir: str | None) -> dic
 
     The outcome's spec is set to the one given, so that its key is the one the harness resumes by.
     """
+    # As `regrasp` itself does: a worker on a headless node renders offscreen (EGL), not to a display.
+    os.environ.setdefault("MUJOCO_GL", "egl")
     spec = TrialSpec.from_json(spec_json)
     folder = Path(out_dir) if out_dir is not None else None
     if folder is not None:
