@@ -287,3 +287,30 @@ def test_bad_builds_fail_clearly(robot, bottle) -> None:
         SimWorld.build(robot, bottle, skew)
     with pytest.raises(ConfigError):
         SimWorld.build(robot, bottle, _pose(t=(0.5, 0.2, TABLE_HEIGHT)), config=SimConfig(timestep=0.05))
+
+
+def test_a_lying_bottle_rolls_to_rest_and_stays_there_when_placed_at_rest(robot, bottle) -> None:
+    """The protocol's placement (trigger up) is a balance point for this bottle: it rolls a quarter turn."""
+    from regrasp.sim.placement import resting_pose
+
+    scene = make_scene(bottle.mesh, bottle.T_obj_functional, 0.0, np.random.default_rng(0))
+    rest = resting_pose(robot, bottle, scene.T_world_obj)
+    assert rest.stable and rest.seconds < 3.0
+    assert rest.turned_deg > 20.0  # it did roll (the reason for resting_pose)
+    world = SimWorld.build(robot, bottle, rest.T_world_obj)
+    world.settle(1.0)
+    T = world.T_world_obj_true()
+    assert np.linalg.norm(T[:3, 3] - rest.T_world_obj[:3, 3]) < 0.003
+    assert _angle_deg(T[:3, :3], rest.T_world_obj[:3, :3]) < 1.0
+    world.close()
+
+
+def test_a_fixed_object_stays_in_the_air_until_released(robot, bottle) -> None:
+    world = SimWorld.build(robot, bottle, _pose(t=(0.5, 0.0, TABLE_HEIGHT + 0.1)))
+    world.fix_object(True)
+    world.step(0.3)
+    assert np.linalg.norm(world.T_world_obj_true()[:3, 3] - [0.5, 0.0, TABLE_HEIGHT + 0.1]) < 1e-9
+    world.fix_object(False)
+    world.step(0.3)
+    assert world.T_world_obj_true()[2, 3] < TABLE_HEIGHT + 0.01 and world.on_table()
+    world.close()

@@ -203,6 +203,8 @@ class ObjectBodyConfig:
         density, mass_range: see :func:`mass_properties`.
         friction: sliding friction of every object contact (the object's geoms take priority over the
             fingers' and the table's, so this value is the one used).
+        rolling_friction: m; MuJoCo's rolling friction coefficient of the object's contacts (0: none,
+            and 4-dimensional contacts).
         trigger_stiffness: N m/rad of the trigger's return spring; trigger_damping: N m s/rad.
         trigger_preload: rad; the spring's rest angle lies this far beyond the rest stop, so the
             trigger rests on its stop with a torque ``stiffness * preload``.
@@ -215,6 +217,7 @@ class ObjectBodyConfig:
     density: float = 450.0
     mass_range: tuple[float, float] = (0.15, 0.7)
     friction: float = 0.8
+    rolling_friction: float = 0.002
     trigger_stiffness: float = 0.15
     trigger_damping: float = 0.004
     trigger_preload: float = 0.1
@@ -256,8 +259,12 @@ def _set_inertial(body: Any, props: MassProperties) -> None:
 
 
 def _add_mesh_geoms(spec: Any, body: Any, prefix: str, mesh: trimesh.Trimesh, parts: list[trimesh.Trimesh],
-                    rgba: tuple[float, ...], friction: float) -> list[str]:
+                    rgba: tuple[float, ...], friction: float, rolling: float) -> list[str]:
     import mujoco
+
+    # Rolling friction needs MuJoCo's 6-dimensional contacts; without it a lying bottle or mug rolls on
+    # and on (and off the table), which plastic on a table does not.
+    condim = 6 if rolling > 0 else 4
 
     names = []
     visual = spec.add_mesh(name=f"{prefix}_visual")
@@ -275,8 +282,8 @@ def _add_mesh_geoms(spec: Any, body: Any, prefix: str, mesh: trimesh.Trimesh, pa
         m.userface = np.asarray(part.faces, dtype=np.int32).reshape(-1).tolist()
         m.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
         g = body.add_geom(name=f"{prefix}_part{i}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{prefix}_part{i}",
-                          rgba=[*rgba[:3], 0.35], group=3, condim=4, priority=1,
-                          friction=[friction, 0.01, 0.0005], density=0.0)
+                          rgba=[*rgba[:3], 0.35], group=3, condim=condim, priority=1,
+                          friction=[friction, 0.01, rolling], density=0.0)
         g.mass = 0.0
         g.solref = list(default_geom.solref)
         g.solimp = list(default_geom.solimp)
@@ -298,7 +305,8 @@ def add_object(spec: Any, instance: ObjectInstance, T_world_obj: FloatArray, con
     joint = body.add_freejoint(name=f"{name}_free")
     _set_inertial(body, props)
     parts = convex_parts(instance.mesh, config.decomposition)
-    geoms = _add_mesh_geoms(spec, body, name, instance.mesh, parts, config.rgba, config.friction)
+    geoms = _add_mesh_geoms(spec, body, name, instance.mesh, parts, config.rgba, config.friction,
+                            config.rolling_friction)
     trigger_body = trigger_joint = None
     trigger_mass = 0.0
     if instance.trigger is not None:
@@ -323,7 +331,8 @@ def add_object(spec: Any, instance: ObjectInstance, T_world_obj: FloatArray, con
         hinge.armature = 1e-4
         hinge.solref_limit = [0.004, 1.0]
         geoms += _add_mesh_geoms(spec, tb, f"{name}_trigger", part.mesh,
-                                 convex_parts(part.mesh, config.decomposition), config.trigger_rgba, config.friction)
+                                 convex_parts(part.mesh, config.decomposition), config.trigger_rgba, config.friction,
+                                 config.rolling_friction)
         trigger_body, trigger_joint = tb.name, hinge.name
     return ObjectNames(body.name, joint.name, tuple(geoms), trigger_body, trigger_joint, props.mass, trigger_mass)
 

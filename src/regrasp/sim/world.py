@@ -67,6 +67,8 @@ class SimConfig:
     mass_max: float = option(0.7, "upper bound of the object's mass, kg (a large mesh at the density would be "
                              "heavier than a hand carries)")
     friction: float = option(0.8, "object sliding friction (used for all its contacts)")
+    rolling_friction: float = option(0.002, "object rolling friction, m (0 = none; a lying cylinder then rolls "
+                                     "on and off the table)")
     trigger_stiffness: float = option(0.15, "return spring of the spray bottle's trigger, N m/rad")
     trigger_damping: float = option(0.004, "damping of the trigger's hinge, N m s/rad")
     trigger_preload: float = option(0.1, "rad; the spring's rest angle lies this far behind the trigger's rest stop")
@@ -83,6 +85,7 @@ class SimConfig:
         """The object-body parameters these settings imply."""
         return ObjectBodyConfig(
             density=self.density, mass_range=(self.mass_min, self.mass_max), friction=self.friction,
+            rolling_friction=self.rolling_friction,
             trigger_stiffness=self.trigger_stiffness, trigger_damping=self.trigger_damping,
             trigger_preload=self.trigger_preload, rgba=self.object_rgba,
             decomposition=DecompositionConfig(threshold=self.decomposition_threshold,
@@ -160,7 +163,10 @@ class SimWorld:
         m = self.model
         self._hands = {side: Hand(robot, side) for side in robot.arm_names}
         self._obj_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, names.body)
-        self._obj_qadr = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, names.joint)])
+        obj_joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, names.joint)
+        self._obj_qadr = int(m.jnt_qposadr[obj_joint])
+        self._obj_dof = int(m.jnt_dofadr[obj_joint])
+        self._held_qpos: np.ndarray | None = None
         self._trigger_jid = (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, names.trigger_joint)
                              if names.trigger_joint else -1)
         self._table_geoms = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, robot.description.table_geom)])
@@ -274,6 +280,27 @@ class SimWorld:
             self.robot.set_arm_ctrl(self.data, side, self._clip(side, self.arm_q(side)))
         self.step(seconds)
 
+    def settle_object(self, *, max_seconds: float = 3.0, speed: float = 0.005) -> bool:
+        """Step, arms holding, until the object is at rest (every point slower than ``speed`` m/s for 0.2 s).
+
+        Returns whether it came to rest within ``max_seconds``. A lying object placed by a protocol
+        may roll or topple first; the pose it ends in is the one the cameras see.
+        """
+        for side in self.robot.arm_names:
+            self.robot.set_arm_ctrl(self.data, side, self._clip(side, self.arm_q(side)))
+        chunk = max(1, self._steps(0.05))
+        quiet_needed = self._steps(0.2)
+        quiet = 0
+        extent = float(np.linalg.norm(self.instance.mesh.extents))
+        for _ in range(int(np.ceil(self._steps(max_seconds) / chunk))):
+            self._advance(chunk)
+            v = self.data.qvel[self._obj_dof:self._obj_dof + 6]
+            fast = float(np.linalg.norm(v[:3])) + 0.5 * extent * float(np.linalg.norm(v[3:]))
+            quiet = quiet + chunk if fast < speed else 0
+            if quiet >= quiet_needed:
+                return True
+        return False
+
     def _steps(self, seconds: float) -> int:
         if not (np.isfinite(seconds) and seconds >= 0):
             raise ConfigError("duration", expected="a finite time >= 0 s", got=repr(seconds))
@@ -281,8 +308,12 @@ class SimWorld:
 
     def _advance(self, n: int) -> None:
         m, d = self.model, self.data
+        a, v = self._obj_qadr, self._obj_dof
         for _ in range(n):
             mujoco.mj_step(m, d)
+            if self._held_qpos is not None:
+                d.qpos[a:a + 7] = self._held_qpos
+                d.qvel[v:v + 6] = 0.0
             if self._recording is not None:
                 self._recording.maybe_capture(self)
         if not np.all(np.isfinite(d.qpos)):
@@ -532,9 +563,23 @@ class SimWorld:
         a = self._obj_qadr
         self.data.qpos[a:a + 3] = T[:3, 3]
         self.data.qpos[a + 3:a + 7] = q
-        dof = int(self.model.jnt_dofadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, self.names.joint)])
-        self.data.qvel[dof:dof + 6] = 0.0
+        self.data.qvel[self._obj_dof:self._obj_dof + 6] = 0.0
+        if self._held_qpos is not None:
+            self._held_qpos = self.data.qpos[a:a + 7].copy()
         mujoco.mj_forward(self.model, self.data)
+
+    def fix_object(self, fixed: bool = True) -> None:
+        """Tests and set-up only: hold the object's body still where it is now (``fixed``) or release it.
+
+        A held object lets a test exercise one hand alone (e.g. the functional hand's index finger on
+        the trigger) without a second hand holding it. The body's free joint is reset to the held pose
+        after every step (the trigger's hinge stays free); a weld equality would be the textbook tool,
+        but in MuJoCo 4.0.1 a weld to the world did not hold a free body still.
+        """
+        a = self._obj_qadr
+        self._held_qpos = self.data.qpos[a:a + 7].copy() if fixed else None
+        if fixed:
+            self.data.qvel[self._obj_dof:self._obj_dof + 6] = 0.0
 
     @property
     def has_trigger(self) -> bool:
