@@ -144,6 +144,9 @@ def test_head_depth_lies_on_the_object(robot) -> None:
         frame = world.render_head(np.random.default_rng(1))
         assert frame.rgb.shape == (*frame.intrinsics.shape, 3)
         np.testing.assert_allclose(frame.T_world_cam, world.robot.T_world_camera(world.data), atol=1e-9)
+        # The robot's indices hold in the world's model (the object and the extra cameras come after them).
+        np.testing.assert_allclose(robot.T_world_camera(world.data), frame.T_world_cam, atol=1e-9)
+        np.testing.assert_array_equal(robot.arm_index("left").qpos_adr, world.robot.arm_index("left").qpos_adr)
         mask = world.object_mask_true()
         assert mask.sum() > 300
         points = frame.points_world(mask)
@@ -204,7 +207,13 @@ def test_move_reports_contacts_with_the_table(robot, bottle) -> None:
     ik = pw.solve("right", T[None], rng=np.random.default_rng(0), seeds=world.arm_q("right")[None])
     res = world.move({"right": np.stack([world.arm_q("right"), ik.q[0]])}, max_joint_speed=0.8)
     assert any(c.other_geom == "table_top" for c in res.contacts), res.contacts
-    assert res.collided and not res.reached(0.01)
+    assert res.collided and not res.reached(0.01) and not res.stopped
+    # With stop_on_contact the arm halts at the first touch, short of the full push into the table.
+    back = pw.solve("right", world.robot.T_world_grasp(world.data, "right")[None] @ _pose(t=(0, 0, -0.08)),
+                    rng=np.random.default_rng(0), seeds=world.arm_q("right")[None]).q[0]
+    world.move({"right": np.stack([world.arm_q("right"), back])}, max_joint_speed=0.8)
+    res2 = world.move({"right": np.stack([world.arm_q("right"), ik.q[0]])}, max_joint_speed=0.8, stop_on_contact=True)
+    assert res2.stopped and res2.collided and res2.duration < res.duration
     world.close()
 
 

@@ -111,12 +111,14 @@ class MoveResult:
         max_error: side -> largest joint error (rad) between the measured and the commanded trajectory.
         contacts: robot geoms that touched the table, the torso or the other arm (each pair once).
         duration: simulated seconds of the motion, settling included.
+        stopped: the motion was stopped early on a contact (``stop_on_contact``).
     """
 
     final_error: dict[str, float]
     max_error: dict[str, float]
     contacts: tuple[Contact, ...] = field(default=())
     duration: float = 0.0
+    stopped: bool = False
 
     @property
     def collided(self) -> bool:
@@ -236,8 +238,11 @@ class SimWorld:
         spec = robot.spec()
         spec.option.timestep = cfg.timestep
         names = add_object(spec, instance, T, cfg.body_config())
-        spec.worldbody.add_camera(name=OVERVIEW_CAMERA, pos=list(_OVERVIEW_EYE),
-                                  quat=_look_at_quat(_OVERVIEW_EYE, _OVERVIEW_TARGET), fovy=45.0)
+        # Cameras on bodies added after the robot's: the robot's own camera (and every other robot
+        # index: bodies, joints, geoms, sites, actuators) keeps its id in the world's model.
+        mount = spec.worldbody.add_body(name=f"{OVERVIEW_CAMERA}_mount")
+        mount.add_camera(name=OVERVIEW_CAMERA, pos=list(_OVERVIEW_EYE),
+                         quat=_look_at_quat(_OVERVIEW_EYE, _OVERVIEW_TARGET), fovy=45.0)
         view = spec.worldbody.add_body(name=_VIEW_CAMERA, mocap=True)
         view.add_camera(name=_VIEW_CAMERA, fovy=45.0)
         try:
@@ -365,7 +370,8 @@ class SimWorld:
 
     # ------------------------------------------------------------------------------------ acting
 
-    def move(self, paths: Mapping[str, object], *, max_joint_speed: float = 1.0, settle_s: float = 0.3) -> MoveResult:
+    def move(self, paths: Mapping[str, object], *, max_joint_speed: float = 1.0, settle_s: float = 0.3,
+             stop_on_contact: bool = False) -> MoveResult:
         """Move the arms along joint-space waypoints in one synchronised motion; return how it went.
 
         Args:
@@ -375,6 +381,8 @@ class SimWorld:
                 waypoints, segment durations proportional to their largest joint change; one smooth
                 (minimum-jerk) time scaling carries all arms from start to end together.
             settle_s: seconds to hold the final waypoints after the motion.
+            stop_on_contact: stop at the first contact of a robot geom with the table, the torso or the
+                other arm: the arms then hold where they are (``stopped`` in the result).
 
         Raises:
             ExecutionError: a waypoint is not finite, lies outside the joint limits, or the path does not
@@ -401,6 +409,7 @@ class SimWorld:
         t0 = self.time
         max_err = {side: 0.0 for side in checked}
         contacts: dict[tuple[str, str], Contact] = {}
+        stopped = False
         for i in range(1, n + 1):
             u = min(1.0, i / n)
             s = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
@@ -414,8 +423,11 @@ class SimWorld:
                 q_des, _ = _interp(knots[side], q, s)
                 max_err[side] = max(max_err[side], float(np.abs(self.arm_q(side) - q_des).max()))
             self._collect_contacts(contacts)
+            if stop_on_contact and contacts:
+                stopped = True
+                break
         for side, q in checked.items():
-            self.robot.set_arm_ctrl(self.data, side, self._clip(side, q[-1]))
+            self.robot.set_arm_ctrl(self.data, side, self._clip(side, self.arm_q(side) if stopped else q[-1]))
         n_settle = self._steps(settle_s)
         for _ in range(n_settle):
             self._advance(1)
@@ -423,7 +435,7 @@ class SimWorld:
         final = {side: float(np.abs(self.arm_q(side) - q[-1]).max()) for side, q in checked.items()}
         for side in final:
             max_err[side] = max(max_err[side], final[side])
-        return MoveResult(final, max_err, tuple(contacts.values()), self.time - t0)
+        return MoveResult(final, max_err, tuple(contacts.values()), self.time - t0, stopped)
 
     def _check_path(self, side: str, path: object) -> FloatArray:
         q = check_array(f"path of arm {side!r}", path, ("K", 7), finite=False)
