@@ -20,6 +20,7 @@ BENCHMARKS: dict[str, str] = {
     "plan": "regrasp.bench.plan",
     "support": "regrasp.bench.support",
     "motion": "regrasp.bench.motion",
+    "sim": "regrasp.bench.sim",
 }
 
 
