@@ -196,6 +196,13 @@ def test_move_checks_every_waypoint_before_moving(robot, bottle) -> None:
     with pytest.raises(UnknownNameError):
         world.move({"middle": np.stack([q])})
     assert world.time == t0 and np.array_equal(world.arm_q("right"), q)
+    # A measured position a hair beyond a (soft) limit is a valid start; the motion goes on from the limit.
+    q_edge = q.copy()
+    q_edge[6] = limits[6, 0] - 0.004
+    world.set_arm_q("right", np.clip(q_edge, limits[:, 0], limits[:, 1]))
+    world.data.qpos[world.robot.arm_index("right").qpos_adr[6]] = q_edge[6]
+    res = world.move({"right": np.stack([world.arm_q("right"), q])})
+    assert res.reached(0.01)
     world.close()
 
 
