@@ -53,8 +53,6 @@ __all__ = ["OVERVIEW_CAMERA", "Contact", "MoveResult", "SimConfig", "SimWorld"]
 #: Name of the external camera that shows both arms, the table and the object.
 OVERVIEW_CAMERA = "overview"
 _VIEW_CAMERA = "view_free"
-#: rad; how far beyond a joint limit a path's first waypoint (the measured position) may lie.
-_FIRST_WAYPOINT_LIMIT_SLACK = 0.01
 #: Where the overview camera stands and what it looks at (world frame).
 _OVERVIEW_EYE = (1.55, -0.85, 1.55)
 _OVERVIEW_TARGET = (0.38, 0.02, 0.88)
@@ -387,9 +385,10 @@ class SimWorld:
                 other arm: the arms then hold where they are (``stopped`` in the result).
 
         Raises:
-            ExecutionError: a waypoint is not finite, lies outside the joint limits (the first one, the
-                measured position, may lie up to 0.01 rad beyond: MuJoCo's limits are soft), or the path
-                does not start at the arm's position; nothing has moved then.
+            ExecutionError: a waypoint is not finite, lies outside the joint limits, or the path does not
+                start at the arm's position; nothing has moved then. (The first waypoint is checked
+                against the measured position only: MuJoCo's joint limits are soft, and a loaded arm may
+                stand a little beyond one; the motion then starts from the limit.)
             ShapeError: a path is not (K, 7).
             UnknownNameError: an unknown side.
             ConfigError: a non-positive speed or negative settling time.
@@ -448,14 +447,18 @@ class SimWorld:
             bad = np.flatnonzero(~np.isfinite(q).all(axis=1))
             raise ExecutionError(f"path of arm {side!r}", expected="finite waypoints",
                                  got=f"NaN or inf in waypoint(s) {bad.tolist()}")
+        gap = float(np.abs(q[0] - self.arm_q(side)).max())
+        if gap > self.config.first_waypoint_tolerance:
+            raise ExecutionError(f"path of arm {side!r}",
+                                 expected=f"a first waypoint within {self.config.first_waypoint_tolerance} rad "
+                                 "of the arm's measured position",
+                                 got=f"{gap:.3f} rad away", hint="start the path at world.arm_q(side)")
+        # The first waypoint is where the arm is; MuJoCo's joint limits are soft, so a loaded arm may
+        # stand a little beyond one. The motion starts from the limit; every later waypoint must be
+        # within the limits exactly.
         limits = self.robot.joint_limits(side)
-        # The first waypoint is where the arm is: MuJoCo's joint limits are soft, so a measured
-        # position may lie a hair outside them. It is moved onto the limit; every later waypoint must
-        # be within the limits exactly.
-        slack = _FIRST_WAYPOINT_LIMIT_SLACK
         q = q.copy()
-        first_ok = (q[0] >= limits[:, 0] - slack) & (q[0] <= limits[:, 1] + slack)
-        q[0] = np.where(first_ok, np.clip(q[0], limits[:, 0], limits[:, 1]), q[0])
+        q[0] = np.clip(q[0], limits[:, 0], limits[:, 1])
         below, above = q < limits[:, 0] - 1e-9, q > limits[:, 1] + 1e-9
         if np.any(below | above):
             k, j = np.argwhere(below | above)[0]
@@ -464,12 +467,6 @@ class SimWorld:
                                  got=f"waypoint {k}: {joint}={q[k, j]:.4f} not in "
                                  f"[{limits[j, 0]:.4f}, {limits[j, 1]:.4f}]",
                                  hint="the robot executes only checked motions")
-        gap = float(np.abs(q[0] - self.arm_q(side)).max())
-        if gap > self.config.first_waypoint_tolerance:
-            raise ExecutionError(f"path of arm {side!r}",
-                                 expected=f"a first waypoint within {self.config.first_waypoint_tolerance} rad "
-                                 "of the arm's measured position",
-                                 got=f"{gap:.3f} rad away", hint="start the path at world.arm_q(side)")
         return q
 
     def _clip(self, side: str, q: FloatArray) -> FloatArray:
