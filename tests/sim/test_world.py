@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from regrasp.errors import ConfigError, ExecutionError, InvalidPoseError, KinematicsError, UnknownNameError
 from regrasp.objects import generate_instance
@@ -330,3 +332,23 @@ def test_a_fixed_object_stays_in_the_air_until_released(robot, bottle) -> None:
     world.step(0.3)
     assert world.T_world_obj_true()[2, 3] < TABLE_HEIGHT + 0.01 and world.on_table()
     world.close()
+
+
+@given(st.lists(st.lists(st.floats(-2.0, 2.0), min_size=7, max_size=7), min_size=2, max_size=6),
+       st.floats(0.0, 1.0))
+@settings(max_examples=60, deadline=None)
+def test_path_interpolation_passes_through_every_waypoint(rows, s) -> None:
+    from regrasp.sim.world import _interp
+
+    q = np.array(rows)
+    seg = np.abs(np.diff(q, axis=0)).max(axis=1)
+    assume(seg.min() > 1e-3)
+    knots = np.concatenate([[0.0], np.cumsum(seg)]) / seg.sum()
+    for k in range(len(q)):
+        np.testing.assert_allclose(_interp(knots, q, float(knots[k]))[0], q[k], atol=1e-9)
+    p, dp = _interp(knots, q, s)
+    k = min(int(np.searchsorted(knots, s, side="right")) - 1, len(q) - 2)
+    # Between waypoints k and k+1, on their segment, moving along it at the segment's rate.
+    w = (s - knots[k]) / (knots[k + 1] - knots[k])
+    np.testing.assert_allclose(p, q[k] + w * (q[k + 1] - q[k]), atol=1e-9)
+    np.testing.assert_allclose(dp, (q[k + 1] - q[k]) / (knots[k + 1] - knots[k]), rtol=1e-9)
