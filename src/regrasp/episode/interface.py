@@ -33,12 +33,20 @@ class RobotInterface(Protocol):
         """Return (7,) the measured joints of arm ``side``."""
         ...
 
+    def robot_qpos(self) -> FloatArray:
+        """Return (nq,) every joint of the robot's own model (arms and fingers), as its encoders read them."""
+        ...
+
     def hand_closure(self, side: str) -> float:
         """Return how far the hand's fingers have closed, 0 open .. 1 closed on nothing (finger joint sensors)."""
         ...
 
-    def move(self, paths: Mapping[str, FloatArray]) -> None:
-        """Execute joint paths side -> (K, 7) (synchronised); raise ExecutionError if it cannot follow them."""
+    def move(self, paths: Mapping[str, FloatArray], *, contact: bool = False) -> None:
+        """Execute joint paths side -> (K, 7) (synchronised); raise ExecutionError if it cannot follow them.
+
+        ``contact``: the motion is meant to touch the object (a grasp approach, a lift): the controller
+        tolerates the larger tracking error that pushing on it causes.
+        """
         ...
 
     def hand(self, side: str, command: str | Mapping[str, float]) -> None:

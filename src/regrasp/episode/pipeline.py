@@ -56,6 +56,8 @@ class PipelineConfig:
     table_margin: float = option(0.006, "Observed points lower than this above the table plane are dropped (m).")
     support_separation: float = option(0.06, "Supportive grasp centres at least this far from the functional grasp "
                                        "(m).")
+    registration_candidates: int = option(
+        2, "Pose hypotheses (the most consistent turns of the detected pose) registered; the lowest cost wins.")
     threads: int = option(2, "torch threads of the network.")
 
 
@@ -130,7 +132,7 @@ class InHandCorrection:
 
 
 def _on_table(fit: ShapeFit, table_z: float, *, reach: float = 0.02) -> ShapeFit:
-    """Return the fit moved vertically so that its mesh rests on the table, when it is within ``reach`` of it.
+    """Return the fit moved vertically so that its mesh rests on the table (unless it floats ``reach`` above it).
 
     Registration leaves the object a few millimetres into or above the table (noise, the partial view);
     it lies on the table, and the grasp sampler's table plane and the collision checks need it there.
@@ -138,7 +140,7 @@ def _on_table(fit: ShapeFit, table_z: float, *, reach: float = 0.02) -> ShapeFit
     import dataclasses
 
     low = float((fit.mesh.vertices @ fit.T_world_obj[2, :3] + fit.T_world_obj[2, 3]).min())
-    if abs(low - table_z) > reach:
+    if low - table_z > reach:  # floating well above the table: leave it (the caller's checks will judge)
         return fit
     T = fit.T_world_obj.copy()
     T[2, 3] += table_z - low + 1e-4
@@ -172,6 +174,7 @@ class RegraspPipeline:
         self.space = ShapeSpace.for_category(self.category)
         self.table_z = float(self.robot.description.table_height)
         self._detectors: dict[str, Any] = {}
+        self._self_filter: Any = None
 
     # ------------------------------------------------------------------------------- perception
 
@@ -212,26 +215,42 @@ class RegraspPipeline:
                                    got=f"{det.icp_inlier_fraction:.2f}")
         raise last if last is not None else NoDetectionError(self.category, expected="a detection", got="none")
 
+    def self_filter(self, frame: RGBDFrame, robot_qpos: FloatArray, *, timer: StageTimer) -> RGBDFrame:
+        """Return ``frame`` without depth where it shows the robot itself (at joint state ``robot_qpos``)."""
+        from regrasp.perception.self_filter import SelfFilter
+
+        with timer("semantic_segmentation"):
+            if self._self_filter is None:
+                self._self_filter = SelfFilter(self.robot)
+            return self._self_filter.apply(frame, robot_qpos)
+
     def perceive(self, frame: RGBDFrame, *, rng: np.random.Generator, timer: StageTimer) -> Perceived:
         """Detect the object in ``frame``, estimate its pose and register the shape space to it.
+
+        ``frame`` should be self-filtered (:meth:`self_filter`): the robot's own pixels without depth.
 
         Raises:
             NoDetectionError, PerceptionError: nothing (credible) detected.
             RegistrationError, TooFewPointsError: the registration failed.
         """
-        from regrasp.perception.consistency import choose_consistent_pose
+        from regrasp.perception.consistency import rank_consistent_poses
         from regrasp.planning.feasibility import object_spheres
         from regrasp.shape.registration import register
 
         det, kind = self._detect(frame, rng, timer)
         points = det.points_world[det.points_world[:, 2] > self.table_z + self.config.table_margin]
         with timer("pose_estimation_icp"):
-            # The fit alone cannot tell a lying object from itself turned about its axes; the depth image's
-            # free space and the table can (regrasp.perception.consistency).
+            # ICP alone cannot tell a lying object from itself turned about its axes; the depth image's
+            # free space and the table rank the turns (regrasp.perception.consistency) ...
             target = self._detector(kind).canonical(self.category).target
-            T_world_obj, _, _ = choose_consistent_pose(frame, points, target, det.T_world_obj, table_z=self.table_z)
+            ranked = rank_consistent_poses(frame, points, target, det.T_world_obj, table_z=self.table_z)
         with timer("mesh_registration"):
-            fit = register(self.space, points, T_world_obj, camera_position=frame.T_world_cam[:3, 3])
+            # ... and the shape-space fit decides between the best two: on rendered views of novel spray
+            # bottles the right turn had the clearly lower registration cost every time (0.24-0.41 against
+            # 0.54-0.99), where the rigid canonical model's scores were a toss-up.
+            fits = [register(self.space, points, T0, camera_position=frame.T_world_cam[:3, 3])
+                    for T0, _, _ in ranked[: self.config.registration_candidates]]
+            fit = min(fits, key=lambda f: f.cost)
             fit = _on_table(fit, self.table_z)
             mesh = fit.mesh
             if not mesh.is_watertight:

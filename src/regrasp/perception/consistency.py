@@ -29,7 +29,8 @@ from regrasp.typing import FloatArray, Pose, check_points
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["Consistency", "view_consistency", "turned_copies", "choose_consistent_pose"]
+__all__ = ["Consistency", "view_consistency", "turned_copies", "cube_copies", "rank_consistent_poses",
+           "choose_consistent_pose"]
 
 
 @dataclass(frozen=True)
@@ -105,17 +106,33 @@ def turned_copies(T_world_obj: object, centre_obj: object) -> FloatArray:
     return np.stack(out)
 
 
-def choose_consistent_pose(frame: RGBDFrame, points_world: object, target: RegistrationTarget, T_world_obj: object, *,
-                           table_z: float | None, max_distance: float = 0.02, final_distance: float = 0.005,
-                           voxel: float = 0.004) -> tuple[Pose, Consistency, int]:
-    """Refine the pose and its three 180-degree turns by ICP; return the most consistent (pose, score, index).
+def cube_copies(T_world_obj: object, centre_obj: object) -> FloatArray:
+    """Return (24, 4, 4): the pose turned by the cube's 24 rotations about the object's axes through a centre."""
+    from regrasp.geometry.rotations import cube_rotations
 
-    Index 0 is the given pose; it wins ties, so that a pose that is already consistent stays.
+    T = check_pose("T_world_obj", T_world_obj)
+    c = np.asarray(centre_obj, dtype=np.float64).reshape(3)
+    out = np.repeat(T[None], 24, axis=0)
+    for k, R in enumerate(cube_rotations()):
+        M = np.eye(4)
+        M[:3, :3], M[:3, 3] = R, c - R @ c
+        out[k] = T @ M
+    return out
+
+
+def rank_consistent_poses(frame: RGBDFrame, points_world: object, target: RegistrationTarget, T_world_obj: object, *,
+                          table_z: float | None, max_distance: float = 0.02, final_distance: float = 0.005,
+                          voxel: float = 0.004, turns: str = "half") -> list[tuple[Pose, Consistency, int]]:
+    """Refine the pose and turned copies of it by ICP; return (pose, consistency, turn index), best first.
+
+    ``turns``: "half" (the three 180-degree turns, :func:`turned_copies`) or "cube" (the 24 rotations of
+    the cube, :func:`cube_copies`). Index 0 is the given pose; on equal scores it comes first.
     """
     obs = check_points("points_world", points_world, min_points=10)
-    candidates = turned_copies(T_world_obj, target.centroid)
-    best: tuple[Pose, Consistency, int] | None = None
-    for k, T0 in enumerate(candidates):
+    out: list[tuple[Pose, Consistency, int]] = []
+    copies = cube_copies(T_world_obj, target.centroid) if turns == "cube" else turned_copies(T_world_obj,
+                                                                                            target.centroid)
+    for k, T0 in enumerate(copies):
         res = register(obs, target, T_init=invert(T0), max_correspondence_distance=max_distance,
                        final_distance=final_distance, voxel=voxel, inlier_distance=0.006,
                        viewpoint=frame.T_world_cam[:3, 3])
@@ -123,7 +140,14 @@ def choose_consistent_pose(frame: RGBDFrame, points_world: object, target: Regis
         c = view_consistency(frame, target.points, T, table_z=table_z)
         c = Consistency(c.free_space, c.below_table, res.inlier_fraction)
         _log.debug("pose hypothesis %d: %s, score %.3f", k, c, c.score)
-        if best is None or c.score > best[1].score + 0.01:
-            best = (T, c, k)
-    assert best is not None
-    return best
+        out.append((T, c, k))
+    # A turned copy must beat the given pose clearly to overtake it.
+    return sorted(out, key=lambda e: -(e[1].score + (0.01 if e[2] == 0 else 0.0)))
+
+
+def choose_consistent_pose(frame: RGBDFrame, points_world: object, target: RegistrationTarget, T_world_obj: object, *,
+                           table_z: float | None, max_distance: float = 0.02, final_distance: float = 0.005,
+                           voxel: float = 0.004) -> tuple[Pose, Consistency, int]:
+    """Return the most consistent of :func:`rank_consistent_poses` (pose, consistency, turn index)."""
+    return rank_consistent_poses(frame, points_world, target, T_world_obj, table_z=table_z, max_distance=max_distance,
+                                 final_distance=final_distance, voxel=voxel)[0]

@@ -1,0 +1,418 @@
+"""The autonomous functional regrasp (paper Fig. 3 and VI), run against any :class:`RobotInterface`.
+
+:meth:`RegraspAgent.regrasp` observes the object, perceives and registers it, plans (supportive grasp,
+handover, observation pose), and executes: supportive pregrasp, grasp, close, lift; observation pose,
+in-hand correction and the handover re-solved; both arms to the handover; functional pregrasp, grasp,
+close; supportive hand open and back home. :meth:`RegraspAgent.use` then uses the object: the index
+finger pulls the trigger, or the hand tilts the can to pour.
+
+Every motion is collision-checked before it is executed (:mod:`regrasp.planning.motion`): free moves
+by :func:`plan_motion` (straight, else RRT-Connect), the short straight approach, lift and retreat
+segments by :func:`check_path` with the hand-object contact they are meant to make allowed.
+
+Recovery beyond the paper, bounded and recorded in ``retry_log``: a supportive grasp that did not take
+the object (the fingers closed on nothing) is undone and the object observed and planned again with
+that grasp excluded; when no handover is feasible for the measured in-hand pose, the object is put back
+on the table and everything is planned again from a new observation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from regrasp.config import option
+from regrasp.episode.interface import RobotInterface
+from regrasp.episode.pipeline import InHandCorrection, InitialPlan, Perceived, RegraspPipeline, StageTimer
+from regrasp.errors import (
+    ExecutionError,
+    NoDetectionError,
+    NoFeasibleHandoverError,
+    NoPathError,
+    NoSupportGraspError,
+    PerceptionError,
+    RegistrationError,
+    RegraspError,
+    TooFewPointsError,
+    UnreachableError,
+)
+from regrasp.geometry.transforms import invert
+from regrasp.perception.frame import RGBDFrame
+from regrasp.planning.motion import HeldObject, MotionConfig, check_path, plan_motion
+from regrasp.typing import FloatArray, Pose
+
+__all__ = ["AgentConfig", "AgentFailure", "AgentRun", "RegraspAgent"]
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Options of the executed sequence."""
+
+    support_retries: int = option(2, "Supportive grasps tried again (next candidate) when one did not take the object.")
+    replans: int = option(1, "Times the object is put down and everything replanned when no handover is feasible "
+                          "after the in-hand correction.")
+    lift_height: float = option(0.12, "Lift of the supportive hand after grasping (m, straight up).")
+    retreat: float = option(0.10, "Retreat of a hand along its approach axis after releasing (m).")
+    preshape_margin: float = option(0.02, "The supportive hand opens this much wider than the grasp (m).")
+    empty_closure: float = option(0.85, "A hand closed further than this fraction of its closed-on-nothing posture "
+                                  "holds nothing.")
+    index_rest: float = option(0.2, "Index finger target (fraction of its range) while gripping a trigger object.")
+    tilt_deg: float = option(70.0, "Pouring tilt of a can or mug in use (deg).")
+    motion: MotionConfig = field(default_factory=MotionConfig, metadata={"cli": False, "help": "motion planning"})
+
+
+class AgentFailure(RegraspError):
+    """The regrasp could not be completed; ``reason`` is one of :data:`regrasp.episode.FAILURE_REASONS`."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(detail)
+        self.reason = reason
+        self.detail = detail
+
+
+@dataclass
+class AgentRun:
+    """What the agent saw, planned and did (for pictures and reports).
+
+    Attributes:
+        timer: compute seconds per stage.
+        retries, retry_log: recoveries attempted and why.
+        frames: the frames it observed, by stage ("initial", "in_hand").
+        perceived: the last perception and registration.
+        initial: the last initial plan; correction: the last in-hand correction.
+        events: (stage, message) in order.
+        T_grasp_obj_functional: (4, 4) where the agent believes the object is in the functional grasp frame.
+    """
+
+    timer: StageTimer = field(default_factory=StageTimer)
+    retries: int = 0
+    retry_log: list[str] = field(default_factory=list)
+    frames: dict[str, RGBDFrame] = field(default_factory=dict)
+    perceived: Perceived | None = None
+    initial: InitialPlan | None = None
+    correction: InHandCorrection | None = None
+    events: list[tuple[str, str]] = field(default_factory=list)
+    T_grasp_obj_functional: Pose | None = None
+
+    def log(self, stage: str, message: str) -> None:
+        self.events.append((stage, message))
+
+
+class RegraspAgent:
+    """Runs the functional regrasp with a :class:`RegraspPipeline` on a :class:`RobotInterface`."""
+
+    def __init__(self, pipeline: RegraspPipeline, config: AgentConfig | None = None) -> None:
+        self.pipeline = pipeline
+        self.config = config or AgentConfig()
+        self.world = pipeline.world
+        self.sup = self.world.support_side
+        self.fun = self.world.functional_side
+
+    # ------------------------------------------------------------------------------ motions
+
+    def _q(self, io: RobotInterface) -> dict[str, FloatArray]:
+        return {s: np.asarray(io.joint_positions(s), dtype=np.float64) for s in (self.sup, self.fun)}
+
+    def _goto(self, io: RobotInterface, run: AgentRun, goal: dict[str, FloatArray], *, rng: np.random.Generator,
+              held: HeldObject | None = None, obstacle: tuple[Any, Pose] | None = None,
+              endpoint_contact: bool = False, what: str) -> None:
+        start = self._q(io)
+        full = {s: np.asarray(goal.get(s, start[s]), dtype=np.float64) for s in start}
+        with run.timer("motion_planning"):
+            try:
+                plan = plan_motion(self.world, start, full, held=held, obstacles_obj=obstacle, rng=rng,
+                                   endpoint_contact=endpoint_contact, config=self.config.motion)
+            except NoPathError as exc:
+                raise AgentFailure("motion", f"{what}: {exc}") from None
+        run.log("motion", f"{what}: {plan.planner}, {len(plan.path[self.sup])} waypoints, "
+                          f"clearance {plan.min_clearance * 1000:.0f} mm")
+        self._execute(io, plan.path, what)
+
+    def _straight(self, io: RobotInterface, run: AgentRun, goal: dict[str, FloatArray], *,
+                  held: HeldObject | None = None, obstacle: tuple[Any, Pose] | None = None,
+                  touching: bool, endpoint_contact: bool = False, what: str) -> None:
+        """A straight joint-space segment (approach, lift, retreat) checked with hand-object contact allowed."""
+        start = self._q(io)
+        rows = {s: np.atleast_2d(np.asarray(goal[s], dtype=np.float64)) for s in goal}
+        k = max(len(r) for r in rows.values())
+        path = {s: np.concatenate([start[s][None], rows[s] if s in rows and len(rows[s]) == k
+                                   else np.repeat((rows[s][-1] if s in rows else start[s])[None], k, axis=0)])
+                for s in start}
+        # A hand pressing on the object pushes its arm a hair past a limit: the path starts at the limit.
+        path = {s: np.clip(p, self.world.limits[s][:, 0], self.world.limits[s][:, 1]) for s, p in path.items()}
+        with run.timer("motion_planning"):
+            verdict = check_path(self.world, path, held=held, obstacles_obj=obstacle, ignore_hand_object=touching,
+                                 endpoint_contact=endpoint_contact, config=self.config.motion)
+        if not verdict.ok:
+            raise AgentFailure("motion", f"{what}: the straight segment collides (clearance "
+                                         f"{verdict.min_clearance * 1000:.0f} mm)")
+        self._execute(io, path, what, contact=touching)
+
+    @staticmethod
+    def _execute(io: RobotInterface, path: dict[str, FloatArray], what: str, *, contact: bool = False) -> None:
+        try:
+            io.move(path, contact=contact)
+        except ExecutionError as exc:
+            raise AgentFailure("motion", f"{what}: {exc}") from None
+
+    def _ik_near(self, side: str, T_world_grasp: Pose, q_seed: FloatArray, rng: np.random.Generator,
+                 what: str) -> FloatArray:
+        ik = self.world.solve(side, T_world_grasp[None], rng=rng, seeds=q_seed[None])
+        if not ik.success[0]:
+            raise AgentFailure("motion", f"{what}: no IK solution ({ik.pos_err[0] * 1000:.0f} mm off)")
+        return np.asarray(ik.q[0], dtype=np.float64)
+
+    def _cartesian(self, side: str, q_start: FloatArray, T_goal: Pose, rng: np.random.Generator, what: str, *,
+                   step: float = 0.02) -> FloatArray:
+        """Return (K, 7) joints moving the grasp frame on a straight line (and a slerp) to ``T_goal``."""
+        from scipy.spatial.transform import Rotation, Slerp
+
+        T0 = self._grasp_pose(side, q_start)
+        n = max(2, int(math.ceil(float(np.linalg.norm(T_goal[:3, 3] - T0[:3, 3])) / step)))
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T_goal[:3, :3]])))
+        rows, q = [], q_start
+        for u in np.linspace(0.0, 1.0, n + 1)[1:]:
+            T = np.eye(4)
+            T[:3, :3] = slerp([u]).as_matrix()[0]
+            T[:3, 3] = (1.0 - u) * T0[:3, 3] + u * T_goal[:3, 3]
+            q = self._ik_near(side, T, q, rng, what)
+            rows.append(q)
+        return np.stack(rows)
+
+    def _grasp_pose(self, side: str, q: FloatArray) -> Pose:
+        return self.world.grasp_poses(side, q[None])[0]
+
+    # ------------------------------------------------------------------------------ the sequence
+
+    def _perceive_and_plan(self, io: RobotInterface, run: AgentRun, rng: np.random.Generator,
+                           exclude: tuple[Pose, ...]) -> tuple[Perceived, InitialPlan]:
+        frame = self.pipeline.self_filter(io.observe(rng), io.robot_qpos(), timer=run.timer)
+        run.frames["initial"] = frame
+        try:
+            perceived = self.pipeline.perceive(frame, rng=rng, timer=run.timer)
+        except (NoDetectionError, PerceptionError) as exc:
+            raise AgentFailure("perception", str(exc)) from None
+        except (RegistrationError, TooFewPointsError) as exc:
+            raise AgentFailure("registration", str(exc)) from None
+        run.perceived = perceived
+        run.log("perception", f"{perceived.detector} detector, {len(perceived.detection.points_world)} points, "
+                              f"registration rms {perceived.fit.rms_distance * 1000:.1f} mm")
+        try:
+            initial = self.pipeline.plan_initial(perceived, rng=rng, timer=run.timer, exclude=exclude)
+        except NoSupportGraspError as exc:
+            raise AgentFailure("no_support_grasp", str(exc)) from None
+        except NoFeasibleHandoverError as exc:
+            raise AgentFailure("no_handover", str(exc)) from None
+        except UnreachableError as exc:
+            raise AgentFailure("no_view_pose", str(exc)) from None
+        run.initial = initial
+        run.log("planning", f"{len(initial.grasps)} supportive grasps, handover cost {initial.handover.cost:.3f}, "
+                            f"view tilt {initial.view.tilt_deg:.0f} deg")
+        return perceived, initial
+
+    def _take(self, io: RobotInterface, run: AgentRun, perceived: Perceived, initial: InitialPlan,
+              rng: np.random.Generator) -> tuple[Pose, FloatArray]:
+        """Supportive pregrasp, grasp, close, lift; return (T_grasp_obj planned, q after the lift)."""
+        plan = initial.handover
+        obstacle = (perceived.spheres, perceived.T_world_obj)
+        width = float(plan.grasp.width) if plan.grasp.width > 0 else 0.08
+        hand_max = float(self.world.robot.arm(self.sup).hand.max_opening)
+        io.hand_width(self.sup, min(width + self.config.preshape_margin, hand_max - 0.011))
+        # The pregrasp lies next to the object, inside its conservative sphere cover: no nearer than there.
+        self._goto(io, run, {self.sup: plan.q_support_initial_pregrasp, self.fun: self.world.home[self.fun]},
+                   rng=rng, obstacle=obstacle, endpoint_contact=True, what="supportive pregrasp")
+        q_pre = io.joint_positions(self.sup)
+        approach = self._cartesian(self.sup, q_pre, self._grasp_pose(self.sup, plan.q_support_initial_grasp), rng,
+                                   "supportive approach")
+        self._straight(io, run, {self.sup: approach}, obstacle=obstacle, touching=True,
+                       what="supportive approach")
+        io.hand(self.sup, "close")
+        q_grasp = io.joint_positions(self.sup)
+        T_world_grasp = self._grasp_pose(self.sup, q_grasp)
+        T_grasp_obj = invert(T_world_grasp) @ perceived.T_world_obj
+        T_lift = T_world_grasp.copy()
+        T_lift[2, 3] += self.config.lift_height
+        lift = self._cartesian(self.sup, q_grasp, T_lift, rng, "lift")
+        q_lift = lift[-1]
+        # The object starts on the table, its conservative sphere cover in it: no deeper than there.
+        held = HeldObject(perceived.spheres, T_grasp_obj)
+        self._straight(io, run, {self.sup: lift}, held=held, touching=True, endpoint_contact=True, what="lift")
+        return T_grasp_obj, q_lift
+
+    def _holding(self, io: RobotInterface) -> bool:
+        return io.hand_closure(self.sup) < self.config.empty_closure
+
+    def _undo_support(self, io: RobotInterface, run: AgentRun, rng: np.random.Generator) -> None:
+        """Open the supportive hand and take the arm home (after a failed grasp)."""
+        io.hand(self.sup, "open")
+        q = io.joint_positions(self.sup)
+        T = self._grasp_pose(self.sup, q)
+        T[:3, 3] -= self.config.retreat * T[:3, 2]
+        try:
+            back = self._cartesian(self.sup, q, T, rng, "retreat")
+            self._straight(io, run, {self.sup: back}, touching=True, what="retreat after a failed grasp")
+        except AgentFailure:
+            pass  # already clear of the object: straight home below
+        self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, what="supportive arm home")
+
+    def _put_down(self, io: RobotInterface, run: AgentRun, q_lift: FloatArray, q_grasp: FloatArray,
+                  held: HeldObject, rng: np.random.Generator) -> None:
+        """Carry the object back above where it was taken, lower it, release it and go home."""
+        self._goto(io, run, {self.sup: q_lift, self.fun: self.world.home[self.fun]}, rng=rng, held=held,
+                   what="back above the table")
+        self._straight(io, run, {self.sup: q_grasp}, held=held, touching=True, endpoint_contact=True,
+                       what="lower onto the table")
+        self._undo_support(io, run, rng)
+
+    def regrasp(self, io: RobotInterface, *, rng: np.random.Generator, run: AgentRun | None = None) -> AgentRun:
+        """Observe, plan and execute up to the functional grasp with the supportive hand released.
+
+        Raises:
+            AgentFailure: with the first cause among :data:`regrasp.episode.FAILURE_REASONS`; ``run``
+                (when given) holds what happened until then.
+        """
+        run = run if run is not None else AgentRun()
+        cfg = self.config
+        exclude: list[Pose] = []  # failed supportive grasps, object frame
+        replans = 0
+        while True:
+            perceived, initial = self._perceive_and_plan(io, run, rng, tuple(exclude))
+            plan = initial.handover
+            T_grasp_obj, q_lift = self._take(io, run, perceived, initial, rng)
+            if not self._holding(io):
+                if run.retries >= cfg.support_retries:
+                    raise AgentFailure("support_slip", f"the supportive hand closed on nothing after "
+                                                       f"{run.retries + 1} grasps")
+                run.retries += 1
+                run.retry_log.append(f"supportive grasp {plan.grasp_index} closed on nothing: next candidate")
+                exclude.append(plan.grasp.T_obj_grasp)
+                self._undo_support(io, run, rng)
+                continue
+            held = HeldObject(perceived.spheres, T_grasp_obj)
+            # The observation pose again for the grasp as taken (the arm's measured joints): the plan's
+            # pose assumed the planned grasp, and the object held a few millimetres off can touch there.
+            from regrasp.grasping.grasp import Grasp
+            from regrasp.planning.view_pose import plan_view_pose
+
+            with run.timer("observation_pose_computation"):
+                try:
+                    view = plan_view_pose(self.world, Grasp(invert(T_grasp_obj)), perceived.T_obj_functional,
+                                          perceived.spheres, rng=rng)
+                except UnreachableError as exc:
+                    raise AgentFailure("no_view_pose", f"for the grasp as taken: {exc}") from None
+            self._goto(io, run, {self.sup: view.q_support, self.fun: self.world.home[self.fun]}, rng=rng,
+                       held=held, what="observation pose")
+            io.wait(0.3)  # let the object stop swinging before the picture
+            frame = self.pipeline.self_filter(io.observe(rng), io.robot_qpos(), timer=run.timer)
+            run.frames["in_hand"] = frame
+            try:
+                corr = self.pipeline.correct_in_hand(frame, perceived, io.joint_positions(self.sup), T_grasp_obj,
+                                                     rng=rng, timer=run.timer)
+            except TooFewPointsError as exc:
+                raise AgentFailure("inhand", str(exc)) from None
+            except (NoFeasibleHandoverError, NoSupportGraspError) as exc:
+                if replans >= cfg.replans:
+                    raise AgentFailure("no_handover", f"after the in-hand correction: {exc}") from None
+                replans += 1
+                run.retries += 1
+                run.retry_log.append(f"no handover for the measured in-hand pose ({type(exc).__name__}: {exc}): "
+                                     "object put down, replanning")
+                self._put_down(io, run, q_lift, plan.q_support_initial_grasp, held, rng)
+                continue
+            run.correction = corr
+            moved = corr.T_grasp_obj[:3, :3] @ perceived.mesh.centroid + corr.T_grasp_obj[:3, 3] - (
+                T_grasp_obj[:3, :3] @ perceived.mesh.centroid + T_grasp_obj[:3, 3])
+            turn = math.degrees(math.acos(float(np.clip((np.trace(T_grasp_obj[:3, :3].T @ corr.T_grasp_obj[:3, :3])
+                                                         - 1.0) / 2.0, -1.0, 1.0))))
+            run.log("in_hand", f"correction {np.linalg.norm(moved) * 1000:.0f} mm / {turn:.0f} deg in the hand, "
+                               f"inliers {corr.measurement.inlier_fraction:.2f}")
+            self._handover(io, run, perceived, corr, rng)
+            return run
+
+    def _handover(self, io: RobotInterface, run: AgentRun, perceived: Perceived, corr: InHandCorrection,
+                  rng: np.random.Generator) -> None:
+        h = corr.handover
+        held = HeldObject(perceived.spheres, corr.T_grasp_obj)
+        io.hand(self.fun, "preshape")
+        self._goto(io, run, {self.sup: h.q_support, self.fun: h.q_functional_pregrasp}, rng=rng, held=held,
+                   endpoint_contact=True, what="handover configuration")
+        approach = self._cartesian(self.fun, io.joint_positions(self.fun), self._grasp_pose(self.fun, h.q_functional),
+                                   rng, "functional approach")
+        self._straight(io, run, {self.fun: approach}, held=held, touching=True, what="functional approach")
+        hand = self.world.robot.arm(self.fun).hand
+        close = dict(hand.close)
+        if self._has_trigger() and hand.index_actuator is not None:
+            lo, hi = _index_range(self.world.robot, self.fun)
+            close[hand.index_actuator] = lo + self.config.index_rest * (hi - lo)
+        io.hand(self.fun, close)
+        io.hand(self.sup, "open")
+        q = io.joint_positions(self.sup)
+        T = self._grasp_pose(self.sup, q)
+        T[:3, 3] -= self.config.retreat * T[:3, 2]
+        T_fun_obj = invert(self._grasp_pose(self.fun, io.joint_positions(self.fun))) @ (
+            self._grasp_pose(self.sup, q) @ corr.T_grasp_obj)
+        run.T_grasp_obj_functional = T_fun_obj
+        held_f = HeldObject(perceived.spheres, T_fun_obj, side=self.fun)
+        back = self._cartesian(self.sup, q, T, rng, "supportive retreat")
+        self._straight(io, run, {self.sup: back}, held=held_f, touching=True, endpoint_contact=True,
+                       what="supportive retreat")
+        self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held_f, what="supportive arm home")
+
+    def _has_trigger(self) -> bool:
+        from regrasp.objects import get_category
+
+        return get_category(self.pipeline.category).name == "spray_bottle"
+
+    def use(self, io: RobotInterface, run: AgentRun, *, rng: np.random.Generator) -> None:
+        """Use the object in the functional hand: pull the trigger, or tilt to pour.
+
+        Raises:
+            AgentFailure: ("motion") the pouring motion is not feasible.
+        """
+        if self._has_trigger():
+            io.set_index(self.fun, 1.0)
+            io.wait(0.3)
+            io.set_index(self.fun, self.config.index_rest)
+            return
+        assert run.perceived is not None and run.T_grasp_obj_functional is not None
+        q = io.joint_positions(self.fun)
+        T_grasp = self._grasp_pose(self.fun, q)
+        T_obj = T_grasp @ run.T_grasp_obj_functional
+        spout = T_obj[:3, 0].copy()
+        spout[2] = 0.0
+        if np.linalg.norm(spout) < 1e-6:
+            raise AgentFailure("use_failed", "the spout points straight up or down: no pouring direction")
+        spout /= np.linalg.norm(spout)
+        axis = np.cross(np.array([0.0, 0.0, 1.0]), spout)  # turning about it by +angle tips the spout down
+        centre = T_obj[:3, :3] @ run.perceived.mesh.centroid + T_obj[:3, 3]
+        held = HeldObject(run.perceived.spheres, run.T_grasp_obj_functional, side=self.fun)
+        last: AgentFailure | None = None
+        for deg in (self.config.tilt_deg, 0.8 * self.config.tilt_deg, 0.7 * self.config.tilt_deg):
+            R = _axis_angle(axis, math.radians(deg))
+            M = np.eye(4)
+            M[:3, :3], M[:3, 3] = R, centre - R @ centre
+            try:
+                q_tilt = self._ik_near(self.fun, M @ T_grasp, q, rng, "pouring tilt")
+                self._goto(io, run, {self.fun: q_tilt}, rng=rng, held=held, what=f"pour ({deg:.0f} deg)")
+            except AgentFailure as exc:
+                last = exc
+                continue
+            io.wait(0.5)
+            return
+        raise AgentFailure("use_failed", f"no feasible pouring motion: {last}")
+
+
+def _axis_angle(axis: FloatArray, angle: float) -> FloatArray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(angle * np.asarray(axis) / np.linalg.norm(axis)).as_matrix()
+
+
+def _index_range(robot: Any, side: str) -> tuple[float, float]:
+    from regrasp.robot.hands import Hand
+
+    return Hand(robot, side).index_range()
+

@@ -1,0 +1,293 @@
+"""One trial end to end: the simulated world, the autonomous regrasp, the ground-truth outcome.
+
+:func:`run_trial` builds the world of a :class:`TrialSpec` (the novel instance lying on the table at the
+protocol's yaw, :func:`regrasp.planning.scene.make_scene`), lets a :class:`RegraspAgent` do the whole
+regrasp through a :class:`SimRobot` (camera frames and joint states only), then measures from ground
+truth what the issue asks:
+
+* ``grasp_success``: after the supportive hand has let go and gone home, the object is held by the
+  functional hand alone, off the table, for ``hold_seconds``, moving less than ``hold_tolerance``
+  relative to the hand;
+* ``functional_success``: grasp success, and the hand within tolerance of the instance's ground-truth
+  functional grasp: for a trigger, the index fingertip within ``trigger_tolerance`` of the trigger point;
+  for a handle, the grasp centre within ``handle_tolerance`` of the handle's; and the hand's orientation
+  within ``angle_tolerance_deg`` of the functional grasp's;
+* ``functional_use``: the trigger turned through at least ``use_trigger_fraction`` of its range while
+  held, or the object tilted by at least ``use_tilt_deg`` without dropping.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from regrasp.config import option
+from regrasp.episode.agent import AgentConfig, AgentFailure, AgentRun, RegraspAgent
+from regrasp.episode.outcome import TrialOutcome, TrialSpec
+from regrasp.episode.pipeline import PipelineConfig, RegraspPipeline
+from regrasp.errors import AnnotationError, MeshError, RegraspError, UnknownNameError
+from regrasp.geometry.transforms import invert
+from regrasp.sim.world import SimConfig, SimWorld
+from regrasp.typing import Pose
+
+__all__ = ["EpisodeConfig", "run_trial", "load_instance"]
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Options of a trial: the pipeline, the agent, the world and the success criteria."""
+
+    hold_seconds: float = option(2.0, "Hold test: seconds the functional hand alone holds the object.")
+    hold_tolerance: float = option(0.01, "Hold test: largest motion of the object relative to the hand (m).")
+    trigger_tolerance: float = option(0.015, "Functional grasp: index fingertip to the trigger point at most (m).")
+    handle_tolerance: float = option(0.02, "Functional grasp: grasp centre to the handle's at most (m).")
+    angle_tolerance_deg: float = option(20.0, "Functional grasp: hand orientation error at most (deg).")
+    use_trigger_fraction: float = option(0.5, "Use: fraction of the trigger's range it must turn through.")
+    use_tilt_deg: float = option(45.0, "Use: tilt of a can or mug at least (deg).")
+    pictures: bool = option(True, "Write a picture per stage into the trial's folder.")
+    video: bool = option(False, "Record the episode from the overview camera (mp4, or gif without ffmpeg).")
+    video_fps: float = option(12.0, "Video frame rate (frames per simulated second).")
+    pipeline: PipelineConfig = field(default_factory=PipelineConfig, metadata={"cli": False, "help": "pipeline"})
+    agent: AgentConfig = field(default_factory=AgentConfig, metadata={"cli": False, "help": "agent"})
+    sim: SimConfig = field(default_factory=SimConfig, metadata={"cli": False, "help": "world"})
+
+
+_PIPELINES: dict[tuple[str, PipelineConfig], RegraspPipeline] = {}
+
+
+def _pipeline(category: str, config: PipelineConfig) -> RegraspPipeline:
+    """The pipeline of a category, built once per process (network, shape space, planning world)."""
+    from regrasp.robot.model import RobotModel
+
+    key = (category, config)
+    if key not in _PIPELINES:
+        _PIPELINES[key] = RegraspPipeline(RobotModel.default(), category, config)
+    return _PIPELINES[key]
+
+
+def load_instance(spec: TrialSpec) -> Any:
+    """Return the spec's object instance (generated test instance, or loaded from its objects JSON file).
+
+    Raises:
+        UnknownNameError: unknown category. MeshError, AnnotationError: a broken file.
+    """
+    from regrasp.objects import get_category
+
+    if spec.instance_path:
+        from regrasp.objects.annotation import load_instance as load
+
+        inst = load(spec.instance_path)
+        if inst.category != spec.category:
+            raise AnnotationError(spec.instance_path, expected=f"an instance of {spec.category!r}",
+                                  got=repr(inst.category))
+        return inst
+    return get_category(spec.category).generate(spec.instance_seed)
+
+
+def _angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
+    c = (np.trace(R_a.T @ R_b) - 1.0) / 2.0
+    return math.degrees(math.acos(float(np.clip(c, -1.0, 1.0))))
+
+
+class _Monitor:
+    """Ground-truth measurements taken after every action of the robot (the agent never sees them)."""
+
+    def __init__(self, world: SimWorld, fun_side: str) -> None:
+        self.world = world
+        self.fun = fun_side
+        self.max_trigger = 0.0
+        self.max_tilt = 0.0
+        self.use_started: Pose | None = None
+        self.dropped_in_use = False
+
+    def __call__(self) -> None:
+        w = self.world
+        if self.use_started is None:
+            return
+        held = w.touching(self.fun) and not w.on_table()
+        if not held:
+            self.dropped_in_use = True
+            return
+        if w.has_trigger:
+            self.max_trigger = max(self.max_trigger, w.trigger_fraction())
+        T = w.T_world_obj_true()
+        self.max_tilt = max(self.max_tilt, _angle_deg(self.use_started[:3, :3], T[:3, :3]))
+
+
+def _place_stably(world: SimWorld, T_world_obj: Pose, *, tries: int = 3, tolerance: float = 0.02) -> Pose:
+    """Let the object come to rest; where it rolled away from its place, put it back there as it lay and again.
+
+    The protocol's pose (on its side, functional approach up) is not a resting pose of every object: a
+    watering can rolls over its handle, a spray bottle onto its trigger side, some as far as the table's
+    edge. Rolled and moved back to the protocol's position (same orientation, the resting one), the
+    object rests where the protocol placed it; that resting pose is the trial's ground truth.
+    """
+    table_z = float(world.robot.description.table_height)
+    verts = np.asarray(world.instance.mesh.vertices)
+    world.settle_object()
+    for _ in range(tries):
+        T = world.T_world_obj_true()
+        if float(np.linalg.norm(T_world_obj[:2, 3] - T[:2, 3])) <= tolerance and world.on_table():
+            break
+        T[:2, 3] = T_world_obj[:2, 3]
+        # Lowest point a hair above the table, so that it settles rather than starts in contact.
+        T[2, 3] += table_z + 0.002 - float((verts @ T[:3, :3].T + T[:3, 3])[:, 2].min())
+        world.set_object_pose(T)
+        world.settle_object()
+    return world.T_world_obj_true()
+
+
+def _hold_test(world: SimWorld, fun: str, sup: str, seconds: float) -> tuple[bool, float, str]:
+    """Return (held, largest motion relative to the hand (m), why not)."""
+    robot = world.robot
+    T0 = invert(robot.T_world_grasp(world.data, fun)) @ world.T_world_obj_true()
+    worst = 0.0
+    steps = max(1, int(round(seconds / 0.1)))
+    for _ in range(steps):
+        world.step(0.1)
+        T = invert(robot.T_world_grasp(world.data, fun)) @ world.T_world_obj_true()
+        worst = max(worst, float(np.linalg.norm(T[:3, 3] - T0[:3, 3])))
+        if world.on_table():
+            return False, worst, "the object is on the table"
+        if not world.touching(fun):
+            return False, worst, "the functional hand lost the object"
+    if world.touching(sup):
+        return False, worst, "the supportive hand still touches the object"
+    return True, worst, ""
+
+
+def _functional_errors(world: SimWorld, instance: Any, fun: str) -> dict[str, float]:
+    """Position and orientation errors of the functional hand against the instance's ground truth."""
+    from regrasp.robot.hands import Hand
+
+    T_obj = world.T_world_obj_true()
+    T_true = T_obj @ instance.T_obj_functional
+    T_hand = world.robot.T_world_grasp(world.data, fun)
+    out = {"functional_angle_deg": _angle_deg(T_true[:3, :3], T_hand[:3, :3]),
+           "functional_centre_mm": 1000.0 * float(np.linalg.norm(T_true[:3, 3] - T_hand[:3, 3]))}
+    if instance.trigger is not None:
+        hand = Hand(world.robot, fun)
+        names = list(hand.description.fingertip_sites)
+        tips = hand.fingertip_positions(world.data)
+        index = next(i for i, n in enumerate(names) if "index" in n)
+        point = T_obj[:3, :3] @ instance.functional_point + T_obj[:3, 3]
+        out["index_to_trigger_mm"] = 1000.0 * float(np.linalg.norm(tips[index] - point))
+    return out
+
+
+def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: EpisodeConfig | None = None) -> TrialOutcome:
+    """Run one trial and return its outcome; with ``out_dir``, write its pictures (and video) there.
+
+    Never raises for a failed trial: bad input (unknown category, broken mesh) and pipeline failures
+    end the trial with their ``failure_reason``; an unexpected exception is reported as "error" with
+    its traceback in ``detail``.
+    """
+    cfg = config or EpisodeConfig()
+    t_wall = time.perf_counter()
+    out = TrialOutcome(spec=spec)
+    folder = Path(out_dir) if out_dir is not None else None
+    try:
+        instance = load_instance(spec)
+    except (UnknownNameError, MeshError, AnnotationError, OSError, ValueError) as exc:
+        out.failure_reason, out.detail = "invalid_input", f"{type(exc).__name__}: {exc}"
+        out.wall_seconds = time.perf_counter() - t_wall
+        return out
+    out.instance_id = instance.id
+    world: SimWorld | None = None
+    pipeline: RegraspPipeline | None = None
+    run = AgentRun()
+    try:
+        from regrasp.planning.feasibility import WorldConfig
+        from regrasp.planning.scene import make_scene
+
+        rng = np.random.default_rng(spec.seed)
+        scene = make_scene(instance.mesh, instance.T_obj_functional, spec.yaw_deg, rng, name=instance.id)
+        pipeline = _pipeline(spec.category, cfg.pipeline)
+        world = SimWorld.build(pipeline.robot, instance, scene.T_world_obj, config=cfg.sim)
+        T_world_obj_rest = _place_stably(world, scene.T_world_obj)
+        if cfg.video:
+            world.start_recording(cfg.video_fps)
+        from regrasp.episode.simrobot import SimRobot
+
+        sup, fun = pipeline.world.support_side, pipeline.world.functional_side
+        monitor = _Monitor(world, fun)
+        io = SimRobot(world, pipeline.robot, closed_posture=pipeline.world.hand_qpos,
+                      closed_fraction=WorldConfig().support_closure, monitor=monitor)
+        agent = RegraspAgent(pipeline, cfg.agent)
+        try:
+            agent.regrasp(io, rng=rng, run=run)
+        except AgentFailure as exc:
+            out.failure_reason, out.detail = exc.reason, exc.detail
+        if run.perceived is not None:  # how far perception and registration were off (for failure analysis)
+            T_est = run.perceived.T_world_obj @ run.perceived.T_obj_functional
+            T_gt = T_world_obj_rest @ instance.T_obj_functional
+            out.metrics["perceived_functional_mm"] = 1000.0 * float(np.linalg.norm(T_est[:3, 3] - T_gt[:3, 3]))
+            out.metrics["perceived_functional_deg"] = _angle_deg(T_est[:3, :3], T_gt[:3, :3])
+        if out.detail == "":
+            held, slip, why = _hold_test(world, fun, sup, cfg.hold_seconds)
+            out.metrics["hold_slip_mm"] = 1000.0 * slip
+            out.grasp_success = held
+            errs = _functional_errors(world, instance, fun)
+            out.metrics.update(errs)
+            if not held:
+                out.failure_reason, out.detail = "drop", why
+            else:
+                if instance.trigger is not None:
+                    ok = errs["index_to_trigger_mm"] <= 1000 * cfg.trigger_tolerance
+                else:
+                    ok = errs["functional_centre_mm"] <= 1000 * cfg.handle_tolerance
+                out.functional_success = ok and errs["functional_angle_deg"] <= cfg.angle_tolerance_deg
+                if not out.functional_success:
+                    out.failure_reason = "functional_miss"
+                    out.detail = ", ".join(f"{k} {v:.1f}" for k, v in errs.items())
+                monitor.use_started = world.T_world_obj_true()
+                try:
+                    agent.use(io, run, rng=rng)
+                except AgentFailure as exc:
+                    if out.functional_success:
+                        out.failure_reason, out.detail = exc.reason, exc.detail
+                monitor()
+                if instance.trigger is not None:
+                    used = monitor.max_trigger >= cfg.use_trigger_fraction
+                    out.metrics["trigger_fraction"] = monitor.max_trigger
+                else:
+                    used = monitor.max_tilt >= cfg.use_tilt_deg
+                    out.metrics["tilt_deg"] = monitor.max_tilt
+                out.functional_use = used and not monitor.dropped_in_use
+                if out.functional_success and not out.functional_use:
+                    out.failure_reason = "use_failed"
+                    out.detail = (f"trigger {monitor.max_trigger:.2f} of its range" if instance.trigger is not None
+                                  else f"tilt {monitor.max_tilt:.0f} deg") + (
+                        ", dropped" if monitor.dropped_in_use else "")
+                if out.functional_success and out.functional_use:
+                    out.failure_reason = "none"
+    except RegraspError as exc:
+        out.failure_reason, out.detail = "invalid_input", f"{type(exc).__name__}: {exc}"
+    except Exception as exc:  # a bug: keep the trial's record, say what happened
+        out.failure_reason = "error"
+        out.detail = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=6)}"
+        _log.exception("trial %s failed with an unexpected error", spec.key)
+    out.retries, out.retry_log = run.retries, list(run.retry_log)
+    out.timings = dict(run.timer.seconds)
+    out.timings["pipeline"] = out.pipeline_seconds
+    if world is not None:
+        out.sim_seconds = world.time
+        if folder is not None and cfg.pictures and pipeline is not None:
+            from regrasp.episode.pictures import write_pictures
+
+            try:
+                out.pictures = write_pictures(folder, world, run, instance, cfg, pipeline)
+            except Exception:  # pictures must never cost a trial its outcome
+                _log.exception("pictures of trial %s failed", spec.key)
+        world.close()
+    out.wall_seconds = time.perf_counter() - t_wall
+    return out
