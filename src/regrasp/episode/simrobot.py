@@ -65,10 +65,10 @@ class SimRobot:
                    if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or "").startswith(side + "_")
                    and int(m.jnt_type[j]) == 3 and int(m.jnt_qposadr[j]) not in arm_adr
                    and "scissor" not in (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or "")]
-            a = np.array(adr, dtype=np.int64)
-            q0 = np.asarray(m.qpos0[a], dtype=np.float64)
-            closed = q0 + (np.asarray(closed_posture)[a] - q0) / closed_fraction
-            self._fingers[side] = (world_adr[a], q0, closed)
+            idx = np.array(adr, dtype=np.int64)
+            q0 = np.asarray(m.qpos0[idx], dtype=np.float64)
+            closed = q0 + (np.asarray(closed_posture)[idx] - q0) / closed_fraction
+            self._fingers[side] = (world_adr[idx], q0, closed)
 
     # -------------------------------------------------------------------------------- sensing
 
