@@ -31,6 +31,7 @@ _GROUPS: tuple[str, ...] = (
     "regrasp.bench.cli",
     "regrasp.planning.cli",
     "regrasp.eval.cli",
+    "regrasp.episode.cli",
 )
 
 

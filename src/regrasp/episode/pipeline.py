@@ -28,7 +28,7 @@ import numpy as np
 import trimesh
 
 from regrasp.config import option
-from regrasp.errors import NoDetectionError, PerceptionError, RegistrationError, UnknownNameError
+from regrasp.errors import ArtifactError, NoDetectionError, PerceptionError, RegistrationError, UnknownNameError
 from regrasp.geometry.transforms import check_pose, invert
 from regrasp.grasping.grasp import Grasp
 from regrasp.grasping.support import SupportGraspResult
@@ -175,6 +175,30 @@ class RegraspPipeline:
         self.table_z = float(self.robot.description.table_height)
         self._detectors: dict[str, Any] = {}
         self._self_filter: Any = None
+
+    def warm_up(self) -> None:
+        """Load the network, build the self-filter's renderer and run both once, outside any stage's timing.
+
+        A robot does this at start-up; without it the first trial's segmentation time includes loading
+        the weights and torch's first-call set-up (seconds).
+        """
+        from regrasp.perception.self_filter import SelfFilter
+
+        if self._self_filter is None:
+            self._self_filter = SelfFilter(self.robot)
+        qpos = np.array(self.world.hand_qpos)
+        mask = self._self_filter.mask(qpos)
+        if self.config.detector in ("auto", "network"):
+            try:
+                net = self._detector("network")
+            except (ArtifactError, OSError):  # no weights: the classical detector serves alone (auto)
+                if self.config.detector == "network":
+                    raise
+                return
+            K = self.robot.camera_intrinsics()
+            blank = RGBDFrame(np.zeros((K.height, K.width, 3), dtype=np.uint8),
+                              np.where(mask, 0.0, 1.0).astype(np.float32), K, np.eye(4))
+            net.predict(blank)
 
     # ------------------------------------------------------------------------------- perception
 

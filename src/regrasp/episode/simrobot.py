@@ -32,19 +32,20 @@ class SimRobot:
         closed_fraction: the scale of ``closed_posture``'s finger angles.
         max_joint_speed: rad/s of every motion.
         max_tracking_error: rad; a motion that ends farther from its goal raises ExecutionError.
-        monitor: called after every action (ground-truth measurements of the trial).
+        monitor: called with a label ("move", "hand:<side>:<command>", "index", "wait") after every action:
+            the trial's ground-truth measurements and pictures.
     """
 
     def __init__(self, world: SimWorld, robot: RobotModel, *, closed_posture: FloatArray, closed_fraction: float,
                  max_joint_speed: float = 1.0, max_tracking_error: float = 0.05,
-                 monitor: Callable[[], None] | None = None) -> None:
+                 monitor: Callable[[str], None] | None = None) -> None:
         import mujoco
 
         self._world = world
         self.robot = robot
         self._speed = max_joint_speed
         self._max_err = max_tracking_error
-        self._monitor = monitor or (lambda: None)
+        self._monitor = monitor or (lambda label: None)
         m, wm = robot.model, world.model
         # The robot model's joints in the world's qpos (the world adds the object's joints).
         self._nq = int(m.nq)
@@ -95,7 +96,7 @@ class SimRobot:
 
     def move(self, paths: Mapping[str, FloatArray], *, contact: bool = False) -> None:
         result = self._world.move(paths, max_joint_speed=self._speed * (0.5 if contact else 1.0))
-        self._monitor()
+        self._monitor("move")
         worst = max(result.final_error.values(), default=0.0)
         limit = self._max_err * (3.0 if contact else 1.0)
         if worst > limit:
@@ -110,16 +111,17 @@ class SimRobot:
 
             Hand(self.robot, side).apply(self._world.data, command)
             self._world.step(0.6)
-        self._monitor()
+        name = command if isinstance(command, str) else "targets"
+        self._monitor(f"hand:{self.robot.arm(side).side}:{name}")
 
     def hand_width(self, side: str, width: float) -> None:
         self._world.hand_width(side, width)
-        self._monitor()
+        self._monitor(f"hand:{self.robot.arm(side).side}:width")
 
     def set_index(self, side: str, fraction: float) -> None:
         self._world.set_index(side, fraction)
-        self._monitor()
+        self._monitor("index")
 
     def wait(self, seconds: float) -> None:
         self._world.step(seconds)
-        self._monitor()
+        self._monitor("wait")

@@ -70,7 +70,9 @@ def _pipeline(category: str, config: PipelineConfig) -> RegraspPipeline:
 
     key = (category, config)
     if key not in _PIPELINES:
-        _PIPELINES[key] = RegraspPipeline(RobotModel.default(), category, config)
+        pipeline = RegraspPipeline(RobotModel.default(), category, config)
+        pipeline.warm_up()
+        _PIPELINES[key] = pipeline
     return _PIPELINES[key]
 
 
@@ -99,18 +101,27 @@ def _angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
 
 
 class _Monitor:
-    """Ground-truth measurements taken after every action of the robot (the agent never sees them)."""
+    """Ground-truth measurements and overview snapshots after every action (the agent never sees them)."""
 
-    def __init__(self, world: SimWorld, fun_side: str) -> None:
+    def __init__(self, world: SimWorld, sup_side: str, fun_side: str, *, pictures: bool) -> None:
         self.world = world
+        self.sup = sup_side
         self.fun = fun_side
+        self.pictures = pictures
+        self.snapshots: dict[str, np.ndarray] = {}
         self.max_trigger = 0.0
         self.max_tilt = 0.0
         self.use_started: Pose | None = None
         self.dropped_in_use = False
 
-    def __call__(self) -> None:
+    def snap(self, name: str) -> None:
+        if self.pictures:
+            self.snapshots[name] = self.world.render_view()
+
+    def __call__(self, label: str = "") -> None:
         w = self.world
+        if label == f"hand:{self.sup}:close" and "supportive_grasp" not in self.snapshots:
+            self.snap("supportive_grasp")
         if self.use_started is None:
             return
         held = w.touching(self.fun) and not w.on_table()
@@ -118,9 +129,14 @@ class _Monitor:
             self.dropped_in_use = True
             return
         if w.has_trigger:
-            self.max_trigger = max(self.max_trigger, w.trigger_fraction())
-        T = w.T_world_obj_true()
-        self.max_tilt = max(self.max_tilt, _angle_deg(self.use_started[:3, :3], T[:3, :3]))
+            f = w.trigger_fraction()
+            if f > self.max_trigger:
+                self.max_trigger = f
+                self.snap("use")
+        tilt = _angle_deg(self.use_started[:3, :3], w.T_world_obj_true()[:3, :3])
+        if not w.has_trigger and tilt > self.max_tilt:
+            self.max_tilt = tilt
+            self.snap("use")
 
 
 def _place_stably(world: SimWorld, T_world_obj: Pose, *, tries: int = 3, tolerance: float = 0.02) -> Pose:
@@ -204,6 +220,7 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
     out.instance_id = instance.id
     world: SimWorld | None = None
     pipeline: RegraspPipeline | None = None
+    monitor: _Monitor | None = None
     run = AgentRun()
     try:
         from regrasp.planning.feasibility import WorldConfig
@@ -219,7 +236,7 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
         from regrasp.episode.simrobot import SimRobot
 
         sup, fun = pipeline.world.support_side, pipeline.world.functional_side
-        monitor = _Monitor(world, fun)
+        monitor = _Monitor(world, sup, fun, pictures=folder is not None and cfg.pictures)
         io = SimRobot(world, pipeline.robot, closed_posture=pipeline.world.hand_qpos,
                       closed_fraction=WorldConfig().support_closure, monitor=monitor)
         agent = RegraspAgent(pipeline, cfg.agent)
@@ -233,6 +250,7 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
             out.metrics["perceived_functional_mm"] = 1000.0 * float(np.linalg.norm(T_est[:3, 3] - T_gt[:3, 3]))
             out.metrics["perceived_functional_deg"] = _angle_deg(T_est[:3, :3], T_gt[:3, :3])
         if out.detail == "":
+            monitor.snap("functional_grasp")
             held, slip, why = _hold_test(world, fun, sup, cfg.hold_seconds)
             out.metrics["hold_slip_mm"] = 1000.0 * slip
             out.grasp_success = held
@@ -281,11 +299,17 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
     out.timings["pipeline"] = out.pipeline_seconds
     if world is not None:
         out.sim_seconds = world.time
-        if folder is not None and cfg.pictures and pipeline is not None:
+        if folder is not None and cfg.pictures and pipeline is not None and monitor is not None:
             from regrasp.episode.pictures import write_pictures
 
             try:
-                out.pictures = write_pictures(folder, world, run, instance, cfg, pipeline)
+                out.pictures = write_pictures(folder, world, run, monitor.snapshots, pipeline)
+                if cfg.video:
+                    from regrasp.sim.video import write_video
+
+                    frames = world.stop_recording()
+                    if frames:
+                        out.pictures["video"] = write_video(frames, folder / "episode.mp4", fps=cfg.video_fps).name
             except Exception:  # pictures must never cost a trial its outcome
                 _log.exception("pictures of trial %s failed", spec.key)
         world.close()
