@@ -1,0 +1,97 @@
+"""The end-to-end trial (issue 7): a short episode, no ground truth in the pipeline, outcomes and CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from regrasp.episode import FAILURE_REASONS, TABLE_II_STAGES, TrialOutcome, TrialSpec
+from regrasp.episode.agent import AgentFailure, AgentRun, RegraspAgent
+from regrasp.episode.simrobot import SimRobot
+from regrasp.episode.trial import EpisodeConfig, _pipeline, load_instance, run_trial
+from regrasp.planning.scene import make_scene
+from regrasp.sim.world import SimWorld
+
+_GROUND_TRUTH = ("T_world_obj_true", "trigger_angle", "trigger_fraction", "touching", "hand_contacts", "on_table",
+                 "object_mask_true", "set_object_pose", "fix_object", "set_arm_q")
+
+
+def test_the_agent_never_reads_ground_truth(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The pipeline and the agent run on camera frames and joint states only: every ground-truth query raises."""
+    spec = TrialSpec("spray_bottle", 1, -45.0, 1)
+    inst = load_instance(spec)
+    rng = np.random.default_rng(spec.seed)
+    scene = make_scene(inst.mesh, inst.T_obj_functional, spec.yaw_deg, rng)
+    pipeline = _pipeline(spec.category, EpisodeConfig().pipeline)
+    world = SimWorld.build(pipeline.robot, inst, scene.T_world_obj)
+    world.settle_object()
+
+    def leak(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the agent read the simulation's ground truth")
+
+    for name in _GROUND_TRUTH:
+        monkeypatch.setattr(world, name, leak)
+    io = SimRobot(world, pipeline.robot, closed_posture=pipeline.world.hand_qpos, closed_fraction=0.6)
+    run = AgentRun()
+    try:
+        RegraspAgent(pipeline).regrasp(io, rng=rng, run=run)
+    except AgentFailure as exc:  # a failed regrasp is fine here; a peek at the truth is not
+        assert exc.reason in FAILURE_REASONS
+    assert "initial" in run.frames and run.perceived is not None  # it got past perception at least
+    assert run.timer.seconds["semantic_segmentation"] > 0
+    world.close()
+
+
+@pytest.fixture(scope="module")
+def trial(tmp_path_factory: pytest.TempPathFactory) -> tuple[TrialOutcome, Path]:
+    folder = tmp_path_factory.mktemp("trial")
+    return run_trial(TrialSpec("spray_bottle", 1, -45.0, 1), folder), folder
+
+
+def test_a_short_episode_records_its_outcome(trial: tuple[TrialOutcome, Path]) -> None:
+    out, folder = trial
+    assert out.failure_reason in FAILURE_REASONS and out.failure_reason != "error", out.detail
+    assert out.instance_id == "spray_bottle_000001"
+    assert set(out.timings) <= set(TABLE_II_STAGES) | {"pipeline"}
+    assert out.timings["pipeline"] == pytest.approx(out.pipeline_seconds)
+    assert out.sim_seconds > 1.0 and out.wall_seconds > 0
+    # Success implies its conditions; the metrics say how far perception was off.
+    assert not out.functional_success or out.grasp_success
+    assert "perceived_functional_mm" in out.metrics
+    for name in ("observation", "segmentation", "registration", "final"):
+        assert (folder / out.pictures[name]).is_file()
+    again = TrialOutcome.from_json(json.loads(json.dumps(out.to_json())))
+    assert again == out
+
+
+def test_the_trial_files_and_report(trial: tuple[TrialOutcome, Path]) -> None:
+    from regrasp.episode.report import write_trial_files
+
+    out, folder = trial
+    paths = write_trial_files(folder, out)
+    assert [p.name for p in paths] == ["outcome.json", "timings.json", "report.html"]
+    page = (folder / "report.html").read_text()
+    for name in out.pictures.values():
+        assert f'src="{name}"' in page or name.endswith(".mp4")
+    assert "Mesh Registration" in page and "8.59" in page  # the paper's Table II beside ours
+    assert json.loads((folder / "timings.json").read_text()) == out.timings
+
+
+def test_bad_input_ends_the_trial_with_a_reason(tmp_path: Path) -> None:
+    out = run_trial(TrialSpec("teapot", 0, 0.0, 0))
+    assert out.failure_reason == "invalid_input" and "teapot" in out.detail
+    broken = tmp_path / "broken.json"
+    broken.write_text("{not json")
+    out = run_trial(TrialSpec("spray_bottle", 0, 0.0, 0, instance_path=str(broken)))
+    assert out.failure_reason == "invalid_input"
+
+
+def test_demo_cli_rejects_an_unknown_category(capsys: pytest.CaptureFixture[str]) -> None:
+    from regrasp.cli import main
+
+    assert main(["demo", "--category", "teapot", "--out", "/nonexistent/never"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "teapot" in err[0]
