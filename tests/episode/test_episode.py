@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from regrasp.episode import FAILURE_REASONS, TABLE_II_STAGES, TrialOutcome, TrialSpec
-from regrasp.episode.agent import AgentFailure, AgentRun, RegraspAgent
+from regrasp.episode.agent import AgentConfig, AgentFailure, AgentRun, RegraspAgent
 from regrasp.episode.simrobot import SimRobot
 from regrasp.episode.trial import EpisodeConfig, _pipeline, load_instance, run_trial
 from regrasp.planning.scene import make_scene
@@ -37,7 +37,7 @@ def test_the_agent_never_reads_ground_truth(monkeypatch: pytest.MonkeyPatch) -> 
     io = SimRobot(world, pipeline.robot, closed_posture=pipeline.world.hand_qpos, closed_fraction=0.6)
     run = AgentRun()
     try:
-        RegraspAgent(pipeline).regrasp(io, rng=rng, run=run)
+        RegraspAgent(pipeline, AgentConfig(support_retries=0, replans=0)).regrasp(io, rng=rng, run=run)
     except AgentFailure as exc:  # a failed regrasp is fine here; a peek at the truth is not
         assert exc.reason in FAILURE_REASONS
     assert "initial" in run.frames and run.perceived is not None  # it got past perception at least
