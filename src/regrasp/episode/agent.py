@@ -258,13 +258,23 @@ class RegraspAgent:
             pass  # already clear of the object: straight home below
         self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, what="supportive arm home")
 
-    def _put_down(self, io: RobotInterface, run: AgentRun, q_lift: FloatArray, q_grasp: FloatArray,
+    def _put_down(self, io: RobotInterface, run: AgentRun, q_lift: FloatArray, perceived: Perceived,
                   held: HeldObject, rng: np.random.Generator) -> None:
-        """Carry the object back above where it was taken, lower it, release it and go home."""
+        """Carry the object back above where it was taken, lower it onto the table, release it, go home.
+
+        ``held`` carries the measured in-hand pose: the descent ends with the object's lowest point
+        a centimetre above the table, wherever the object now sits in the hand.
+        """
         self._goto(io, run, {self.sup: q_lift, self.fun: self.world.home[self.fun]}, rng=rng, held=held,
                    what="back above the table")
-        self._straight(io, run, {self.sup: q_grasp}, held=held, touching=True, endpoint_contact=True,
-                       what="lower onto the table")
+        q = io.joint_positions(self.sup)
+        T_grasp = self._grasp_pose(self.sup, q)
+        T_obj = T_grasp @ held.T_grasp_obj
+        low = float((np.asarray(perceived.mesh.vertices) @ T_obj[:3, :3].T + T_obj[:3, 3])[:, 2].min())
+        T_down = T_grasp.copy()
+        T_down[2, 3] -= max(0.0, low - (self.pipeline.table_z + 0.01))
+        down = self._cartesian(self.sup, q, T_down, rng, "lower onto the table")
+        self._straight(io, run, {self.sup: down}, held=held, touching=True, what="lower onto the table")
         self._undo_support(io, run, rng)
 
     def regrasp(self, io: RobotInterface, *, rng: np.random.Generator, run: AgentRun | None = None) -> AgentRun:
@@ -309,10 +319,13 @@ class RegraspAgent:
             frame = self.pipeline.self_filter(io.observe(rng), io.robot_qpos(), timer=run.timer)
             run.frames["in_hand"] = frame
             try:
-                corr = self.pipeline.correct_in_hand(frame, perceived, io.joint_positions(self.sup), T_grasp_obj,
-                                                     rng=rng, timer=run.timer)
+                meas, T_grasp_obj_meas = self.pipeline.measure_in_hand(
+                    frame, perceived, io.joint_positions(self.sup), T_grasp_obj, timer=run.timer)
             except TooFewPointsError as exc:
                 raise AgentFailure("inhand", str(exc)) from None
+            try:
+                grasp, handover = self.pipeline.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj_meas,
+                                                                   rng=rng, timer=run.timer)
             except (NoFeasibleHandoverError, NoSupportGraspError) as exc:
                 if replans >= cfg.replans:
                     raise AgentFailure("no_handover", f"after the in-hand correction: {exc}") from None
@@ -320,8 +333,9 @@ class RegraspAgent:
                 run.retries += 1
                 run.retry_log.append(f"no handover for the measured in-hand pose ({type(exc).__name__}: {exc}): "
                                      "object put down, replanning")
-                self._put_down(io, run, q_lift, plan.q_support_initial_grasp, held, rng)
+                self._put_down(io, run, q_lift, perceived, HeldObject(perceived.spheres, T_grasp_obj_meas), rng)
                 continue
+            corr = InHandCorrection(meas, T_grasp_obj_meas, grasp, handover)
             run.correction = corr
             moved = corr.T_grasp_obj[:3, :3] @ perceived.mesh.centroid + corr.T_grasp_obj[:3, 3] - (
                 T_grasp_obj[:3, :3] @ perceived.mesh.centroid + T_grasp_obj[:3, 3])

@@ -327,8 +327,18 @@ class RegraspPipeline:
             TooFewPointsError: the object is not in view in the hand.
             NoFeasibleHandoverError, NoSupportGraspError: no handover for the measured grasp.
         """
+        meas, T_grasp_obj = self.measure_in_hand(frame, perceived, q_support, T_grasp_obj_expected, timer=timer)
+        grasp, handover = self.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj, rng=rng, timer=timer)
+        return InHandCorrection(meas, T_grasp_obj, grasp, handover)
+
+    def measure_in_hand(self, frame: RGBDFrame, perceived: Perceived, q_support: FloatArray,
+                        T_grasp_obj_expected: Pose, *, timer: StageTimer) -> tuple[InHandResult, Pose]:
+        """Return the in-hand ICP result and the measured (4, 4) pose of the object in the supportive grasp frame.
+
+        Raises:
+            TooFewPointsError: the object is not in view in the hand.
+        """
         from regrasp.perception.inhand import refine_in_hand
-        from regrasp.planning.handover import plan_handover
 
         side = self.world.support_side
         T_world_grasp = self.world.grasp_poses(side, np.asarray(q_support, dtype=np.float64)[None])[0]
@@ -338,9 +348,19 @@ class RegraspPipeline:
         T_hand[:3, 3] -= 0.04 * T_world_grasp[:3, 2]
         with timer("in_hand_pose_correction"):
             meas = refine_in_hand(frame, perceived.model_points, T_exp, T_hand)
-        T_grasp_obj = invert(T_world_grasp) @ meas.T_world_obj
+        return meas, invert(T_world_grasp) @ meas.T_world_obj
+
+    def handover_for_grasp(self, perceived: Perceived, T_world_obj: Pose, T_grasp_obj: Pose, *,
+                           rng: np.random.Generator, timer: StageTimer) -> tuple[Grasp, HandoverPlan]:
+        """Return the supportive grasp as held (object frame) and the handover re-solved for it (Algorithm 1).
+
+        Raises:
+            NoFeasibleHandoverError, NoSupportGraspError: no handover for this grasp.
+        """
+        from regrasp.planning.handover import plan_handover
+
         g = Grasp(invert(T_grasp_obj), width=0.0, quality=1.0)
         with timer("handover_pose_computation"):
-            handover = plan_handover(self.world, meas.T_world_obj, [g], perceived.T_obj_functional, perceived.spheres,
+            handover = plan_handover(self.world, T_world_obj, [g], perceived.T_obj_functional, perceived.spheres,
                                      rng=rng, config=self.handover_config)
-        return InHandCorrection(meas, T_grasp_obj, g, handover)
+        return g, handover
