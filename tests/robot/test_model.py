@@ -66,7 +66,15 @@ def test_human_like_dimensions(robot: RobotModel) -> None:
         shoulder = d.body(f"{side}_shoulder_pitch_link").xpos
         elbow = d.body(f"{side}_forearm").xpos
         wrist = d.body(f"{side}_wrist_pitch_link").xpos
-        assert 0.30 <= shoulder[2] - robot.description.table_height <= 0.40
+        # Shoulders well above the table (the gripper reaches a lying object from above) and below the
+        # head camera, inside the torso box's height, clear of the head.
+        assert 0.40 <= shoulder[2] - robot.description.table_height <= 0.55
+        torso = robot.model.geom("torso")
+        torso_top = d.geom("torso").xpos[2] + torso.size[2]
+        head_bottom = d.geom("head").xpos[2] - robot.model.geom("head").size[2]
+        assert d.geom("torso").xpos[2] - torso.size[2] < shoulder[2] < torso_top < head_bottom
+        assert abs(shoulder[1]) - robot.model.geom("head").size[1] > 0.15
+        assert shoulder[2] < d.site("head_rgbd_optical").xpos[2] - 0.1
         assert np.linalg.norm(elbow - shoulder) == pytest.approx(0.30, abs=0.02)
         assert np.linalg.norm(wrist - elbow) == pytest.approx(0.28, abs=0.02)
         arm_mass = robot.model.body_subtreemass[robot.model.body(f"{side}_shoulder_pitch_link").id]
@@ -379,3 +387,19 @@ def test_corrupted_descriptions_fail_with_robot_description_error_only(tmp_path:
         RobotModel.load(file)
     except RobotDescriptionError:
         pass
+
+
+def test_head_camera_and_table_match_the_perception_data(robot: RobotModel) -> None:
+    # The segmentation/pose network was trained on synthetic views from this camera over this table:
+    # reshaping the robot (shoulder height, torso, head) must leave both exactly where they were.
+    from regrasp.perception.synth import DEFAULT_HEAD_CAMERA
+
+    d = robot.make_data()
+    mujoco.mj_kinematics(robot.model, d)
+    np.testing.assert_allclose(robot.T_world_camera(d), DEFAULT_HEAD_CAMERA.T_world_cam(), atol=1e-9)
+    assert robot.camera_intrinsics() == DEFAULT_HEAD_CAMERA.intrinsics
+    top = d.geom("table_top").xpos[2] + robot.model.geom("table_top").size[2]
+    front = d.geom("table_top").xpos[0] - robot.model.geom("table_top").size[0]
+    assert top == pytest.approx(DEFAULT_HEAD_CAMERA.table_height, abs=1e-9)
+    assert front == pytest.approx(DEFAULT_HEAD_CAMERA.table_front_x, abs=1e-9)
+    assert robot.description.table_height == DEFAULT_HEAD_CAMERA.table_height

@@ -32,7 +32,7 @@ def test_group_is_registered() -> None:
 def test_info_lists_joints_limits_and_frames(swapped: bool, capsys: pytest.CaptureFixture[str]) -> None:
     assert _run(["robot", "info"] + (["--swapped"] if swapped else [])) == 0
     out = capsys.readouterr().out
-    for text in ("left_shoulder_pitch", "right_wrist_roll", "131.8", "head_rgbd", "480x270", "functional"):
+    for text in ("left_shoulder_pitch", "right_wrist_roll", "143.2", "head_rgbd", "480x270", "functional"):
         assert text in out
     assert ("functional arm: left" in out) == swapped
 

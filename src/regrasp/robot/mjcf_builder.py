@@ -16,7 +16,8 @@ sides share joint limits.
 Frames (world = robot base: x forward, y left, z up; the origin on the floor below the torso's axis):
 
 * the table top is at ``TABLE_HEIGHT`` = 0.75 m, its front edge at x = ``TABLE_FRONT_X``; the shoulder
-  centres are ``SHOULDER_HEIGHT - TABLE_HEIGHT`` = 0.35 m above it;
+  centres are ``SHOULDER_HEIGHT - TABLE_HEIGHT`` = 0.47 m above it, 0.18 m below the head camera (whose
+  pose and intrinsics the perception data fix; the torso, neck and head boxes are shaped around them);
 * arm zero pose: hanging down, palm toward the body; joints (shoulder pitch, roll, yaw; elbow; wrist
   yaw, pitch, roll) with positive angles meaning flexion forward, abduction, internal rotation, elbow
   flexion, pronation, wrist flexion and deviation toward the thumb;
@@ -68,8 +69,15 @@ TABLE_HEIGHT = 0.75
 TABLE_FRONT_X = 0.28
 TABLE_DEPTH = 0.80
 TABLE_WIDTH = 1.40
-SHOULDER_HEIGHT = 1.10
+#: Shoulder axes 0.47 m above the table top: a supportive gripper reaches an object lying on the table from
+#: above (the paper's top-view grasps) only when the shoulder is well above it; at 0.35 m (1.10) it took
+#: a lying object from one side only (issue 5's bench: a third of the scenes feasible).
+SHOULDER_HEIGHT = 1.22
 SHOULDER_Y = 0.25
+#: The torso box ends this far above the shoulder axes; the neck above it is NECK_LENGTH long.
+TORSO_ABOVE_SHOULDER = 0.04
+NECK_LENGTH = 0.03
+_PELVIS_TOP = 0.90
 UPPER_ARM_LENGTH = 0.30
 FOREARM_LENGTH = 0.28
 #: Wrist centre to flange (the palm's origin).
@@ -183,16 +191,19 @@ def _joint(
 
 
 #: (name, axis in the right arm's link frame, lower, upper, armature, damping, kp, kv) per joint, in
-#: chain order. Gains: stiff position servos (a few mm of sag under a 1 kg load), damped near critical
-#: for the link inertia they move.
+#: chain order. Wrist pitch +-1.7 and roll +-1.5 rad (real 7-DoF arms reach +-2 rad and more there): with
+#: +-1.2 / +-0.8 the gripper could not point down at a table object from a hanging forearm; the elbow
+#: flexes to 2.5 rad (143 degrees) so that the hand comes close to the body below the shoulder.
+#: Gains: stiff position servos (a few mm of sag under a 1 kg load), damped near critical for the link
+#: inertia they move.
 _ARM_JOINTS = (
     ("shoulder_pitch", (0, -1, 0), -1.0, 3.0, 0.12, 6.0, 1200.0, 60.0),
     ("shoulder_roll", (-1, 0, 0), -0.3, 2.6, 0.12, 6.0, 1200.0, 60.0),
     ("shoulder_yaw", (0, 0, 1), -1.6, 1.6, 0.08, 4.0, 800.0, 30.0),
-    ("elbow", (0, -1, 0), 0.0, 2.3, 0.08, 4.0, 800.0, 30.0),
+    ("elbow", (0, -1, 0), 0.0, 2.5, 0.08, 4.0, 800.0, 30.0),
     ("wrist_yaw", (0, 0, 1), -1.8, 1.8, 0.03, 1.5, 300.0, 8.0),
-    ("wrist_pitch", (1, 0, 0), -1.2, 1.2, 0.03, 1.5, 300.0, 8.0),
-    ("wrist_roll", (0, -1, 0), -0.8, 0.8, 0.03, 1.5, 300.0, 8.0),
+    ("wrist_pitch", (1, 0, 0), -1.7, 1.7, 0.03, 1.5, 300.0, 8.0),
+    ("wrist_roll", (0, -1, 0), -1.5, 1.5, 0.03, 1.5, 300.0, 8.0),
 )
 
 
@@ -490,6 +501,18 @@ def collision_excludes(configuration: str = "default") -> list[tuple[str, str]]:
     return pairs
 
 
+def _torso_top() -> float:
+    return SHOULDER_HEIGHT + TORSO_ABOVE_SHOULDER
+
+
+def _head_span() -> tuple[float, float]:
+    """Return the head box's bottom and top heights: above the neck, a little above the camera."""
+    lo, hi = _torso_top() + NECK_LENGTH, CAMERA_POS[2] + 0.03
+    if hi - lo < 0.08:
+        raise ValueError(f"no room for the head between the torso (top {lo - NECK_LENGTH:.3f} m) and the camera")
+    return lo, hi
+
+
 def build_mjcf(configuration: str = "default") -> str:
     """Return the MJCF text of ``configuration`` ("default" or "swapped")."""
     left_hand, right_hand, functional = CONFIGURATIONS[configuration]
@@ -530,14 +553,20 @@ def build_mjcf(configuration: str = "default") -> str:
         rgba=_DARK_RGBA)
     _el(torso, "geom", name="pelvis", type="box", pos=(-0.04, 0, 0.85), size=(0.11, 0.14, 0.05), mass=5.0,
         rgba=_DARK_RGBA)
-    _el(torso, "geom", name="torso", type="box", pos=(-0.03, 0, 1.035), size=(0.105, 0.16, 0.135), mass=12.0,
-        rgba=_ROBOT_RGBA)
-    _el(torso, "geom", name="chest_plate", type="box", pos=(0.076, 0, 1.05), size=(0.004, 0.11, 0.09), mass=0.5,
-        rgba=_ACCENT_RGBA, contype="0", conaffinity="0")
-    _el(torso, "geom", name="neck", type="cylinder", pos=(-0.02, 0, 1.205), size=(0.035, 0.035), mass=0.8,
-        rgba=_DARK_RGBA)
-    _el(torso, "geom", name="head", type="box", pos=(-0.01, 0, 1.32), size=(0.08, 0.085, 0.08), mass=2.5,
-        rgba=_ROBOT_RGBA)
+    # The torso box runs from the pelvis to just above the shoulder axes (the shoulder housings sit in
+    # its sides); the neck fills the gap up to the head, whose box ends a little above the camera (the
+    # camera's pose is fixed by the perception data, the head is shaped around it).
+    top, bottom = _torso_top(), _PELVIS_TOP
+    _el(torso, "geom", name="torso", type="box", pos=(-0.03, 0, 0.5 * (top + bottom)),
+        size=(0.105, 0.16, 0.5 * (top - bottom)), mass=12.0, rgba=_ROBOT_RGBA)
+    _el(torso, "geom", name="chest_plate", type="box", pos=(0.076, 0, 0.5 * (top + bottom) + 0.015),
+        size=(0.004, 0.11, min(0.09, 0.5 * (top - bottom) - 0.03)), mass=0.5, rgba=_ACCENT_RGBA, contype="0",
+        conaffinity="0")
+    head_lo, head_hi = _head_span()
+    _el(torso, "geom", name="neck", type="cylinder", pos=(-0.02, 0, 0.5 * (top + head_lo)),
+        size=(0.035, 0.5 * (head_lo - top)), mass=0.8, rgba=_DARK_RGBA)
+    _el(torso, "geom", name="head", type="box", pos=(-0.01, 0, 0.5 * (head_lo + head_hi)),
+        size=(0.08, 0.085, 0.5 * (head_hi - head_lo)), mass=2.5, rgba=_ROBOT_RGBA)
     # Kinect v2 body on the head's front, pitched down with the optical axis.
     phi = math.radians(CAMERA_PITCH_DEG)
     q_kinect = _quat_axis_angle((0, 1, 0), phi)

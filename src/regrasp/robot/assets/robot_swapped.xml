@@ -28,14 +28,14 @@
     <body name="torso" pos="0 0 0">
       <geom name="pedestal" type="box" pos="-0.05 0 0.4" size="0.1 0.12 0.4" mass="30" rgba="0.22 0.23 0.26 1" />
       <geom name="pelvis" type="box" pos="-0.04 0 0.85" size="0.11 0.14 0.05" mass="5" rgba="0.22 0.23 0.26 1" />
-      <geom name="torso" type="box" pos="-0.03 0 1.035" size="0.105 0.16 0.135" mass="12" rgba="0.82 0.83 0.86 1" />
-      <geom name="chest_plate" type="box" pos="0.076 0 1.05" size="0.004 0.11 0.09" mass="0.5" rgba="0.95 0.55 0.12 1" contype="0" conaffinity="0" />
-      <geom name="neck" type="cylinder" pos="-0.02 0 1.205" size="0.035 0.035" mass="0.8" rgba="0.22 0.23 0.26 1" />
-      <geom name="head" type="box" pos="-0.01 0 1.32" size="0.08 0.085 0.08" mass="2.5" rgba="0.82 0.83 0.86 1" />
+      <geom name="torso" type="box" pos="-0.03 0 1.08" size="0.105 0.16 0.18" mass="12" rgba="0.82 0.83 0.86 1" />
+      <geom name="chest_plate" type="box" pos="0.076 0 1.095" size="0.004 0.11 0.09" mass="0.5" rgba="0.95 0.55 0.12 1" contype="0" conaffinity="0" />
+      <geom name="neck" type="cylinder" pos="-0.02 0 1.275" size="0.035 0.015" mass="0.8" rgba="0.22 0.23 0.26 1" />
+      <geom name="head" type="box" pos="-0.01 0 1.36" size="0.08 0.085 0.07" mass="2.5" rgba="0.82 0.83 0.86 1" />
       <geom name="kinect" type="box" pos="0.075 0 1.4" quat="0.887010833 0 0.461748613 0" size="0.022 0.125 0.018" mass="0.9" rgba="0.08 0.08 0.09 1" />
       <camera name="head_rgbd" mode="fixed" pos="0.09 0 1.4" xyaxes="0 -1 0 0.819152044 0 0.573576436" resolution="480 270" sensorsize="0.0048 0.0027" focalpixel="265 265" principalpixel="0 0" />
       <site name="head_rgbd_optical" pos="0.09 0 1.4" quat="0.21263111 -0.674379723 0.674379723 -0.21263111" size="0.01" rgba="0 0 1 0.5" group="4" />
-      <body name="left_shoulder_pitch_link" pos="0 0.25 1.1" gravcomp="1">
+      <body name="left_shoulder_pitch_link" pos="0 0.25 1.22" gravcomp="1">
         <joint name="left_shoulder_pitch" type="hinge" axis="-0 -1 -0" range="-1 3" armature="0.12" damping="6" />
         <geom name="left_shoulder_housing" type="capsule" fromto="0 -0.075 0 0 -0.01 0" size="0.055" mass="0.9" rgba="0.22 0.23 0.26 1" />
         <geom name="left_shoulder_ball" type="sphere" size="0.06" mass="0.5" rgba="0.82 0.83 0.86 1" />
@@ -46,7 +46,7 @@
             <joint name="left_shoulder_yaw" type="hinge" axis="-0 -0 -1" range="-1.6 1.6" armature="0.08" damping="4" />
             <geom name="left_upper_arm" type="capsule" fromto="0 0 -0.115 0 0 -0.25" size="0.046" mass="1.8" rgba="0.82 0.83 0.86 1" />
             <body name="left_forearm" pos="0 0 -0.3" gravcomp="1">
-              <joint name="left_elbow" type="hinge" axis="-0 -1 -0" range="0 2.3" armature="0.08" damping="4" />
+              <joint name="left_elbow" type="hinge" axis="-0 -1 -0" range="0 2.5" armature="0.08" damping="4" />
               <geom name="left_elbow_housing" type="capsule" fromto="0 0.035 0 0 -0.035 0" size="0.047" mass="0.6" rgba="0.22 0.23 0.26 1" />
               <geom name="left_forearm_upper" type="capsule" fromto="0 0 -0.02 0 0 -0.085" size="0.042" mass="0.5" rgba="0.82 0.83 0.86 1" />
               <body name="left_forearm_roll" pos="0 0 -0.1" gravcomp="1">
@@ -55,9 +55,9 @@
                 <geom name="left_wrist_ball" type="sphere" pos="0 0 -0.18" size="0.036" mass="0.25" rgba="0.22 0.23 0.26 1" />
                 <body name="left_wrist_pitch_link" pos="0 0 -0.18" gravcomp="1">
                   <inertial pos="0 0 0" mass="0.2" diaginertia="0.0001 0.0001 0.0001" />
-                  <joint name="left_wrist_pitch" type="hinge" axis="-1 -0 -0" range="-1.2 1.2" armature="0.03" damping="1.5" />
+                  <joint name="left_wrist_pitch" type="hinge" axis="-1 -0 -0" range="-1.7 1.7" armature="0.03" damping="1.5" />
                   <body name="left_wrist_roll_link" pos="0 0 0" gravcomp="1">
-                    <joint name="left_wrist_roll" type="hinge" axis="-0 -1 -0" range="-0.8 0.8" armature="0.03" damping="1.5" />
+                    <joint name="left_wrist_roll" type="hinge" axis="-0 -1 -0" range="-1.5 1.5" armature="0.03" damping="1.5" />
                     <geom name="left_flange" type="cylinder" pos="0 0 -0.034" size="0.034 0.006" mass="0.15" rgba="0.95 0.55 0.12 1" contype="0" conaffinity="0" />
                     <body name="left_palm" pos="0 0 -0.04" quat="0 -0.707106781 0.707106781 -0" gravcomp="1">
                       <site name="left_ee" size="0.006" rgba="1 0 0 0.5" group="4" />
@@ -137,7 +137,7 @@
           </body>
         </body>
       </body>
-      <body name="right_shoulder_pitch_link" pos="0 -0.25 1.1" gravcomp="1">
+      <body name="right_shoulder_pitch_link" pos="0 -0.25 1.22" gravcomp="1">
         <joint name="right_shoulder_pitch" type="hinge" axis="0 -1 0" range="-1 3" armature="0.12" damping="6" />
         <geom name="right_shoulder_housing" type="capsule" fromto="0 0.075 0 0 0.01 0" size="0.055" mass="0.9" rgba="0.22 0.23 0.26 1" />
         <geom name="right_shoulder_ball" type="sphere" size="0.06" mass="0.5" rgba="0.82 0.83 0.86 1" />
@@ -148,7 +148,7 @@
             <joint name="right_shoulder_yaw" type="hinge" axis="0 0 1" range="-1.6 1.6" armature="0.08" damping="4" />
             <geom name="right_upper_arm" type="capsule" fromto="0 0 -0.115 0 0 -0.25" size="0.046" mass="1.8" rgba="0.82 0.83 0.86 1" />
             <body name="right_forearm" pos="0 0 -0.3" gravcomp="1">
-              <joint name="right_elbow" type="hinge" axis="0 -1 0" range="0 2.3" armature="0.08" damping="4" />
+              <joint name="right_elbow" type="hinge" axis="0 -1 0" range="0 2.5" armature="0.08" damping="4" />
               <geom name="right_elbow_housing" type="capsule" fromto="0 -0.035 0 0 0.035 0" size="0.047" mass="0.6" rgba="0.22 0.23 0.26 1" />
               <geom name="right_forearm_upper" type="capsule" fromto="0 0 -0.02 0 0 -0.085" size="0.042" mass="0.5" rgba="0.82 0.83 0.86 1" />
               <body name="right_forearm_roll" pos="0 0 -0.1" gravcomp="1">
@@ -157,9 +157,9 @@
                 <geom name="right_wrist_ball" type="sphere" pos="0 0 -0.18" size="0.036" mass="0.25" rgba="0.22 0.23 0.26 1" />
                 <body name="right_wrist_pitch_link" pos="0 0 -0.18" gravcomp="1">
                   <inertial pos="0 0 0" mass="0.2" diaginertia="0.0001 0.0001 0.0001" />
-                  <joint name="right_wrist_pitch" type="hinge" axis="1 0 0" range="-1.2 1.2" armature="0.03" damping="1.5" />
+                  <joint name="right_wrist_pitch" type="hinge" axis="1 0 0" range="-1.7 1.7" armature="0.03" damping="1.5" />
                   <body name="right_wrist_roll_link" pos="0 0 0" gravcomp="1">
-                    <joint name="right_wrist_roll" type="hinge" axis="0 -1 0" range="-0.8 0.8" armature="0.03" damping="1.5" />
+                    <joint name="right_wrist_roll" type="hinge" axis="0 -1 0" range="-1.5 1.5" armature="0.03" damping="1.5" />
                     <geom name="right_flange" type="cylinder" pos="0 0 -0.034" size="0.034 0.006" mass="0.15" rgba="0.95 0.55 0.12 1" contype="0" conaffinity="0" />
                     <body name="right_palm" pos="0 0 -0.04" quat="0 0.707106781 0.707106781 0" gravcomp="1">
                       <site name="right_ee" size="0.006" rgba="1 0 0 0.5" group="4" />
@@ -272,10 +272,10 @@
     <position name="left_shoulder_pitch" joint="left_shoulder_pitch" kp="1200" kv="60" ctrlrange="-1 3" />
     <position name="left_shoulder_roll" joint="left_shoulder_roll" kp="1200" kv="60" ctrlrange="-0.3 2.6" />
     <position name="left_shoulder_yaw" joint="left_shoulder_yaw" kp="800" kv="30" ctrlrange="-1.6 1.6" />
-    <position name="left_elbow" joint="left_elbow" kp="800" kv="30" ctrlrange="0 2.3" />
+    <position name="left_elbow" joint="left_elbow" kp="800" kv="30" ctrlrange="0 2.5" />
     <position name="left_wrist_yaw" joint="left_wrist_yaw" kp="300" kv="8" ctrlrange="-1.8 1.8" />
-    <position name="left_wrist_pitch" joint="left_wrist_pitch" kp="300" kv="8" ctrlrange="-1.2 1.2" />
-    <position name="left_wrist_roll" joint="left_wrist_roll" kp="300" kv="8" ctrlrange="-0.8 0.8" />
+    <position name="left_wrist_pitch" joint="left_wrist_pitch" kp="300" kv="8" ctrlrange="-1.7 1.7" />
+    <position name="left_wrist_roll" joint="left_wrist_roll" kp="300" kv="8" ctrlrange="-1.5 1.5" />
     <position name="left_thumb_opposition" joint="left_thumb_opposition" kp="4" kv="0.15" ctrlrange="0 1.6" forcerange="-2 2" />
     <position name="left_thumb_flexion" tendon="left_thumb_flexion" kp="4" kv="0.1" ctrlrange="0 2.5" forcerange="-1.2 1.2" />
     <position name="left_index" tendon="left_index" kp="4" kv="0.1" ctrlrange="0 4.3" forcerange="-0.8 0.8" />
@@ -283,10 +283,10 @@
     <position name="right_shoulder_pitch" joint="right_shoulder_pitch" kp="1200" kv="60" ctrlrange="-1 3" />
     <position name="right_shoulder_roll" joint="right_shoulder_roll" kp="1200" kv="60" ctrlrange="-0.3 2.6" />
     <position name="right_shoulder_yaw" joint="right_shoulder_yaw" kp="800" kv="30" ctrlrange="-1.6 1.6" />
-    <position name="right_elbow" joint="right_elbow" kp="800" kv="30" ctrlrange="0 2.3" />
+    <position name="right_elbow" joint="right_elbow" kp="800" kv="30" ctrlrange="0 2.5" />
     <position name="right_wrist_yaw" joint="right_wrist_yaw" kp="300" kv="8" ctrlrange="-1.8 1.8" />
-    <position name="right_wrist_pitch" joint="right_wrist_pitch" kp="300" kv="8" ctrlrange="-1.2 1.2" />
-    <position name="right_wrist_roll" joint="right_wrist_roll" kp="300" kv="8" ctrlrange="-0.8 0.8" />
+    <position name="right_wrist_pitch" joint="right_wrist_pitch" kp="300" kv="8" ctrlrange="-1.7 1.7" />
+    <position name="right_wrist_roll" joint="right_wrist_roll" kp="300" kv="8" ctrlrange="-1.5 1.5" />
     <position name="right_finger_a" tendon="right_finger_a" kp="10" kv="0.5" ctrlrange="-0.35 3.8" forcerange="-2 2" />
     <position name="right_finger_b" tendon="right_finger_b" kp="10" kv="0.5" ctrlrange="-0.35 3.8" forcerange="-2 2" />
     <position name="right_finger_c" tendon="right_finger_c" kp="10" kv="0.5" ctrlrange="-0.35 3.8" forcerange="-2 2" />
