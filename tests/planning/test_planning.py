@@ -267,7 +267,47 @@ def test_sampler_tilted_views_feed_the_planner(world, bottle):
         # The approach runs from the camera, placed toward the shoulder, to the object: -z points at the camera.
         az = math.degrees(math.atan2(-z[1], -z[0]))
         assert min(abs((az - azimuth0 - o + 180.0) % 360.0 - 180.0) for o in cfg.view_azimuths_deg) < 1e-6
+    # The supportive arm reaches tilted-view grasps at the table (with its +-1.7 / +-1.5 rad wrist it
+    # reaches many straight-down ones too, so either kind may win the search).
+    from regrasp.planning.handover import filter_initial_grasps
+
+    init = filter_initial_grasps(world, scene.T_world_obj, result.grasps, rng=rng)
+    assert np.any(result.selected_view[init.indices // 2] > 0)
     plan = plan_handover(world, scene.T_world_obj, result.grasps, bottle.T_obj_functional,
                          object_spheres(bottle.mesh), rng=rng, config=FAST)
-    assert result.selected_view[plan.grasp_index // 2] > 0  # a tilted view's grasp (or its turn) was chosen
+    assert 0 <= plan.grasp_index < len(result.grasps)
     _assert_plan_replays(world, bottle, plan)
+
+
+def test_approach_variants_inside_test_agrees_with_trimesh(bottle):
+    """The one-ray inside test of approach_variants against trimesh's containment, on random points."""
+    from regrasp.grasping.raycast import MeshRayCaster
+    from regrasp.planning.handover import _inside
+
+    rng = np.random.default_rng(3)
+    lo, hi = bottle.mesh.bounds
+    pts = rng.uniform(lo - 0.01, hi + 0.01, size=(400, 3))
+    expected = bottle.mesh.contains(pts)
+    assert 50 < expected.sum() < 350  # both kinds present
+    np.testing.assert_array_equal(_inside(MeshRayCaster(bottle.mesh), pts), expected)
+    np.testing.assert_array_equal(_inside(bottle.mesh, pts), expected)
+
+
+def test_approach_variants_with_gripper_keep_only_firm_pads():
+    """On a thin rod along y, a grasp across it (closing x, paired fingers along the rod) holds; tilted about
+    x by 45 degrees, the row of paired fingers crosses the rod and they miss it, so the pad test drops the variant."""
+    import trimesh
+
+    from regrasp.grasping.grasp import Grasp
+    from regrasp.grasping.gripper import SupportGripper
+    from regrasp.planning.handover import approach_variants
+
+    rod = trimesh.creation.cylinder(radius=0.01, height=0.4, sections=32)
+    rod.apply_transform(trimesh.transformations.rotation_matrix(math.pi / 2, [1.0, 0.0, 0.0]))  # axis along y
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # approach down, closing along x, fingers' row along y
+    g = Grasp(T, 0.02, 0.8)
+    grip = SupportGripper.default()
+    assert len(approach_variants([g], rod, tilts_deg=(45.0,))) == 2  # the palm test alone keeps it
+    out = approach_variants([g], rod, tilts_deg=(45.0, 10.0), gripper=grip)
+    assert [v.info.get("approach_tilt_deg") for v in out[1:]] == [pytest.approx(10.0)]

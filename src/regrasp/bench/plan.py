@@ -45,6 +45,7 @@ class Config:
 
 def run(config: Config) -> dict[str, Any]:
     """Run the benchmark and return its JSON-able result."""
+    from regrasp.grasping.gripper import SupportGripper
     from regrasp.grasping.raycast import MeshRayCaster
     from regrasp.grasping.support import sample_support_grasps
     from regrasp.objects import get_category
@@ -65,6 +66,7 @@ def run(config: Config) -> dict[str, Any]:
     hand = robot.description.arm("supportive").hand
     max_width = float(hand.opening.widths[0]) if hand.opening is not None else float(hand.max_opening)
     tilts = tuple(float(t) for t in config.approach_tilts.split(",") if t.strip())
+    gripper = SupportGripper.default()
     category = get_category(config.category)
     rng = np.random.default_rng(config.seed)
     shoulder = world.support_shoulder
@@ -86,7 +88,7 @@ def run(config: Config) -> dict[str, Any]:
                 else:
                     grasps = body_grasps(scene, max_width=max_width)
                 if tilts:
-                    grasps = approach_variants(grasps, inst.mesh, tilts_deg=tilts)
+                    grasps = approach_variants(grasps, caster, tilts_deg=tilts, gripper=gripper)
                 row.update(support_sampling_s=time.perf_counter() - t0, n_support_grasps=len(grasps))
                 plan = plan_handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=rng,
                                      config=hcfg)

@@ -38,13 +38,17 @@ from regrasp.config import option
 from regrasp.errors import ConfigError, NoFeasibleHandoverError, NoSupportGraspError
 from regrasp.geometry.transforms import check_pose
 from regrasp.grasping.grasp import Grasp
+from regrasp.grasping.gripper import SupportGripper
+from regrasp.grasping.quality import QualityParams, pad_contact
+from regrasp.grasping.raycast import MeshRayCaster
 from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
 from regrasp.planning.plan import HandoverPlan
 from regrasp.robot.cost import joint_limit_cost
+from regrasp.robot.ik import IkConfig
 from regrasp.typing import FloatArray
 
-__all__ = ["HandoverConfig", "InitialGrasps", "approach_variants", "filter_initial_grasps", "plan_handover",
-           "pose_pool", "sample_transforms"]
+__all__ = ["HandoverConfig", "INITIAL_IK", "InitialGrasps", "approach_variants", "filter_initial_grasps",
+           "plan_handover", "pose_pool", "sample_transforms"]
 
 
 @dataclass(frozen=True)
@@ -92,6 +96,11 @@ class InitialGrasps(NamedTuple):
     reasons: dict[str, int]
 
 
+#: IK budget of the initial-pose filter: a few dozen grasps per scene, each worth solving (the search's
+#: budget, SEARCH_IK, gave up on a third of the reachable grasps at the table and so on whole scenes).
+INITIAL_IK = IkConfig(table_seeds=6, random_seeds=6, iterations_per_seed=25)
+
+
 def _pregrasp(T: FloatArray, offset: float) -> FloatArray:
     out = T.copy()
     out[..., :3, 3] -= offset * T[..., :3, 2]
@@ -112,11 +121,11 @@ def filter_initial_grasps(world: PlanningWorld, T_world_obj: object, grasps: lis
         return InitialGrasps(np.zeros(0, dtype=np.int64), np.zeros((0, 7)), np.zeros((0, 7)), {"no grasps": 1})
     Tg = T_obj @ np.stack([g.T_obj_grasp for g in grasps])
     Tp = _pregrasp(Tg, world.pregrasp_offset[side])
-    ik_g = world.solve(side, Tg, rng=rng)
+    ik_g = world.solve(side, Tg, rng=rng, config=INITIAL_IK)
     ok = ik_g.success.copy()
     q_pre = np.zeros((n, 7))
     if np.any(ok):
-        ik_p = world.solve(side, Tp[ok], rng=rng, seeds=ik_g.q[ok])
+        ik_p = world.solve(side, Tp[ok], rng=rng, seeds=ik_g.q[ok], config=INITIAL_IK)
         q_pre[ok] = ik_p.q
         ok_pre = np.zeros(n, dtype=bool)
         ok_pre[ok] = ik_p.success
@@ -134,8 +143,9 @@ def filter_initial_grasps(world: PlanningWorld, T_world_obj: object, grasps: lis
     return InitialGrasps(idx, q_pre[idx], ik_g.q[idx], reasons)
 
 
-def approach_variants(grasps: list[Grasp], mesh: trimesh.Trimesh, *, tilts_deg: tuple[float, ...],
-                      palm_to_centre: float = 0.045, palm_half: float = 0.03) -> list[Grasp]:
+def approach_variants(grasps: list[Grasp], mesh: trimesh.Trimesh | MeshRayCaster, *, tilts_deg: tuple[float, ...],
+                      palm_to_centre: float = 0.045, palm_half: float = 0.03,
+                      gripper: SupportGripper | None = None, pad_params: QualityParams | None = None) -> list[Grasp]:
     """Return the grasps followed by copies tilted about their closing (x) axis by ``tilts_deg``.
 
     A rotation about the closing axis through the grasp centre keeps both contacts, the width and the
@@ -144,6 +154,14 @@ def approach_variants(grasps: list[Grasp], mesh: trimesh.Trimesh, *, tilts_deg: 
     object far better from above-beside than from straight above (a top view's grasps). Variants whose
     palm face (``palm_to_centre`` behind the centre, +-``palm_half`` across) would lie inside the mesh are
     dropped. Variants keep the original's quality and carry ``info["approach_tilt_deg"]``.
+
+    ``mesh`` may be a :class:`MeshRayCaster` of the mesh (reuse the sampler's): the inside test casts one
+    ray per palm point (a point is inside a closed mesh when the first surface its ray meets faces away
+    from it), some hundred times faster than ``trimesh``'s containment test.
+
+    With ``gripper``, a variant must also pass the sampler's finger-pad contact test
+    (:func:`regrasp.grasping.quality.pad_contact` with ``pad_params``): the tilt swings the row of the
+    paired fingers along with the approach, so on a thin part (a spout) they may no longer lie on it.
     """
     out = list(grasps)
     if not tilts_deg or not grasps:
@@ -158,10 +176,24 @@ def approach_variants(grasps: list[Grasp], mesh: trimesh.Trimesh, *, tilts_deg: 
             variants.append(Grasp(T, g.width, g.quality, g.contacts_obj.copy(),
                                   {**g.info, "approach_tilt_deg": float(np.degrees(t))}))
             palms.append(T[:3, 3] - palm_to_centre * T[:3, 2] + offsets[:, :1] * T[:3, 0] + offsets[:, 1:] * T[:3, 1])
-    inside: np.ndarray = np.asarray(mesh.contains(np.concatenate(palms)), dtype=bool).reshape(len(variants), -1)
+    inside = _inside(mesh, np.concatenate(palms)).reshape(len(variants), -1)
     keep = np.flatnonzero(~inside.any(axis=1))
+    if gripper is not None and len(keep):
+        caster = mesh if isinstance(mesh, MeshRayCaster) else MeshRayCaster(mesh)
+        T_keep = np.stack([variants[int(k)].T_obj_grasp for k in keep])
+        widths = np.array([variants[int(k)].width for k in keep])
+        keep = keep[pad_contact(caster, T_keep, widths, gripper, pad_params or QualityParams()).ok]
     out.extend(variants[int(k)] for k in keep)
     return out
+
+
+def _inside(mesh: trimesh.Trimesh | MeshRayCaster, points: FloatArray) -> np.ndarray:
+    """Return (N,) whether ``points`` (N, 3) lie inside the closed mesh (one ray each, see approach_variants)."""
+    caster = mesh if isinstance(mesh, MeshRayCaster) else MeshRayCaster(mesh)
+    # An oblique direction: a ray along a coordinate axis would graze the axis-aligned faces of boxes.
+    direction = np.broadcast_to(np.array([0.2672612419124244, 0.5345224838248488, 0.8017837257372732]), points.shape)
+    hits = caster.cast(points, direction)
+    return np.asarray(hits.hit & (hits.normal @ direction[0] > 0.0), dtype=bool)
 
 
 def sample_transforms(count: int, midpoint: object, low: object, high: object, rng: np.random.Generator) -> FloatArray:

@@ -37,8 +37,10 @@ __all__ = ["SCENE_YAWS_DEG", "DirectCheck", "Scene", "direct_functional_feasible
 
 #: The protocol's yaws (degrees).
 SCENE_YAWS_DEG = (-45.0, 0.0, 45.0)
-#: Nominal object centre on the table: 0.12 m behind the front edge, a little toward the supportive (left) arm.
-NOMINAL_XY = (TABLE_FRONT_X + 0.12, 0.10)
+#: Nominal object centre on the table: 0.16 m behind the front edge, a little toward the supportive (left)
+#: arm. Nearer the torso and the shoulder (0.12 m, y 0.10) a lying watering can's spout pointed at the
+#: shoulder more often, and the supportive hand cannot take a spout along its axis.
+NOMINAL_XY = (TABLE_FRONT_X + 0.16, 0.04)
 
 
 @dataclass(frozen=True, eq=False)
