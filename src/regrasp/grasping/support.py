@@ -81,18 +81,19 @@ class SupportSamplerConfig:
     extra_views_below: int = option(3, "Add the side views when the top view alone selects fewer grasps than this.")
     side_elevation_deg: float = option(30.0, "Elevation of the side views above the table's plane (deg).")
     view_tilts_deg: tuple[float, ...] = option(
-        (30.0, 45.0, 75.0), "Tilted views: their viewing directions' angles from straight down (deg), each at every "
-        "azimuth of view_azimuths_deg; used only when the caller gives a reference point.", cli=False)
+        (30.0, 50.0, 70.0, 85.0), "Tilted views: their viewing directions' angles from straight down (deg), each at "
+        "every azimuth of view_azimuths_deg; used only when the caller gives a reference point.", cli=False)
     view_azimuths_deg: tuple[float, ...] = option(
-        (-60.0, -30.0, 0.0), "Tilted views: azimuths (deg, about world z) of the cameras relative to the direction "
-        "from the object toward the reference point (the supportive shoulder).", cli=False)
+        (-90.0, -60.0, -30.0, 0.0, 30.0), "Tilted views: azimuths (deg, about world z) of the cameras relative to the "
+        "direction from the object toward the reference point (the supportive shoulder).", cli=False)
     top_view: bool = option(True, "Sample the paper's straight-down view as well as the tilted ones.")
     separate_views: bool = option(True, "The separation applies among the grasps of one view only (those of "
                                   "different views approach from different directions).")
     min_grasps_per_view: int = option(4, "With separate_views: every view keeps at least this many of its best "
                                       "separated grasps (after the threshold stop of the whole set).")
     tilted_image_size: int = option(96, "Image size (pixels, square) of the tilted views.")
-    tilted_max_candidates: int = option(60, "Image survivors of each tilted view scored on the mesh.")
+    tilted_max_candidates: int = option(40, "Image survivors of each tilted view scored on the mesh.")
+    tilted_max_edge_points: int = option(200, "Edge pixels paired in each tilted view (all pairs of a random subset).")
 
     def __post_init__(self) -> None:
         if self.image_size < 16:
@@ -119,7 +120,8 @@ class SupportSamplerConfig:
             raise ConfigError("min_grasps_per_view", expected=">= 0", got=repr(self.min_grasps_per_view))
         if self.tilted_image_size < 16:
             raise ConfigError("tilted_image_size", expected=">= 16 pixels", got=repr(self.tilted_image_size))
-        for name in ("max_edge_points", "max_candidates", "tilted_max_candidates", "n_noise_samples", "max_grasps"):
+        for name in ("max_edge_points", "max_candidates", "tilted_max_candidates", "tilted_max_edge_points",
+                     "n_noise_samples", "max_grasps"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, expected=">= 1", got=repr(getattr(self, name)))
         if not 0 <= self.min_grasps <= self.max_grasps:
@@ -128,7 +130,7 @@ class SupportSamplerConfig:
     def image_params(self, *, tilted: bool = False) -> ImageSamplerParams:
         """The image stage's parameters (of a tilted view with ``tilted``)."""
         return ImageSamplerParams(friction_coef=self.friction_coef, edge_slope=self.edge_slope,
-                                  max_edge_points=self.max_edge_points,
+                                  max_edge_points=self.tilted_max_edge_points if tilted else self.max_edge_points,
                                   max_candidates=self.tilted_max_candidates if tilted else self.max_candidates,
                                   depth_fraction=self.depth_fraction)
 
