@@ -266,7 +266,7 @@ class RegraspAgent:
         a centimetre above the table, wherever the object now sits in the hand.
         """
         self._goto(io, run, {self.sup: q_lift, self.fun: self.world.home[self.fun]}, rng=rng, held=held,
-                   what="back above the table")
+                   endpoint_contact=True, what="back above the table")
         q = io.joint_positions(self.sup)
         T_grasp = self._grasp_pose(self.sup, q)
         T_obj = T_grasp @ held.T_grasp_obj
@@ -274,7 +274,8 @@ class RegraspAgent:
         T_down = T_grasp.copy()
         T_down[2, 3] -= max(0.0, low - (self.pipeline.table_z + 0.01))
         down = self._cartesian(self.sup, q, T_down, rng, "lower onto the table")
-        self._straight(io, run, {self.sup: down}, held=held, touching=True, what="lower onto the table")
+        self._straight(io, run, {self.sup: down}, held=held, touching=True, endpoint_contact=True,
+                       what="lower onto the table")
         self._undo_support(io, run, rng)
 
     def regrasp(self, io: RobotInterface, *, rng: np.random.Generator, run: AgentRun | None = None) -> AgentRun:
