@@ -18,11 +18,12 @@ the robot description). Ground truth never enters.
 
 from __future__ import annotations
 
+import functools
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar, cast
 
 import numpy as np
 import trimesh
@@ -59,6 +60,26 @@ class PipelineConfig:
     registration_candidates: int = option(
         2, "Pose hypotheses (the most consistent turns of the detected pose) registered; the lowest cost wins.")
     threads: int = option(2, "torch threads of the network.")
+
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _one_blas_thread(func: _F) -> _F:
+    """Run ``func`` with BLAS single-threaded.
+
+    The pipeline's solves are small (L-BFGS on a few dozen parameters, 3x3 and 600x40 products): a
+    multi-threaded BLAS spends more time waking its threads than computing, and far more on a loaded
+    machine (shape registration: 1.5-4.5 s with two BLAS threads, 0.5-1.1 s with one, same results).
+    """
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"):
+            return func(*args, **kwargs)
+
+    return cast(_F, wrapper)
 
 
 class StageTimer:
@@ -248,6 +269,7 @@ class RegraspPipeline:
                 self._self_filter = SelfFilter(self.robot)
             return self._self_filter.apply(frame, robot_qpos)
 
+    @_one_blas_thread
     def perceive(self, frame: RGBDFrame, *, rng: np.random.Generator, timer: StageTimer) -> Perceived:
         """Detect the object in ``frame``, estimate its pose and register the shape space to it.
 
@@ -286,6 +308,7 @@ class RegraspPipeline:
 
     # --------------------------------------------------------------------------------- planning
 
+    @_one_blas_thread
     def plan_initial(self, perceived: Perceived, *, rng: np.random.Generator, timer: StageTimer,
                      exclude: tuple[Pose, ...] = (), exclude_radius: float = 0.025) -> InitialPlan:
         """Sample supportive grasps on the registered mesh, search the handover, plan the observation pose.
@@ -331,6 +354,7 @@ class RegraspPipeline:
         grasp, handover = self.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj, rng=rng, timer=timer)
         return InHandCorrection(meas, T_grasp_obj, grasp, handover)
 
+    @_one_blas_thread
     def measure_in_hand(self, frame: RGBDFrame, perceived: Perceived, q_support: FloatArray,
                         T_grasp_obj_expected: Pose, *, timer: StageTimer) -> tuple[InHandResult, Pose]:
         """Return the in-hand ICP result and the measured (4, 4) pose of the object in the supportive grasp frame.
@@ -350,6 +374,7 @@ class RegraspPipeline:
             meas = refine_in_hand(frame, perceived.model_points, T_exp, T_hand)
         return meas, invert(T_world_grasp) @ meas.T_world_obj
 
+    @_one_blas_thread
     def handover_for_grasp(self, perceived: Perceived, T_world_obj: Pose, T_grasp_obj: Pose, *,
                            rng: np.random.Generator, timer: StageTimer) -> tuple[Grasp, HandoverPlan]:
         """Return the supportive grasp as held (object frame) and the handover re-solved for it (Algorithm 1).
