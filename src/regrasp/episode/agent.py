@@ -114,7 +114,9 @@ class RegraspAgent:
     # ------------------------------------------------------------------------------ motions
 
     def _q(self, io: RobotInterface) -> dict[str, FloatArray]:
-        return {s: np.asarray(io.joint_positions(s), dtype=np.float64) for s in (self.sup, self.fun)}
+        """The measured joints, clipped into the limits (an arm pushed by a contact reads a hair beyond one)."""
+        return {s: np.clip(np.asarray(io.joint_positions(s), dtype=np.float64), self.world.limits[s][:, 0],
+                           self.world.limits[s][:, 1]) for s in (self.sup, self.fun)}
 
     def _goto(self, io: RobotInterface, run: AgentRun, goal: dict[str, FloatArray], *, rng: np.random.Generator,
               held: HeldObject | None = None, obstacle: tuple[Any, Pose] | None = None,
