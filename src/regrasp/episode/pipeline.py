@@ -362,7 +362,7 @@ class RegraspPipeline:
         Raises:
             TooFewPointsError: the object is not in view in the hand.
         """
-        from regrasp.perception.inhand import refine_in_hand
+        from regrasp.perception.inhand import InHandConfig, refine_in_hand
 
         side = self.world.support_side
         T_world_grasp = self.world.grasp_poses(side, np.asarray(q_support, dtype=np.float64)[None])[0]
@@ -371,7 +371,10 @@ class RegraspPipeline:
         T_hand = T_world_grasp.copy()
         T_hand[:3, 3] -= 0.04 * T_world_grasp[:3, 2]
         with timer("in_hand_pose_correction"):
-            meas = refine_in_hand(frame, perceived.model_points, T_exp, T_hand)
+            # The self-filter already removed the hand's own pixels: the cuboid crop around it would only
+            # remove object points too (all of a small mug's).
+            meas = refine_in_hand(frame, perceived.model_points, T_exp, T_hand,
+                                  config=InHandConfig(hand_half_extents=(1e-3, 1e-3, 1e-3)))
         return meas, invert(T_world_grasp) @ meas.T_world_obj
 
     @_one_blas_thread
