@@ -40,6 +40,8 @@ class InHandConfig:
     max_distance: float = option(0.04, "First correspondence distance of the robust ICP, metres.")
     final_distance: float = option(0.004, "Last correspondence distance of the robust ICP, metres.")
     flips: bool = option(True, "Also try the object turned about its long axes (90/180 degrees) and keep the best.")
+    axis_turns: int = option(12, "Also try the object turned about its standing axis in this many equal steps (a "
+                             "mug's or can's body fits any turn; the handle decides); 0 or 1: none.")
 
 
 @dataclass(frozen=True)
@@ -101,7 +103,9 @@ def refine_in_hand(
     if config.flips:
         # Turns about the model's own axes through its centroid: the 90-degree flips that the paper's
         # in-hand ICP fell into, kept as explicit hypotheses so the best fit wins.
-        hyps = np.concatenate([rotations_about_axis(axis, 4) for axis in np.eye(3)])
+        hyps = np.concatenate([rotations_about_axis(axis, 4) for axis in np.eye(3)]
+                              + ([rotations_about_axis(np.array([0.0, 0.0, 1.0]), config.axis_turns)[1:]]
+                                 if config.axis_turns > 1 else []))
         result = register_multi(points, target, hypotheses=hyps, **kwargs)  # type: ignore[arg-type]
     else:
         result = register(points, target, **kwargs)  # type: ignore[arg-type]
