@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from regrasp.objects import get_category
-from regrasp.objects.spray_bottle import TRIGGER_RANGE_RAD
+from regrasp.objects.spray_bottle import TRIGGER_RANGE_RAD, WRAP_DEPTH
 
 from .conftest import all_instances
 
@@ -53,27 +53,43 @@ def test_grasp_frame_is_a_rigid_transform(instances, name, i):
 @pytest.mark.parametrize("i", range(5))
 def test_spray_bottle_trigger_grasp(instances, i):
     inst = instances["spray_bottle"][i]
-    T, fp, trigger = inst.T_obj_functional, inst.functional_point, inst.trigger
+    T, fp, trigger, mesh = inst.T_obj_functional, inst.functional_point, inst.trigger, inst.mesh
     assert trigger is not None
-    # Convention: x_g = -y_obj, y_g = -z_obj, z_g = +x_obj, origin on the neck axis at the fingertip's height.
+    # Convention: x_g = -y_obj, y_g = -z_obj, z_g = +x_obj; the origin is the centre of the index finger's
+    # wrap circle: on the symmetry plane at the fingertip's height, WRAP_DEPTH in front of the neck's back.
     np.testing.assert_allclose(T[:3, :3], [[0, 0, 1], [-1, 0, 0], [0, -1, 0]], atol=1e-12)
-    np.testing.assert_allclose(T[:3, 3], [0.0, 0.0, fp[2]], atol=1e-12)
-    # The contact point lies on the trigger's front face (a vertex of it), in front of the neck.
+    r_neck = float(inst.params["neck_radius"])
+    np.testing.assert_allclose(T[:3, 3], [WRAP_DEPTH - r_neck, 0.0, fp[2]], atol=1e-12)
+    origin, y_g, z_g = T[:3, 3], T[:3, 1], T[:3, 2]
+    axis = np.array([0.0, 0.0, fp[2]])
+    assert _inside(mesh, axis) and not _inside(trigger.mesh, origin)  # the origin: between neck axis and trigger
+    assert 0.0 < origin[0] < fp[0]
+    assert not _inside(mesh, axis - (r_neck + 0.001) * z_g)  # the neck's back, where the knuckles rest
+    # The contact point lies on the trigger's front face (a vertex of it), on the -y half the right index
+    # finger reaches, trigger_reach in front of the neck's back.
     assert _distance(trigger.mesh, fp) < 1e-6
     assert _distance(trigger.mesh, fp + 0.002 * np.array([1.0, 0, 0])) > 1e-4  # outward: the front side
-    r_neck = float(inst.params["neck_radius"]) * np.sqrt(float(inst.params["scale"]))
-    assert fp[0] > r_neck
-    # The origin is on the grip's axis, inside the neck; the palm-side point behind the neck is outside.
-    assert _inside(inst.mesh, T[:3, 3])
-    assert not _inside(inst.mesh, T[:3, 3] - (r_neck + 0.005) * T[:3, 2])
+    assert -0.5 * float(inst.params["trigger_width"]) < fp[1] < 0.0
+    assert fp[0] == pytest.approx(float(inst.params["trigger_reach"]) - r_neck, abs=1e-9)
+    # The lower fingers (22, 44, 65 mm below the index line) wrap the grip: solid on the neck's axis line,
+    # free at the palm's side; the palm's plane behind the grip is free from above the index finger down
+    # past the little finger (no shoulder or head in the way).
+    for dy in (0.022, 0.044, 0.065, 0.075):
+        assert _inside(mesh, axis + dy * y_g)
+    palm_x = -r_neck - 0.002
+    for dy in np.linspace(-0.015, 0.075, 10):
+        for side in np.linspace(0.0, 0.09, 10):
+            assert not _inside(mesh, np.array([palm_x, side, fp[2] - dy]))
     # The trigger hangs free of the bottle at rest and fully pulled, and pulling moves it toward the grip.
     np.testing.assert_allclose(np.linalg.norm(trigger.hinge_axis), 1.0)
     assert trigger.range_rad == TRIGGER_RANGE_RAD
     for angle in trigger.range_rad:
-        overlap = trimesh.boolean.intersection([inst.mesh, trigger.mesh_at(angle)], engine="manifold")
+        overlap = trimesh.boolean.intersection([mesh, trigger.mesh_at(angle)], engine="manifold")
         assert overlap.volume < 1e-9
     pulled = trigger.transform_at(trigger.range_rad[1]) @ np.append(fp, 1.0)
     assert pulled[0] < fp[0] - 0.003
+    # Short enough that the middle finger (its top 13.5 mm below the index line) passes under it.
+    assert trigger.mesh.bounds[0, 2] > fp[2] - 0.010
 
 
 @pytest.mark.parametrize("name", ["watering_can", "mug"])

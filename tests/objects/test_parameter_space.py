@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from regrasp.objects.category import CATEGORY_NAMES, _module
 from regrasp.objects.params import Choice
+from regrasp.objects.spray_bottle import WRAP_DEPTH
 
 
 def _params(name: str):
@@ -35,8 +36,12 @@ def test_every_parameter_draw_builds_a_closed_solid_with_a_valid_grasp(name):
         R = shape.T_obj_functional[:3, :3]
         np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
         origin = shape.T_obj_functional[:3, 3]
-        assert shape.mesh.contains(origin[None])[0]  # on the neck axis / inside the handle bar
-        if shape.trigger is not None:
+        if shape.trigger is None:
+            assert shape.mesh.contains(origin[None])[0]  # inside the handle bar
+        else:  # the index finger's wrap centre: in front of the neck's axis, behind the trigger
+            assert shape.mesh.contains((origin - WRAP_DEPTH * 0.5 * shape.T_obj_functional[:3, 2])[None])[0]
+            assert not shape.trigger.mesh.contains(origin[None])[0]
+            assert shape.functional_point[0] > origin[0]
             pulled = shape.trigger.mesh_at(shape.trigger.range_rad[1])
             overlap = trimesh.boolean.intersection([shape.mesh, pulled], engine="manifold")
             assert overlap.volume < 1e-9
