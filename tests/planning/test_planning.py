@@ -311,3 +311,14 @@ def test_approach_variants_with_gripper_keep_only_firm_pads():
     assert len(approach_variants([g], rod, tilts_deg=(45.0,))) == 2  # the palm test alone keeps it
     out = approach_variants([g], rod, tilts_deg=(45.0, 10.0), gripper=grip)
     assert [v.info.get("approach_tilt_deg") for v in out[1:]] == [pytest.approx(10.0)]
+
+
+def test_view_pose_keeps_the_object_beyond_the_cameras_minimal_range(world, bottle):
+    from regrasp.planning.view_pose import MIN_RANGE, plan_view_pose
+
+    _, _, plan = _plan(world, bottle)
+    spheres = object_spheres(bottle.mesh)
+    view = plan_view_pose(world, plan.grasp, bottle.T_obj_functional, spheres, rng=np.random.default_rng(1))
+    T_cam, T = view.T_world_camera, view.T_world_obj
+    centres = spheres.centers @ T[:3, :3].T + T[:3, 3]
+    assert np.min((centres - T_cam[:3, 3]) @ T_cam[:3, 2] - spheres.radii) >= MIN_RANGE

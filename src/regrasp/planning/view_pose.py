@@ -31,10 +31,15 @@ from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
 from regrasp.planning.plan import ViewPose
 from regrasp.typing import FloatArray
 
-__all__ = ["VIEW_DISTANCE", "plan_view_pose", "view_candidates"]
+__all__ = ["MIN_RANGE", "VIEW_DISTANCE", "plan_view_pose", "view_candidates"]
 
 #: d = d_min + D: the Kinect v2's minimal range plus the paper's offset (m).
 VIEW_DISTANCE = 0.5 + 0.1
+#: The camera's closest valid reading (m, along the optical axis): every part of the object must lie beyond
+#: it by this margin, else its depth is dropped (a mug held at d = 0.6 m with its far side at 0.6 m had 46 of
+#: its 1531 pixels with depth).
+MIN_RANGE = 0.5
+RANGE_MARGIN = 0.03
 
 
 def _axis_rotation(axis: FloatArray, angle: FloatArray) -> FloatArray:
@@ -107,36 +112,49 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
         T_world_camera = world.robot.T_world_camera(world.model_data())
     T_cam = check_pose("T_world_camera", T_world_camera)
     sup, fun = world.support_side, world.functional_side
-    tiers = []
-    for toward in (False, True):
-        F, dist = view_candidates(T_cam, toward_camera=toward)
-        tiers.append((toward, F, dist < 1.0))
+    # Nearer parts of the object than the sensor's minimal range have no depth: candidates that put any
+    # part there are skipped, and when none is left at f_o's distance the search moves f_o farther away.
     chosen_F = np.eye(4)
     chosen_obj = np.eye(4)
     q_best = np.zeros(7)
     toward_chosen, tried, found = False, 0, False
-    # One IK batch per pair of tiers (spins away + spins toward, then tilts/offsets away + toward): small
-    # batches cost about their per-call overhead, so the pair costs what one tier would.
-    for spins_only in (True, False):
-        batch: list[tuple[bool, FloatArray]] = []
-        for toward, F, is_spin in tiers:
-            sel = np.flatnonzero(is_spin if spins_only else ~is_spin)
-            batch.extend((toward, F[i]) for i in sel)
-        if not batch:
-            continue
-        Fs = np.stack([f for _, f in batch])
-        T_obj = Fs @ np.linalg.inv(T_of)
-        tried += len(batch)
-        ik = world.solve(sup, T_obj @ grasp.T_obj_grasp, rng=rng)
-        ok = np.flatnonzero(ik.success)
-        if len(ok):
-            home = np.repeat(world.home[fun][None], len(ok), axis=0)
-            clear = np.minimum(world.arm_clearance(ik.q[ok], home),
-                               world.object_clearance(spheres, T_obj[ok], ik.q[ok], home))
-            ok = ok[clear >= 0.0]
-        if len(ok):
-            j = int(ok[0])  # away before toward, each closest first
-            chosen_F, chosen_obj, q_best, toward_chosen, found = Fs[j], T_obj[j], ik.q[j], batch[j][0], True
+    distance = VIEW_DISTANCE
+    for extra in (0.0, 0.1, 0.2):
+        distance = VIEW_DISTANCE + extra
+        tiers: list[tuple[bool, FloatArray, np.ndarray]] = []
+        for toward in (False, True):
+            F, dist = view_candidates(T_cam, toward_camera=toward, distance=distance)
+            tiers.append((toward, F, dist < 1.0))
+        # One IK batch per pair of tiers (spins away + spins toward, then tilts/offsets away + toward): small
+        # batches cost about their per-call overhead, so the pair costs what one tier would.
+        for spins_only in (True, False):
+            batch: list[tuple[bool, FloatArray]] = []
+            for toward, F, is_spin in tiers:
+                sel = np.flatnonzero(is_spin if spins_only else ~is_spin)
+                batch.extend((toward, F[i]) for i in sel)
+            if not batch:
+                continue
+            Fs = np.stack([f for _, f in batch])
+            T_obj = Fs @ np.linalg.inv(T_of)
+            tried += len(batch)
+            centres = np.einsum("bij,kj->bki", T_obj[:, :3, :3], spheres.centers) + T_obj[:, None, :3, 3]
+            depth = (centres - T_cam[:3, 3]) @ T_cam[:3, 2] - spheres.radii
+            seen = depth.min(axis=1) >= MIN_RANGE + RANGE_MARGIN
+            if not np.any(seen):
+                continue
+            Fs, T_obj, batch = Fs[seen], T_obj[seen], [b for b, k in zip(batch, seen) if k]
+            ik = world.solve(sup, T_obj @ grasp.T_obj_grasp, rng=rng)
+            ok = np.flatnonzero(ik.success)
+            if len(ok):
+                home = np.repeat(world.home[fun][None], len(ok), axis=0)
+                clear = np.minimum(world.arm_clearance(ik.q[ok], home),
+                                   world.object_clearance(spheres, T_obj[ok], ik.q[ok], home))
+                ok = ok[clear >= 0.0]
+            if len(ok):
+                j = int(ok[0])  # away before toward, each closest first
+                chosen_F, chosen_obj, q_best, toward_chosen, found = Fs[j], T_obj[j], ik.q[j], batch[j][0], True
+                break
+        if found:
             break
     if not found:
         raise UnreachableError("observation pose", expected="a reachable, collision-free pose near f_o",
@@ -144,7 +162,7 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
     z = T_cam[:3, 2]
     axis = -z if toward_chosen else z
     tilt = math.degrees(math.acos(float(np.clip(chosen_F[:3, 2] @ axis, -1.0, 1.0))))
-    offset = float(np.linalg.norm(chosen_F[:3, 3] - (T_cam[:3, 3] + VIEW_DISTANCE * z)))
+    offset = float(np.linalg.norm(chosen_F[:3, 3] - (T_cam[:3, 3] + distance * z)))
     x_proj = chosen_F[:3, 0] - (chosen_F[:3, 0] @ z) * z
     spin = math.degrees(math.atan2(float(np.cross(T_cam[:3, 0], x_proj) @ z), float(T_cam[:3, 0] @ x_proj)))
     return ViewPose(q_support=q_best, T_world_obj=chosen_obj, T_world_functional=chosen_F, T_world_camera=T_cam,
