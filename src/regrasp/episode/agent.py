@@ -59,7 +59,8 @@ class AgentConfig:
     preshape_margin: float = option(0.02, "The supportive hand opens this much wider than the grasp (m).")
     empty_closure: float = option(0.85, "A hand closed further than this fraction of its closed-on-nothing posture "
                                   "holds nothing.")
-    index_rest: float = option(0.2, "Index finger target (fraction of its range) while gripping a trigger object.")
+    index_rest: float = option(0.55, "Index finger target (fraction of its range) while gripping a trigger object: "
+                               "curled onto the trigger without pulling it (at 0.2 the fingertip stays 8 cm off).")
     tilt_deg: float = option(70.0, "Pouring tilt of a can or mug in use (deg).")
     motion: MotionConfig = field(default_factory=MotionConfig, metadata={"cli": False, "help": "motion planning"})
 
