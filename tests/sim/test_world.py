@@ -117,7 +117,9 @@ def test_trigger_turns_under_a_pull_and_springs_back(robot, bottle) -> None:
     ob = world._obj_body
     part = bottle.trigger
     p_world = (T @ np.r_[bottle.functional_point, 1.0])[:3]
-    lever = float(np.linalg.norm(np.cross(bottle.functional_point - part.hinge_point, part.hinge_axis)))
+    # The pull is along -x of the object: its torque about the hinge per newton (not the full hinge-to-point
+    # distance, which assumes the force perpendicular to it).
+    lever = abs(float(np.cross(bottle.functional_point - part.hinge_point, [-1.0, 0.0, 0.0]) @ part.hinge_axis))
     lo, hi = world.trigger_range
     assert (lo, hi) == pytest.approx(part.range_rad)
     for force in (3.0, 5.0):

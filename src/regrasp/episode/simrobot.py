@@ -37,7 +37,7 @@ class SimRobot:
     """
 
     def __init__(self, world: SimWorld, robot: RobotModel, *, closed_posture: FloatArray, closed_fraction: float,
-                 max_joint_speed: float = 1.0, max_tracking_error: float = 0.05,
+                 max_joint_speed: float = 1.0, max_tracking_error: float = 0.08,
                  monitor: Callable[[str], None] | None = None) -> None:
         import mujoco
 

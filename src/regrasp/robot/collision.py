@@ -29,11 +29,16 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
-import mujoco
+# MuJoCo picks its OpenGL backend at import: set the offscreen one first, or any later render in the
+# process fails (this module is often the first to import mujoco).
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
 import numpy as np
 from scipy import ndimage
 
