@@ -136,8 +136,12 @@ class RegraspAgent:
 
     def _straight(self, io: RobotInterface, run: AgentRun, goal: dict[str, FloatArray], *,
                   held: HeldObject | None = None, obstacle: tuple[Any, Pose] | None = None,
-                  touching: bool, endpoint_contact: bool = False, what: str) -> None:
-        """A straight joint-space segment (approach, lift, retreat) checked with hand-object contact allowed."""
+                  touching: bool, endpoint_contact: bool = False, leaving: int = 0, what: str) -> None:
+        """A straight joint-space segment (approach, lift, retreat) checked with hand-object contact allowed.
+
+        ``leaving``: the first waypoints of a retreat out of contact (hands touching at a handover) are not
+        checked, only the path from the ``leaving``-th waypoint on: backing away cannot deepen a contact.
+        """
         start = self._q(io)
         rows = {s: np.atleast_2d(np.asarray(goal[s], dtype=np.float64)) for s in goal}
         k = max(len(r) for r in rows.values())
@@ -146,8 +150,9 @@ class RegraspAgent:
                 for s in start}
         # A hand pressing on the object pushes its arm a hair past a limit: the path starts at the limit.
         path = {s: np.clip(p, self.world.limits[s][:, 0], self.world.limits[s][:, 1]) for s, p in path.items()}
+        checked = {s: p[min(leaving, len(p) - 1):] for s, p in path.items()}
         with run.timer("motion_planning"):
-            verdict = check_path(self.world, path, held=held, obstacles_obj=obstacle, ignore_hand_object=touching,
+            verdict = check_path(self.world, checked, held=held, obstacles_obj=obstacle, ignore_hand_object=touching,
                                  endpoint_contact=endpoint_contact, config=self.config.motion)
         if not verdict.ok:
             raise AgentFailure("motion", f"{what}: the straight segment collides (clearance "
@@ -375,7 +380,7 @@ class RegraspAgent:
         run.T_grasp_obj_functional = T_fun_obj
         held_f = HeldObject(perceived.spheres, T_fun_obj, side=self.fun)
         back = self._cartesian(self.sup, q, T, rng, "supportive retreat")
-        self._straight(io, run, {self.sup: back}, held=held_f, touching=True, endpoint_contact=True,
+        self._straight(io, run, {self.sup: back}, held=held_f, touching=True, endpoint_contact=True, leaving=2,
                        what="supportive retreat")
         self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held_f, what="supportive arm home")
 
