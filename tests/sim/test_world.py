@@ -310,13 +310,20 @@ def test_bad_builds_fail_clearly(robot, bottle) -> None:
 
 
 def test_a_lying_bottle_rolls_to_rest_and_stays_there_when_placed_at_rest(robot, bottle) -> None:
-    """The protocol's placement (trigger up) is a balance point for this bottle: it rolls a quarter turn."""
+    """Dropped from 2 cm above its protocol placement, the bottle falls, settles, and stays where it settled.
+
+    (The earlier bottle rolled a quarter turn from the protocol's pose; the current one lies stably there, so
+    the drop provides the motion resting_pose must report.)
+    """
     from regrasp.sim.placement import resting_pose
 
     scene = make_scene(bottle.mesh, bottle.T_obj_functional, 0.0, np.random.default_rng(0))
-    rest = resting_pose(robot, bottle, scene.T_world_obj)
+    T_drop = scene.T_world_obj.copy()
+    T_drop[2, 3] += 0.02
+    rest = resting_pose(robot, bottle, T_drop)
     assert rest.stable and rest.seconds < 3.0
-    assert rest.turned_deg > 20.0  # it did roll (the reason for resting_pose)
+    assert rest.moved > 0.015  # it fell onto the table
+    assert rest.moved == pytest.approx(float(np.linalg.norm(rest.T_world_obj[:3, 3] - T_drop[:3, 3])), abs=1e-9)
     world = SimWorld.build(robot, bottle, rest.T_world_obj)
     world.settle(1.0)
     T = world.T_world_obj_true()

@@ -323,7 +323,7 @@ class RegraspAgent:
                 except UnreachableError as exc:
                     raise AgentFailure("no_view_pose", f"for the grasp as taken: {exc}") from None
             self._goto(io, run, {self.sup: view.q_support, self.fun: self.world.home[self.fun]}, rng=rng,
-                       held=held, what="observation pose")
+                       held=held, endpoint_contact=True, what="observation pose")
             io.wait(0.3)  # let the object stop swinging before the picture
             frame = self.pipeline.self_filter(io.observe(rng), io.robot_qpos(), timer=run.timer)
             run.frames["in_hand"] = frame
@@ -382,7 +382,8 @@ class RegraspAgent:
         back = self._cartesian(self.sup, q, T, rng, "supportive retreat")
         self._straight(io, run, {self.sup: back}, held=held_f, touching=True, endpoint_contact=True, leaving=2,
                        what="supportive retreat")
-        self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held_f, what="supportive arm home")
+        self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held_f, endpoint_contact=True,
+                   what="supportive arm home")
 
     def _has_trigger(self) -> bool:
         from regrasp.objects import get_category
