@@ -10,7 +10,7 @@ from typing import Any
 __all__ = ["register", "DEFAULT_SEEDS"]
 
 #: Default novel instance (test seed) per category: the demo's instance unless --seed is given.
-DEFAULT_SEEDS = {"spray_bottle": 0, "watering_can": 0, "mug": 0}
+DEFAULT_SEEDS = {"spray_bottle": 2, "watering_can": 0, "mug": 0}
 
 _EPILOG = """\
 The trial: a novel instance (a test seed of the category's generator, never seen in training) lies on
@@ -34,7 +34,7 @@ def register(sub: Any) -> None:
                    help="test seed of the novel instance (default: the category's demo instance)")
     p.add_argument("--instance", default=None, metavar="JSON",
                    help="an annotated object file (objects JSON format) instead of a generated instance")
-    p.add_argument("--yaw", type=float, default=-45.0, help="placement yaw in degrees (protocol: -45, 0, 45)")
+    p.add_argument("--yaw", type=float, default=0.0, help="placement yaw in degrees (protocol: -45, 0, 45)")
     p.add_argument("--trial-seed", type=int, default=None,
                    help="seed of placement jitter, sensor noise and the pipeline's sampling (default: --seed)")
     p.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder (default: ./demo_out)")
