@@ -36,7 +36,8 @@ def register(sub: Any) -> None:
                    help="an annotated object file (objects JSON format) instead of a generated instance")
     p.add_argument("--yaw", type=float, default=0.0, help="placement yaw in degrees (protocol: -45, 0, 45)")
     p.add_argument("--trial-seed", type=int, default=None,
-                   help="seed of placement jitter, sensor noise and the pipeline's sampling (default: --seed)")
+                   help="seed of placement jitter, sensor noise and the pipeline's sampling (default: the seed "
+                        "`regrasp eval --seed 0` gives this instance and yaw, so the demo is that trial)")
     p.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder (default: ./demo_out)")
     p.add_argument("--video", action="store_true", help="also record the episode (episode.mp4)")
     p.set_defaults(func=_demo)
@@ -52,10 +53,13 @@ def _demo(args: argparse.Namespace) -> int:
     get_category(args.category)  # unknown category: one readable line, exit 2
     if args.instance is not None and not Path(args.instance).is_file():
         raise ConfigError(f"--instance {args.instance}", expected="an objects JSON file", got="no such file")
+    from regrasp.eval.specs import instance_name, trial_seed
+
     seed = args.seed if args.seed is not None else DEFAULT_SEEDS.get(args.category, 0)
     spec = TrialSpec(args.category, instance_seed=seed, yaw_deg=args.yaw,
-                     seed=args.trial_seed if args.trial_seed is not None else seed,
                      instance_path=str(args.instance) if args.instance else None)
+    run_seed = args.trial_seed if args.trial_seed is not None else trial_seed(0, instance_name(spec), args.yaw, 0)
+    spec = TrialSpec(spec.category, spec.instance_seed, spec.yaw_deg, run_seed, spec.instance_path)
     print(f"regrasp demo: {spec.key} -> {args.out}/", file=sys.stderr)
     outcome = run_trial(spec, args.out, EpisodeConfig(video=args.video))
     write_trial_files(args.out, outcome)
