@@ -36,7 +36,10 @@ def _samples(mesh: trimesh.Trimesh) -> np.ndarray:
     return np.asarray(trimesh.sample.sample_surface_even(mesh, 2000, seed=0)[0])
 
 
-def test_true_pose_is_consistent_and_violations_are_measured(view: tuple[RGBDFrame, trimesh.Trimesh, np.ndarray]) -> None:
+View = tuple[RGBDFrame, trimesh.Trimesh, np.ndarray]
+
+
+def test_true_pose_is_consistent_and_violations_are_measured(view: View) -> None:
     frame, mesh, T = view
     pts = _samples(mesh)
     c = view_consistency(frame, pts, T, table_z=TABLE_HEIGHT)
@@ -63,7 +66,7 @@ def test_turned_copies_are_half_turns_about_the_centre() -> None:
         assert np.allclose(rel[:3, :3] @ c + rel[:3, 3], c)  # the centre stays
 
 
-def test_a_pose_turned_about_the_axis_is_turned_back(view: tuple[RGBDFrame, trimesh.Trimesh, np.ndarray]) -> None:
+def test_a_pose_turned_about_the_axis_is_turned_back(view: View) -> None:
     frame, mesh, T = view
     target = RegistrationTarget(_samples(mesh), voxel=0.003)
     flipped = turned_copies(T, target.centroid)[3]  # trigger and nozzle into the table
