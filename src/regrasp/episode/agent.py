@@ -82,7 +82,7 @@ class AgentRun:
         timer: compute seconds per stage.
         retries, retry_log: recoveries attempted and why.
         frames: the frames it observed, by stage ("initial", "in_hand").
-        perceived: the last perception and registration.
+        perceived: the last perception and registration; perceptions: every one, in order (a retry observes anew).
         initial: the last initial plan; correction: the last in-hand correction.
         events: (stage, message) in order.
         T_grasp_obj_functional: (4, 4) where the agent believes the object is in the functional grasp frame.
@@ -93,6 +93,7 @@ class AgentRun:
     retry_log: list[str] = field(default_factory=list)
     frames: dict[str, RGBDFrame] = field(default_factory=dict)
     perceived: Perceived | None = None
+    perceptions: list[Perceived] = field(default_factory=list)
     initial: InitialPlan | None = None
     correction: InHandCorrection | None = None
     events: list[tuple[str, str]] = field(default_factory=list)
@@ -206,6 +207,7 @@ class RegraspAgent:
         except (RegistrationError, TooFewPointsError) as exc:
             raise AgentFailure("registration", str(exc)) from None
         run.perceived = perceived
+        run.perceptions.append(perceived)
         run.log("perception", f"{perceived.detector} detector, {len(perceived.detection.points_world)} points, "
                               f"registration rms {perceived.fit.rms_distance * 1000:.1f} mm")
         try:

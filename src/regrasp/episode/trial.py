@@ -244,8 +244,9 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
             agent.regrasp(io, rng=rng, run=run)
         except AgentFailure as exc:
             out.failure_reason, out.detail = exc.reason, exc.detail
-        if run.perceived is not None:  # how far perception and registration were off (for failure analysis)
-            T_est = run.perceived.T_world_obj @ run.perceived.T_obj_functional
+        if run.perceptions:  # how far the first perception and registration were off (failure analysis)
+            first = run.perceptions[0]  # a retry sees the object where the failed attempt left it
+            T_est = first.T_world_obj @ first.T_obj_functional
             T_gt = T_world_obj_rest @ instance.T_obj_functional
             out.metrics["perceived_functional_mm"] = 1000.0 * float(np.linalg.norm(T_est[:3, 3] - T_gt[:3, 3]))
             out.metrics["perceived_functional_deg"] = _angle_deg(T_est[:3, :3], T_gt[:3, :3])
