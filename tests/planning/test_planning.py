@@ -321,4 +321,4 @@ def test_view_pose_keeps_the_object_beyond_the_cameras_minimal_range(world, bott
     view = plan_view_pose(world, plan.grasp, bottle.T_obj_functional, spheres, rng=np.random.default_rng(1))
     T_cam, T = view.T_world_camera, view.T_world_obj
     centres = spheres.centers @ T[:3, :3].T + T[:3, 3]
-    assert np.min((centres - T_cam[:3, 3]) @ T_cam[:3, 2] - spheres.radii) >= MIN_RANGE
+    assert np.min((centres - T_cam[:3, 3]) @ T_cam[:3, 2]) >= MIN_RANGE

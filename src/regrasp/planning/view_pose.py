@@ -35,9 +35,9 @@ __all__ = ["MIN_RANGE", "VIEW_DISTANCE", "plan_view_pose", "view_candidates"]
 
 #: d = d_min + D: the Kinect v2's minimal range plus the paper's offset (m).
 VIEW_DISTANCE = 0.5 + 0.1
-#: The camera's closest valid reading (m, along the optical axis): every part of the object must lie beyond
-#: it by this margin, else its depth is dropped (a mug held at d = 0.6 m with its far side at 0.6 m had 46 of
-#: its 1531 pixels with depth).
+#: The camera's closest valid reading (m, along the optical axis): the object's parts (its sphere centres)
+#: must lie beyond it by a margin, else their depth is dropped (a mug held at d = 0.6 m had depth on 46 of
+#: its 1531 pixels).
 MIN_RANGE = 0.5
 RANGE_MARGIN = 0.03
 
@@ -119,7 +119,7 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
     q_best = np.zeros(7)
     toward_chosen, tried, found = False, 0, False
     distance = VIEW_DISTANCE
-    for extra in (0.0, 0.1, 0.2):
+    for extra in (0.0, 0.1, 0.2, 0.3):
         distance = VIEW_DISTANCE + extra
         tiers: list[tuple[bool, FloatArray, np.ndarray]] = []
         for toward in (False, True):
@@ -138,7 +138,9 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
             T_obj = Fs @ np.linalg.inv(T_of)
             tried += len(batch)
             centres = np.einsum("bij,kj->bki", T_obj[:, :3, :3], spheres.centers) + T_obj[:, None, :3, 3]
-            depth = (centres - T_cam[:3, 3]) @ T_cam[:3, 2] - spheres.radii
+            # Every sphere's centre beyond the range (its near half may lie closer: a large can's near side
+            # may go blind, as long as most of the object and its handle stay in view).
+            depth = (centres - T_cam[:3, 3]) @ T_cam[:3, 2]
             seen = depth.min(axis=1) >= MIN_RANGE + RANGE_MARGIN
             if not np.any(seen):
                 continue
