@@ -243,14 +243,25 @@ class RegraspAgent:
         q_grasp = io.joint_positions(self.sup)
         T_world_grasp = self._grasp_pose(self.sup, q_grasp)
         T_grasp_obj = invert(T_world_grasp) @ perceived.T_world_obj
-        T_lift = T_world_grasp.copy()
-        T_lift[2, 3] += self.config.lift_height
-        lift = self._cartesian(self.sup, q_grasp, T_lift, rng, "lift")
-        q_lift = lift[-1]
-        # The object starts on the table, its conservative sphere cover in it: no deeper than there.
+        # The object starts on the table, its conservative sphere cover in it: no deeper than there. A grasp
+        # near the arm's reach may not allow the full lift: lower ones are tried before giving up.
         held = HeldObject(perceived.spheres, T_grasp_obj)
-        self._straight(io, run, {self.sup: lift}, held=held, touching=True, endpoint_contact=True, what="lift")
-        return T_grasp_obj, q_lift
+        last: AgentFailure | None = None
+        for fraction in (1.0, 0.7, 0.45):
+            T_lift = T_world_grasp.copy()
+            T_lift[2, 3] += fraction * self.config.lift_height
+            try:
+                lift = self._cartesian(self.sup, q_grasp, T_lift, rng, "lift")
+                self._straight(io, run, {self.sup: lift}, held=held, touching=True, endpoint_contact=True,
+                               what="lift")
+            except AgentFailure as exc:
+                last = exc
+                if np.abs(io.joint_positions(self.sup) - q_grasp).max() > 0.02:
+                    raise  # it moved: a failure during the motion, not in its planning
+                continue
+            return T_grasp_obj, lift[-1]
+        assert last is not None
+        raise last
 
     def _holding(self, io: RobotInterface) -> bool:
         return io.hand_closure(self.sup) < self.config.empty_closure
