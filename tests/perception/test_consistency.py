@@ -60,12 +60,12 @@ def test_turned_copies_are_half_turns_about_the_centre() -> None:
     c = np.array([0.01, 0.02, 0.1])
     out = turned_copies(T, c)
     assert np.allclose(out[0], T)
-    assert out.shape == (6, 4, 4)
-    for k, angle in zip(range(1, 6), (180.0, 180.0, 180.0, 90.0, 90.0)):
+    assert out.shape == (4, 4, 4)
+    for k in range(1, 4):
         rel = np.linalg.inv(T) @ out[k]
-        assert np.isclose(np.degrees(Rotation.from_matrix(rel[:3, :3]).magnitude()), angle)
+        assert np.isclose(np.degrees(Rotation.from_matrix(rel[:3, :3]).magnitude()), 180.0)
         assert np.allclose(rel[:3, :3] @ c + rel[:3, 3], c)  # the centre stays
-    assert np.allclose(np.linalg.inv(T) @ out[4] @ np.r_[c + [1.0, 0, 0], 1.0], np.r_[c + [0, 1.0, 0], 1.0])
+        assert np.isclose(rel[k - 1, k - 1], 1.0)  # about the object's own x, y, z axis in turn
 
 
 def test_a_pose_turned_about_the_axis_is_turned_back(view: View) -> None:

@@ -93,23 +93,17 @@ def view_consistency(frame: RGBDFrame, model_points_obj: object, T_world_obj: ob
 
 
 def turned_copies(T_world_obj: object, centre_obj: object) -> FloatArray:
-    """Return (6, 4, 4): the pose, its half turns about the object's x, y, z axes and its quarter turns about z.
+    """Return (4, 4, 4): the pose, then turned by 180 degrees about the object's x, y, z axes through a centre.
 
-    The turns are about axes through ``centre_obj`` (object frame). The quarter turns about the standing
-    axis are the other ambiguity of a lying, nearly round body (a spray bottle seen with its trigger
-    sideways fits about as well trigger up).
+    (Quarter turns about the standing axis were tried too: on 30 spray bottle trials they won where they
+    were wrong as often as they fixed an error, so they are not among the hypotheses.)
     """
     T = check_pose("T_world_obj", T_world_obj)
     c = np.asarray(centre_obj, dtype=np.float64).reshape(3)
     out = [T]
-    turns = []
     for axis in range(3):
         R = -np.eye(3)
         R[axis, axis] = 1.0  # 180 degrees about that axis
-        turns.append(R)
-    for sign in (1.0, -1.0):
-        turns.append(np.array([[0.0, -sign, 0.0], [sign, 0.0, 0.0], [0.0, 0.0, 1.0]]))  # +-90 degrees about z
-    for R in turns:
         M = np.eye(4)
         M[:3, :3], M[:3, 3] = R, c - R @ c
         out.append(T @ M)
