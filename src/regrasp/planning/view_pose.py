@@ -119,7 +119,9 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
     q_best = np.zeros(7)
     toward_chosen, tried, found = False, 0, False
     distance = VIEW_DISTANCE
-    for extra in (0.0, 0.1, 0.2, 0.3):
+    # Tiers of distance with the range rule; last, f_o itself without it (a large can may have no pose
+    # whose every part is in range: a view with its near side blind beats no view).
+    for extra, ranged in ((0.0, True), (0.1, True), (0.2, True), (0.3, True), (0.0, False)):
         distance = VIEW_DISTANCE + extra
         tiers: list[tuple[bool, FloatArray, np.ndarray]] = []
         for toward in (False, True):
@@ -141,7 +143,7 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
             # Every sphere's centre beyond the range (its near half may lie closer: a large can's near side
             # may go blind, as long as most of the object and its handle stay in view).
             depth = (centres - T_cam[:3, 3]) @ T_cam[:3, 2]
-            seen = depth.min(axis=1) >= MIN_RANGE + RANGE_MARGIN
+            seen = depth.min(axis=1) >= MIN_RANGE + RANGE_MARGIN if ranged else np.ones(len(depth), dtype=bool)
             if not np.any(seen):
                 continue
             Fs, T_obj, batch = Fs[seen], T_obj[seen], [b for b, k in zip(batch, seen) if k]
