@@ -10,7 +10,8 @@ PUBLIC = {
     "regrasp.errors": ["RegraspError", "InputError", "ShapeError", "NonFiniteError", "TooFewPointsError",
                        "InvalidPoseError", "UnknownNameError", "MeshError", "AnnotationError", "ArtifactError",
                        "RobotDescriptionError", "PlanningError", "NoSupportGraspError", "NoFeasibleHandoverError",
-                       "PerceptionError", "NoDetectionError", "OptionalDependencyError"],
+                       "PerceptionError", "NoDetectionError", "OptionalDependencyError", "NoPathError",
+                       "ExecutionError"],
     "regrasp.typing": ["check_array", "check_points", "FloatArray", "Pose"],
     "regrasp.config": ["option", "add_config_arguments", "config_from_namespace"],
     "regrasp.geometry": ["make_pose", "invert", "compose", "interpolate", "transform_points", "pose_error",
@@ -31,6 +32,14 @@ PUBLIC = {
                            "refine_in_hand", "Detector", "Detection", "ClassicalDetector", "RegraspNet", "train"],
     "regrasp.grasping": ["Grasp"],
     "regrasp.sim": ["MeshRenderer", "RenderMesh", "RenderFrame", "look_at"],
+    "regrasp.sim.world": ["SimWorld", "SimConfig", "MoveResult"],
+    "regrasp.planning.motion": ["plan_motion", "check_path", "HeldObject", "MotionConfig", "MotionPlan"],
+    "regrasp.episode": ["TrialSpec", "TrialOutcome", "FAILURE_REASONS", "TABLE_II_STAGES"],
+    "regrasp.episode.trial": ["run_trial", "EpisodeConfig"],
+    "regrasp.episode.interface": ["RobotInterface"],
+    "regrasp.episode.agent": ["RegraspAgent", "AgentConfig", "AgentFailure"],
+    "regrasp.perception.consistency": ["view_consistency", "rank_consistent_poses"],
+    "regrasp.perception.self_filter": ["SelfFilter"],
 }
 
 
