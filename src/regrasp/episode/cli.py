@@ -10,7 +10,7 @@ from typing import Any
 __all__ = ["register", "DEFAULT_SEEDS"]
 
 #: Default novel instance (test seed) per category: the demo's instance unless --seed is given.
-DEFAULT_SEEDS = {"spray_bottle": 2, "watering_can": 0, "mug": 0}
+DEFAULT_SEEDS = {"spray_bottle": 1, "watering_can": 0, "mug": 0}
 
 _EPILOG = """\
 The trial: a novel instance (a test seed of the category's generator, never seen in training) lies on
