@@ -30,7 +30,8 @@ STAGE_TITLES = {
     "supportive_grasp": "Supportive grasp executed",
     "in_hand_view": "In-hand view at the observation pose, corrected model (Fig. 10c)",
     "functional_grasp": "Functional grasp (Fig. 9)",
-    "use": "Functional use: trigger pulled / can tilted",
+    "functional_grasp_close": "Functional grasp, close-up of the functional hand",
+    "use": "Functional use, close-up: trigger pulled / can tilted",
     "final": "End of the trial",
 }
 
@@ -115,7 +116,7 @@ def write_pictures(folder: Path, world: Any, run: AgentRun, snapshots: dict[str,
                   out)
         else:
             _save(folder, "in_hand_view", frame.rgb, out)
-    for name in ("functional_grasp", "use"):
+    for name in ("functional_grasp", "functional_grasp_close", "use"):
         if name in snapshots:
             _save(folder, name, snapshots[name], out)
     _save(folder, "final", world.render_view(), out)

@@ -114,9 +114,18 @@ class _Monitor:
         self.use_started: Pose | None = None
         self.dropped_in_use = False
 
-    def snap(self, name: str) -> None:
-        if self.pictures:
+    def snap(self, name: str, *, close_up: bool = False) -> None:
+        """Take an overview picture (or a close-up of the functional hand) named ``name``."""
+        if not self.pictures:
+            return
+        if not close_up:
             self.snapshots[name] = self.world.render_view()
+            return
+        from regrasp.sim.render import look_at
+
+        centre = self.world.robot.T_world_grasp(self.world.data, self.fun)[:3, 3]
+        eye = centre + np.array([0.35, -0.25, 0.12])  # in front of the robot, on the functional hand's side
+        self.snapshots[name] = self.world.render_view(T_world_cam=look_at(eye, centre))
 
     def __call__(self, label: str = "") -> None:
         w = self.world
@@ -132,11 +141,11 @@ class _Monitor:
             f = w.trigger_fraction()
             if f > self.max_trigger:
                 self.max_trigger = f
-                self.snap("use")
+                self.snap("use", close_up=True)
         tilt = _angle_deg(self.use_started[:3, :3], w.T_world_obj_true()[:3, :3])
         if not w.has_trigger and tilt > self.max_tilt:
             self.max_tilt = tilt
-            self.snap("use")
+            self.snap("use", close_up=True)
 
 
 def _place_stably(world: SimWorld, T_world_obj: Pose, *, tries: int = 3, tolerance: float = 0.02) -> Pose:
@@ -252,6 +261,7 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
             out.metrics["perceived_functional_deg"] = _angle_deg(T_est[:3, :3], T_gt[:3, :3])
         if out.detail == "":
             monitor.snap("functional_grasp")
+            monitor.snap("functional_grasp_close", close_up=True)
             held, slip, why = _hold_test(world, fun, sup, cfg.hold_seconds)
             out.metrics["hold_slip_mm"] = 1000.0 * slip
             out.grasp_success = held
