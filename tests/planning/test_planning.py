@@ -322,3 +322,19 @@ def test_view_pose_keeps_the_object_beyond_the_cameras_minimal_range(world, bott
     T_cam, T = view.T_world_camera, view.T_world_obj
     centres = spheres.centers @ T[:3, :3].T + T[:3, 3]
     assert np.min((centres - T_cam[:3, 3]) @ T_cam[:3, 2]) >= MIN_RANGE
+
+
+def test_handover_for_a_grasp_already_held_skips_the_initial_pose_filter(world, bottle):
+    """Re-solved in hand (held_q), the grasp is taken as made: the plan starts from the arm's joints."""
+    from regrasp.planning.view_pose import plan_view_pose
+
+    _, _, plan = _plan(world, bottle)
+    spheres = object_spheres(bottle.mesh)
+    view = plan_view_pose(world, plan.grasp, bottle.T_obj_functional, spheres, rng=np.random.default_rng(1))
+    again = plan_handover(world, view.T_world_obj, [plan.grasp], bottle.T_obj_functional, spheres,
+                          rng=np.random.default_rng(2), config=FAST, held_q=view.q_support)
+    assert again.grasp_index == 0 and again.n_grasps_feasible == 1
+    np.testing.assert_allclose(again.q_support_initial_grasp, view.q_support)
+    # The handover holds the object by that grasp and puts the functional grasp where the plan says.
+    T_sup = world.grasp_poses(world.support_side, again.q_support[None])[0]
+    np.testing.assert_allclose(T_sup, again.T_world_obj @ plan.grasp.T_obj_grasp, atol=3e-3)

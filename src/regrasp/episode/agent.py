@@ -347,7 +347,8 @@ class RegraspAgent:
                 raise AgentFailure("inhand", str(exc)) from None
             try:
                 grasp, handover = self.pipeline.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj_meas,
-                                                                   rng=rng, timer=run.timer)
+                                                                   rng=rng, timer=run.timer,
+                                                                   q_support=io.joint_positions(self.sup))
             except (NoFeasibleHandoverError, NoSupportGraspError) as exc:
                 if replans >= cfg.replans:
                     raise AgentFailure("no_handover", f"after the in-hand correction: {exc}") from None

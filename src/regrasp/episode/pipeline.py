@@ -351,7 +351,8 @@ class RegraspPipeline:
             NoFeasibleHandoverError, NoSupportGraspError: no handover for the measured grasp.
         """
         meas, T_grasp_obj = self.measure_in_hand(frame, perceived, q_support, T_grasp_obj_expected, timer=timer)
-        grasp, handover = self.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj, rng=rng, timer=timer)
+        grasp, handover = self.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj, rng=rng, timer=timer,
+                                                  q_support=np.asarray(q_support, dtype=np.float64))
         return InHandCorrection(meas, T_grasp_obj, grasp, handover)
 
     @_one_blas_thread
@@ -379,8 +380,12 @@ class RegraspPipeline:
 
     @_one_blas_thread
     def handover_for_grasp(self, perceived: Perceived, T_world_obj: Pose, T_grasp_obj: Pose, *,
-                           rng: np.random.Generator, timer: StageTimer) -> tuple[Grasp, HandoverPlan]:
+                           rng: np.random.Generator, timer: StageTimer,
+                           q_support: FloatArray | None = None) -> tuple[Grasp, HandoverPlan]:
         """Return the supportive grasp as held (object frame) and the handover re-solved for it (Algorithm 1).
+
+        ``q_support``: the supportive arm's joints holding the object now; the grasp is then taken as made
+        (no initial-pose filter: its pregrasp is of no use any more).
 
         Raises:
             NoFeasibleHandoverError, NoSupportGraspError: no handover for this grasp.
@@ -390,5 +395,5 @@ class RegraspPipeline:
         g = Grasp(invert(T_grasp_obj), width=0.0, quality=1.0)
         with timer("handover_pose_computation"):
             handover = plan_handover(self.world, T_world_obj, [g], perceived.T_obj_functional, perceived.spheres,
-                                     rng=rng, config=self.handover_config)
+                                     rng=rng, config=self.handover_config, held_q=q_support)
         return g, handover

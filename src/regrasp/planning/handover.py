@@ -45,7 +45,7 @@ from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
 from regrasp.planning.plan import HandoverPlan
 from regrasp.robot.cost import joint_limit_cost
 from regrasp.robot.ik import IkConfig
-from regrasp.typing import FloatArray
+from regrasp.typing import FloatArray, check_array
 
 __all__ = ["HandoverConfig", "INITIAL_IK", "InitialGrasps", "approach_variants", "filter_initial_grasps",
            "plan_handover", "pose_pool", "sample_transforms"]
@@ -244,7 +244,7 @@ def pose_pool(world: PlanningWorld, side: str, cfg: HandoverConfig) -> tuple[Flo
 
 def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp], T_obj_functional: object,
                   spheres: ObjectSpheres, *, rng: np.random.Generator,
-                  config: HandoverConfig | None = None) -> HandoverPlan:
+                  config: HandoverConfig | None = None, held_q: object | None = None) -> HandoverPlan:
     """Return the handover plan of minimal eq. (2) cost found by Algorithm 1 (see the module docstring).
 
     Args:
@@ -254,6 +254,10 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
         T_obj_functional: (4, 4) the functional grasp (object frame).
         spheres: the object's sphere cover (object frame), see :func:`object_spheres`.
         rng: draws the transforms and IK restarts.
+        held_q: (7,) the supportive arm's joints when the object is already held by ``grasps[0]`` at
+            ``T_world_obj`` (the handover re-solved after the in-hand correction): that grasp is taken as it
+            is, without the initial-pose filter (a pregrasp behind a grasp already made is of no use) and
+            without the separation check.
 
     Raises:
         NoSupportGraspError: no grasps given, or none feasible at the initial pose (the reason counts).
@@ -267,6 +271,10 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
     if not grasps:
         raise NoSupportGraspError("supportive grasps", expected="at least one candidate", got="none",
                                   hint="the grasp sampler found nothing on this mesh")
+    if held_q is not None:
+        q_held = check_array("held_q", held_q, (7,))
+        init = InitialGrasps(np.zeros(1, dtype=np.int64), q_held[None].copy(), q_held[None].copy(), {})
+        return _search(world, T_obj0, grasps, T_of, spheres, init, t0, rng=rng, cfg=cfg)
     # The supportive hand must leave the functional grasp free: grasps near it would only collide later.
     p_f = T_of[:3, 3]
     apart = [i for i, g in enumerate(grasps) if np.linalg.norm(g.T_obj_grasp[:3, 3] - p_f) >= cfg.min_grasp_separation]
@@ -290,6 +298,12 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
     if not len(init.indices):
         raise NoSupportGraspError("supportive grasps at the initial pose", expected="one reachable and collision-free",
                                   got=f"{len(apart)} candidates apart from the functional grasp, rejected: {reasons}")
+    return _search(world, T_obj0, grasps, T_of, spheres, init, t0, rng=rng, cfg=cfg)
+
+
+def _search(world: PlanningWorld, T_obj0: FloatArray, grasps: list[Grasp], T_of: FloatArray, spheres: ObjectSpheres,
+            init: InitialGrasps, t0: float, *, rng: np.random.Generator, cfg: HandoverConfig) -> HandoverPlan:
+    """Algorithm 1's search over the grasps that passed (or skipped) the initial-pose filter."""
     t_init = time.perf_counter() - t0
     order = np.arange(min(len(init.indices), cfg.max_grasps))  # already best quality first
     sup, fun = world.support_side, world.functional_side
