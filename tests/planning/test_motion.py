@@ -186,11 +186,12 @@ def test_a_held_object_swept_through_the_table_is_rejected(world: PlanningWorld)
     assert centre_low - 0.05 < TABLE_HEIGHT < (T_high @ np.array([0.0, 0.0, 0.12, 1.0]))[2] - 0.05
     down_and_up = {sup: np.stack([q_high, q_low, q_high]), fun: np.repeat(world.home[fun][None], 3, axis=0)}
     without = check_path(world, down_and_up)
-    assert without.ok and without.first_bad_index == -1
+    assert without.ok and without.first_bad_index == -1 and without.blocking == ""
     verdict = check_path(world, down_and_up, held=held)
     assert not verdict.ok
     assert verdict.first_bad_index == 1
     assert verdict.min_clearance < 0.0
+    assert verdict.blocking.startswith("held object with the world at ")  # the part, and its gap in mm
     # The same arm motion plans without the object and is refused with it (the goal puts it in the table).
     assert plan_motion(world, _both(world, q_high), _both(world, q_low), rng=rng).planner == "straight"
     with pytest.raises(NoPathError, match="goal.*held object with the world"):
@@ -266,3 +267,25 @@ def test_interpolate_path_keeps_waypoints_and_the_step() -> None:
     for s in path:  # every waypoint is a row, in order, first and last included
         idx = [int(np.flatnonzero(np.all(np.isclose(dense[s], row), axis=1))[0]) for row in path[s]]
         assert idx[0] == 0 and idx[-1] == len(dense[s]) - 1 and idx == sorted(idx)
+
+
+def test_a_segment_out_of_an_arm_contact_is_allowed_from_the_start_but_no_deeper(world: PlanningWorld) -> None:
+    sup, fun = world.support_side, world.functional_side
+    hs = (0.10, 0.03, 0.02)  # a top grasp's height above the table: free, fingers just in it, deeper
+    T = np.stack([_tilted_pose((TABLE_FRONT_X + 0.15, 0.2, TABLE_HEIGHT + h), (0.0, 0.0, -1.0)) for h in hs])
+    rng = np.random.default_rng(0)
+    first = world.solve(sup, T[:1], rng=rng)
+    ik = world.solve(sup, T, rng=rng, seeds=np.repeat(first.q, 3, axis=0))
+    assert ik.success.all()
+    q_high, q_low, q_lower = ik.q
+    gaps = world.arm_clearance(ik.q, np.repeat(world.home[fun][None], 3, axis=0))
+    assert gaps[0] > 0.0 > gaps[1] > gaps[2] + 0.002  # the fingers in the table at the low pose, deeper below
+    up = {sup: np.stack([q_low, q_high]), fun: np.repeat(world.home[fun][None], 2, axis=0)}
+    refused = check_path(world, up)
+    assert not refused.ok and refused.first_bad_index == 0 and refused.blocking.startswith("arms with each other")
+    assert check_path(world, up, arms_from_start=True).ok
+    down = {sup: np.stack([q_low, q_lower]), fun: np.repeat(world.home[fun][None], 2, axis=0)}
+    deeper = check_path(world, down, arms_from_start=True)
+    assert not deeper.ok and deeper.first_bad_index == 1
+    # A start that keeps the clearance is not relaxed: the same path from above is checked as usual.
+    assert check_path(world, {sup: np.stack([q_high, q_low]), fun: up[fun]}, arms_from_start=True).ok is False

@@ -19,6 +19,7 @@ on the table and everything is planned again from a new observation.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +29,7 @@ from regrasp.config import option
 from regrasp.episode.interface import RobotInterface
 from regrasp.episode.pipeline import InHandCorrection, InitialPlan, Perceived, RegraspPipeline, StageTimer
 from regrasp.errors import (
+    ConfigError,
     ExecutionError,
     NoDetectionError,
     NoFeasibleHandoverError,
@@ -56,7 +58,8 @@ class AgentConfig:
                           "after the in-hand correction.")
     lift_height: float = option(0.12, "Lift of the supportive hand after grasping (m, straight up).")
     retreat: float = option(0.10, "Retreat of a hand along its approach axis after releasing (m).")
-    preshape_margin: float = option(0.02, "The supportive hand opens this much wider than the grasp (m).")
+    preshape_margin: float = option(0.035, "The supportive hand opens this much wider than a grasp that carries no "
+                                    "preshape width of its own (m); the sampler's grasps carry the pipeline's.")
     empty_closure: float = option(0.85, "A hand closed further than this fraction of its closed-on-nothing posture "
                                   "holds nothing.")
     index_rest: float = option(0.55, "Index finger target (fraction of its range) while gripping a trigger object: "
@@ -135,30 +138,53 @@ class RegraspAgent:
                           f"clearance {plan.min_clearance * 1000:.0f} mm")
         self._execute(io, plan.path, what)
 
-    def _straight(self, io: RobotInterface, run: AgentRun, goal: dict[str, FloatArray], *,
+    def _straight(self, io: RobotInterface, run: AgentRun, goal: dict[str, FloatArray] | None, *,
                   held: HeldObject | None = None, obstacle: tuple[Any, Pose] | None = None,
-                  touching: bool, endpoint_contact: bool = False, leaving: int = 0, what: str) -> None:
+                  touching: bool, endpoint_contact: bool = False, leaving: int = 0, what: str,
+                  from_contact: bool = False,
+                  alternatives: Sequence[Callable[[], dict[str, FloatArray]]] = ()) -> dict[str, FloatArray]:
         """A straight joint-space segment (approach, lift, retreat) checked with hand-object contact allowed.
 
         ``leaving``: the first waypoints of a retreat out of contact (hands touching at a handover) are not
         checked, only the path from the ``leaving``-th waypoint on: backing away cannot deepen a contact.
+        ``from_contact``: the arms may start nearer than the clearance to each other or the world (fingers
+        closed down to the table, two hands on the object) and may not come nearer than there.
+        ``alternatives``: goals tried in order when ``goal``'s segment collides (a lift or a retreat in
+        other directions), each made on demand (its Cartesian IK may fail: the next is tried); with ``goal``
+        None, only they. Returns the executed path (side -> (K, 7)).
         """
         start = self._q(io)
-        rows = {s: np.atleast_2d(np.asarray(goal[s], dtype=np.float64)) for s in goal}
-        k = max(len(r) for r in rows.values())
-        path = {s: np.concatenate([start[s][None], rows[s] if s in rows and len(rows[s]) == k
-                                   else np.repeat((rows[s][-1] if s in rows else start[s])[None], k, axis=0)])
-                for s in start}
-        # A hand pressing on the object pushes its arm a hair past a limit: the path starts at the limit.
-        path = {s: np.clip(p, self.world.limits[s][:, 0], self.world.limits[s][:, 1]) for s, p in path.items()}
-        checked = {s: p[min(leaving, len(p) - 1):] for s, p in path.items()}
-        with run.timer("motion_planning"):
-            verdict = check_path(self.world, checked, held=held, obstacles_obj=obstacle, ignore_hand_object=touching,
-                                 endpoint_contact=endpoint_contact, config=self.config.motion)
-        if not verdict.ok:
-            raise AgentFailure("motion", f"{what}: the straight segment collides (clearance "
-                                         f"{verdict.min_clearance * 1000:.0f} mm)")
-        self._execute(io, path, what, contact=touching)
+        blocked: list[str] = []
+        makers = ([lambda: goal] if goal is not None else []) + list(alternatives)
+        for make in makers:
+            try:
+                target = make()
+            except AgentFailure as exc:
+                blocked.append(exc.detail)
+                continue
+            rows = {s: np.atleast_2d(np.asarray(target[s], dtype=np.float64)) for s in target}
+            k = max(len(r) for r in rows.values())
+            path = {s: np.concatenate([start[s][None], rows[s] if s in rows and len(rows[s]) == k
+                                       else np.repeat((rows[s][-1] if s in rows else start[s])[None], k, axis=0)])
+                    for s in start}
+            # A hand pressing on the object pushes its arm a hair past a limit: the path starts at the limit.
+            path = {s: np.clip(p, self.world.limits[s][:, 0], self.world.limits[s][:, 1]) for s, p in path.items()}
+            checked = {s: p[min(leaving, len(p) - 1):] for s, p in path.items()}
+            with run.timer("motion_planning"):
+                verdict = check_path(self.world, checked, held=held, obstacles_obj=obstacle,
+                                     ignore_hand_object=touching, endpoint_contact=endpoint_contact,
+                                     arms_from_start=from_contact, config=self.config.motion)
+            if verdict.ok:
+                if blocked:
+                    run.log("motion", f"{what}: direction {len(blocked) + 1} of {len(makers)} "
+                                      f"(the first blocked: {blocked[0]})")
+                self._execute(io, path, what, contact=touching)
+                return path
+            blocked.append(f"the straight segment collides: {verdict.blocking}")
+        if not blocked:
+            raise ConfigError("straight segment", expected="a goal or alternatives", got="neither")
+        more = f" (and {len(blocked) - 1} other directions)" if len(blocked) > 1 else ""
+        raise AgentFailure("motion", f"{what}: {blocked[0]}{more}")
 
     @staticmethod
     def _execute(io: RobotInterface, path: dict[str, FloatArray], what: str, *, contact: bool = False) -> None:
@@ -193,6 +219,38 @@ class RegraspAgent:
 
     def _grasp_pose(self, side: str, q: FloatArray) -> Pose:
         return self.world.grasp_poses(side, q[None])[0]
+
+    @staticmethod
+    def _away_goals(T_world_grasp: Pose, distance: float, *, up: bool, other: FloatArray | None = None) -> list[Pose]:
+        """Return grasp-frame goals ``distance`` away along the directions a lift or a retreat tries, in order.
+
+        A lift (``up``): straight up, then up and back along the approach, up and toward the robot (-x),
+        up and outward on either side. A retreat: back along the approach, then that direction tilted up,
+        away from ``other`` (the other hand's grasp centre, world) and both. Every direction is unit length.
+        """
+        z = np.array([0.0, 0.0, 1.0])
+        back = -np.asarray(T_world_grasp[:3, 2], dtype=np.float64)
+        if up:
+            dirs = [z, z + back, z + np.array([-1.0, 0.0, 0.0]), z + np.array([0.0, 1.0, 0.0]),
+                    z + np.array([0.0, -1.0, 0.0])]
+        else:
+            dirs = [back, back + 0.7 * z]
+            if other is not None:
+                away = np.asarray(T_world_grasp[:3, 3] - other, dtype=np.float64)
+                if np.linalg.norm(away) > 1e-6:
+                    away /= np.linalg.norm(away)
+                    dirs += [back + 0.7 * away, back + 0.5 * away + 0.5 * z]
+        out: list[Pose] = []
+        units: list[FloatArray] = []
+        for d in dirs:
+            n = float(np.linalg.norm(d))
+            if n < 1e-6 or any(float(u @ d) > 0.99 * n for u in units):  # none or a repeat (a top grasp's back)
+                continue
+            units.append(d / n)
+            T = np.array(T_world_grasp, dtype=np.float64)
+            T[:3, 3] += distance * d / n
+            out.append(T)
+        return out
 
     # ------------------------------------------------------------------------------ the sequence
 
@@ -229,8 +287,9 @@ class RegraspAgent:
         plan = initial.handover
         obstacle = (perceived.spheres, perceived.T_world_obj)
         width = float(plan.grasp.width) if plan.grasp.width > 0 else 0.08
+        opening = float(plan.grasp.info.get("preshape_width", width + self.config.preshape_margin))
         hand_max = float(self.world.robot.arm(self.sup).hand.max_opening)
-        io.hand_width(self.sup, min(width + self.config.preshape_margin, hand_max - 0.011))
+        io.hand_width(self.sup, min(opening, hand_max - 0.011))
         # The pregrasp lies next to the object, inside its conservative sphere cover: no nearer than there.
         self._goto(io, run, {self.sup: plan.q_support_initial_pregrasp, self.fun: self.world.home[self.fun]},
                    rng=rng, obstacle=obstacle, endpoint_contact=True, what="supportive pregrasp")
@@ -248,18 +307,17 @@ class RegraspAgent:
         held = HeldObject(perceived.spheres, T_grasp_obj)
         last: AgentFailure | None = None
         for fraction in (1.0, 0.7, 0.45):
-            T_lift = T_world_grasp.copy()
-            T_lift[2, 3] += fraction * self.config.lift_height
+            goals = self._away_goals(T_world_grasp, fraction * self.config.lift_height, up=True)
+            makes = [lambda T=T: {self.sup: self._cartesian(self.sup, q_grasp, T, rng, "lift")} for T in goals]
             try:
-                lift = self._cartesian(self.sup, q_grasp, T_lift, rng, "lift")
-                self._straight(io, run, {self.sup: lift}, held=held, touching=True, endpoint_contact=True,
-                               what="lift")
+                lift = self._straight(io, run, None, held=held, touching=True, endpoint_contact=True, what="lift",
+                                      from_contact=True, alternatives=makes)
             except AgentFailure as exc:
                 last = exc
                 if np.abs(io.joint_positions(self.sup) - q_grasp).max() > 0.02:
                     raise  # it moved: a failure during the motion, not in its planning
                 continue
-            return T_grasp_obj, lift[-1]
+            return T_grasp_obj, lift[self.sup][-1]
         assert last is not None
         raise last
 
@@ -274,7 +332,8 @@ class RegraspAgent:
         T[:3, 3] -= self.config.retreat * T[:3, 2]
         try:
             back = self._cartesian(self.sup, q, T, rng, "retreat")
-            self._straight(io, run, {self.sup: back}, touching=True, what="retreat after a failed grasp")
+            self._straight(io, run, {self.sup: back}, touching=True, from_contact=True,
+                           what="retreat after a failed grasp")
         except AgentFailure:
             pass  # already clear of the object: straight home below
         self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, what="supportive arm home")
@@ -387,15 +446,15 @@ class RegraspAgent:
         io.hand(self.fun, close)
         io.hand(self.sup, "open")
         q = io.joint_positions(self.sup)
-        T = self._grasp_pose(self.sup, q)
-        T[:3, 3] -= self.config.retreat * T[:3, 2]
         T_fun_obj = invert(self._grasp_pose(self.fun, io.joint_positions(self.fun))) @ (
             self._grasp_pose(self.sup, q) @ corr.T_grasp_obj)
         run.T_grasp_obj_functional = T_fun_obj
         held_f = HeldObject(perceived.spheres, T_fun_obj, side=self.fun)
-        back = self._cartesian(self.sup, q, T, rng, "supportive retreat")
-        self._straight(io, run, {self.sup: back}, held=held_f, touching=True, endpoint_contact=True, leaving=2,
-                       what="supportive retreat")
+        goals = self._away_goals(self._grasp_pose(self.sup, q), self.config.retreat, up=False,
+                                 other=self._grasp_pose(self.fun, io.joint_positions(self.fun))[:3, 3])
+        makes = [lambda T=T: {self.sup: self._cartesian(self.sup, q, T, rng, "supportive retreat")} for T in goals]
+        self._straight(io, run, None, held=held_f, touching=True, endpoint_contact=True, leaving=2,
+                       what="supportive retreat", from_contact=True, alternatives=makes)
         self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held_f, endpoint_contact=True,
                    what="supportive arm home")
 

@@ -32,6 +32,7 @@ from regrasp.config import option
 from regrasp.errors import ArtifactError, NoDetectionError, PerceptionError, RegistrationError, UnknownNameError
 from regrasp.geometry.transforms import check_pose, invert
 from regrasp.grasping.grasp import Grasp
+from regrasp.grasping.gripper import SupportGripper
 from regrasp.grasping.support import SupportGraspResult
 from regrasp.perception.detector import Detection
 from regrasp.perception.frame import RGBDFrame
@@ -57,6 +58,10 @@ class PipelineConfig:
     table_margin: float = option(0.006, "Observed points lower than this above the table plane are dropped (m).")
     support_separation: float = option(0.06, "Supportive grasp centres at least this far from the functional grasp "
                                        "(m).")
+    support_preshape_margin: float = option(
+        0.035, "The supportive hand opens this much wider than a grasp's width before closing; the sampler checks "
+        "the fingers' descent at that opening. Perception errors of 1-1.5 cm put a finger on top of the object "
+        "with 0.02 (a third of the spray bottles' supportive grasps closed on nothing).")
     registration_candidates: int = option(
         2, "Pose hypotheses (the most consistent turns of the detected pose) registered; the lowest cost wins.")
     threads: int = option(2, "torch threads of the network.")
@@ -194,6 +199,7 @@ class RegraspPipeline:
             pose_pool(self.world, side, self.handover_config)
         self.space = ShapeSpace.for_category(self.category)
         self.table_z = float(self.robot.description.table_height)
+        self.gripper = SupportGripper.from_robot(self.robot, preshape_margin=self.config.support_preshape_margin)
         self._detectors: dict[str, Any] = {}
         self._self_filter: Any = None
 
@@ -325,7 +331,7 @@ class RegraspPipeline:
 
         with timer("supportive_grasp_sampling"):
             support = sample_support_grasps(perceived.mesh, perceived.T_world_obj, rng=rng, table_z=self.table_z,
-                                            reference_world=self.world.support_shoulder)
+                                            gripper=self.gripper, reference_world=self.world.support_shoulder)
         grasps = [g for g in support.grasps
                   if all(np.linalg.norm(g.T_obj_grasp[:3, 3] - T[:3, 3]) > exclude_radius for T in exclude)]
         with timer("handover_pose_computation"):

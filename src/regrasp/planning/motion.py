@@ -59,6 +59,8 @@ _BATCH = 256
 _REFINE_ROWS = 2048
 #: Name of the arms' own part of the check (never relaxed).
 _ARMS = "arms with each other and the world"
+#: With ``check_path(arms_from_start=True)``: how much nearer than at the start the arms may come (m).
+ARMS_START_SLACK = 0.002
 #: States in the first batch of a segment scan (then 2x, 4x, ...).
 _FIRST_SCAN = 8
 
@@ -123,11 +125,16 @@ class PathCheck(NamedTuple):
     min_clearance: the smallest gap (m) over the checked configurations.
     first_bad_index: -1 when ok; else the first row i whose configuration, or the segment from row i-1 to
         it, has a configuration below the clearance (0: the first row itself).
+    blocking: "" when ok; else the part of the check that the first invalid configuration violates and its gap
+        there, e.g. "held object with the arms at -39 mm" (the part names of the planner's checks: the arms
+        with each other and the world, the held object with the world or the arms, the object on the table
+        with the arms).
     """
 
     ok: bool
     min_clearance: float
     first_bad_index: int
+    blocking: str = ""
 
 
 # ------------------------------------------------------------------------------------------ the check
@@ -380,7 +387,8 @@ def interpolate_path(path: Mapping[str, object], resolution: float) -> dict[str,
 
 def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldObject | None = None,
                obstacles_obj: tuple[ObjectSpheres, Pose] | None = None, ignore_hand_object: bool = False,
-               endpoint_contact: bool = False, config: MotionConfig | None = None) -> PathCheck:
+               endpoint_contact: bool = False, arms_from_start: bool = False,
+               config: MotionConfig | None = None) -> PathCheck:
     """Return whether a path keeps ``config.clearance`` at every configuration checked at ``config.resolution``.
 
     Args:
@@ -388,6 +396,10 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
         path: side -> (K, 7) waypoints of both arms (K >= 1); segments between rows are linear.
         held, obstacles_obj, ignore_hand_object, endpoint_contact: what else is checked, as in
             :func:`plan_motion` (the first and last rows are the path's ends).
+        arms_from_start: the arms' own clearance (with each other and the world) may be as small as at the
+            path's first row, less ``ARMS_START_SLACK``, where that is below ``config.clearance``: a short
+            segment out of a contact the robot is already in (fingers closed down to the table after a grasp,
+            two hands together on the object at a handover). Without it such a path is refused at its start.
         config: resolution and clearance.
     """
     cfg = config or MotionConfig()
@@ -404,17 +416,24 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
     X = np.concatenate([rows[s] for s in sides], axis=1)
     if endpoint_contact:
         checker.relax_to_endpoints([X[0], X[-1]], cfg.contact_slack)
+    if arms_from_start:
+        start = float(checker.parts(checker.full(X[:1]))[_ARMS][0])
+        if start < cfg.clearance:
+            checker.floors[_ARMS] = start - ARMS_START_SLACK
     samples = [X[:1]]
     row_of = [np.zeros(1, dtype=np.int64)]
     for i in range(1, len(X)):
         seg = checker.segment_samples(X[i - 1], X[i], cfg.resolution)
         samples.append(seg)
         row_of.append(np.full(len(seg), i, dtype=np.int64))
-    gaps, margins = checker.evaluate(np.concatenate(samples))
+    states = np.concatenate(samples)
+    gaps, margins = checker.evaluate(states)
     bad = np.flatnonzero(~(margins >= 0.0))
     if not len(bad):
         return PathCheck(True, float(gaps.min()), -1)
-    return PathCheck(False, float(np.nanmin(gaps)), int(np.concatenate(row_of)[int(bad[0])]))
+    _, gap, name = checker.describe(states[int(bad[0])])
+    return PathCheck(False, float(np.nanmin(gaps)), int(np.concatenate(row_of)[int(bad[0])]),
+                     f"{name} at {gap * 1000:.0f} mm")
 
 
 def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping[str, object], *,
