@@ -21,6 +21,7 @@ BENCHMARKS: dict[str, str] = {
     "support": "regrasp.bench.support",
     "motion": "regrasp.bench.motion",
     "sim": "regrasp.bench.sim",
+    "raycast": "regrasp.bench.raycast",
 }
 
 
