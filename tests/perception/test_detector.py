@@ -13,7 +13,7 @@ import torch
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from regrasp.errors import NoDetectionError, PerceptionError, TooFewPointsError, UnknownNameError
+from regrasp.errors import ConfigError, NoDetectionError, PerceptionError, TooFewPointsError, UnknownNameError
 from regrasp.geometry.camera import CameraIntrinsics
 from regrasp.geometry.transforms import pose_error
 from regrasp.objects.category import get_category
@@ -127,3 +127,26 @@ def test_in_hand_refinement_measures_the_displacement(bottle):
         far = T_expected.copy()
         far[:3, 3] += [0, 1.0, 0]
         refine_in_hand(frame, pts, far, T_hand)
+
+
+def test_in_hand_refinement_leaves_out_the_table_when_its_height_is_known(bottle):
+    # Held low: the crop ball around the object reaches down into the table's points.
+    T_true = np.eye(4)
+    T_true[:3, :3] = Rotation.from_euler("xyz", [90, 0, 60], degrees=True).as_matrix()
+    T_true[:3, 3] = [0.45, -0.05, 0.0]
+    T_true[2, 3] = 0.75 + 0.03 - (bottle.mesh.vertices @ T_true[:3, :3].T)[:, 2].min()
+    T_expected = T_true.copy()
+    T_expected[:3, 3] += [0.01, -0.01, 0.005]
+    T_hand = np.eye(4)
+    T_hand[:3, 3] = [0.45, 0.3, 1.3]  # out of view: nothing of it in the crop
+    cam = look_at([0.05, 0.0, 1.45], T_true[:3, 3], up=(0, 0, 1))
+    _, frame = _render([RenderMesh(bottle.mesh, T_true)], cam)
+    pts, _ = trimesh.sample.sample_surface_even(bottle.mesh, 4000, seed=1)
+    with_table = refine_in_hand(frame, pts, T_expected, T_hand)
+    without = refine_in_hand(frame, pts, T_expected, T_hand, table_z=0.75)
+    assert without.n_points < with_table.n_points  # the table's points are gone ...
+    assert without.inlier_fraction > with_table.inlier_fraction  # ... and those left lie on the object
+    err = pose_error(without.T_world_obj, T_true)
+    assert err.rot_deg < 1.5 and err.trans_m < 0.003
+    with pytest.raises(ConfigError):
+        refine_in_hand(frame, pts, T_expected, T_hand, table_z=float("nan"))

@@ -435,8 +435,13 @@ class RegraspAgent:
         io.hand(self.fun, "preshape")
         self._goto(io, run, {self.sup: h.q_support, self.fun: h.q_functional_pregrasp}, rng=rng, held=held,
                    endpoint_contact=True, what="handover configuration")
-        approach = self._cartesian(self.fun, io.joint_positions(self.fun), self._grasp_pose(self.fun, h.q_functional),
-                                   rng, "functional approach")
+        # The supportive arm holds the object a few millimetres lower than planned (it sags under the load,
+        # 7-8 mm measured at spray-bottle handovers): the functional grasp follows the object where the
+        # arm's own joint readings put it, not where the plan had it.
+        T_obj_planned = self._grasp_pose(self.sup, h.q_support) @ corr.T_grasp_obj
+        T_obj_now = self._grasp_pose(self.sup, io.joint_positions(self.sup)) @ corr.T_grasp_obj
+        T_functional = T_obj_now @ invert(T_obj_planned) @ self._grasp_pose(self.fun, h.q_functional)
+        approach = self._cartesian(self.fun, io.joint_positions(self.fun), T_functional, rng, "functional approach")
         self._straight(io, run, {self.fun: approach}, held=held, touching=True, what="functional approach")
         hand = self.world.robot.arm(self.fun).hand
         close = dict(hand.close)

@@ -380,7 +380,7 @@ class RegraspPipeline:
         with timer("in_hand_pose_correction"):
             # The self-filter already removed the hand's own pixels: the cuboid crop around it would only
             # remove object points too (all of a small mug's).
-            meas = refine_in_hand(frame, perceived.model_points, T_exp, T_hand,
+            meas = refine_in_hand(frame, perceived.model_points, T_exp, T_hand, table_z=self.table_z,
                                   config=InHandConfig(hand_half_extents=(1e-3, 1e-3, 1e-3)))
         return meas, invert(T_world_grasp) @ meas.T_world_obj
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from regrasp.config import option
-from regrasp.errors import TooFewPointsError
+from regrasp.errors import ConfigError, TooFewPointsError
 from regrasp.geometry.icp import RegistrationTarget, register, register_multi
 from regrasp.geometry.pointcloud import box_mask
 from regrasp.geometry.rotations import rotations_about_axis
@@ -35,6 +35,9 @@ class InHandConfig:
 
     hand_half_extents: tuple[float, ...] = option((0.07, 0.07, 0.09), "Half sizes of the cuboid around the hand, m.")
     crop_margin_m: float = option(0.05, "Points farther than the object's radius plus this from it are ignored.")
+    table_margin: float = option(0.01, "With a table height given: points lower than this above the table are ignored "
+                                 "(a long bottle's crop ball reaches down to the table: 89% of its points were "
+                                 "table at one observation pose).")
     min_points: int = option(60, "Fewest object points needed after the crops.")
     voxel: float = option(0.004, "ICP voxel of the observed points, metres.")
     max_distance: float = option(0.04, "First correspondence distance of the robust ICP, metres.")
@@ -68,6 +71,7 @@ def refine_in_hand(
     T_world_hand: np.ndarray,
     *,
     config: InHandConfig | None = None,
+    table_z: float | None = None,
 ) -> InHandResult:
     """Return the object's pose in hand measured from ``frame``.
 
@@ -78,6 +82,7 @@ def refine_in_hand(
         T_world_obj_expected: (4, 4) where the plan expects the object (grasp as planned).
         T_world_hand: (4, 4) pose of the holding hand's cuboid centre, from forward kinematics.
         config: parameters.
+        table_z: the table's height (world z), when known: its points are removed from the view.
 
     Raises:
         TooFewPointsError: too few object points remain after removing the hand and cropping.
@@ -93,6 +98,10 @@ def refine_in_hand(
     radius = float(np.max(np.linalg.norm(target.points - target.centroid, axis=1)))
     near = np.linalg.norm(points - centre_world, axis=1) < radius + config.crop_margin_m
     points = points[near]
+    if table_z is not None:
+        if not np.isfinite(table_z):
+            raise ConfigError("table_z", expected="a finite height (m) or None", got=repr(table_z))
+        points = points[points[:, 2] > table_z + config.table_margin]
     points = points[box_mask(points, T_hand, np.asarray(config.hand_half_extents), invert=True)]
     if len(points) < config.min_points:
         raise TooFewPointsError("object points in hand", expected=f"at least {config.min_points} after removing the "

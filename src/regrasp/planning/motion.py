@@ -397,7 +397,8 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
         held, obstacles_obj, ignore_hand_object, endpoint_contact: what else is checked, as in
             :func:`plan_motion` (the first and last rows are the path's ends).
         arms_from_start: the arms' own clearance (with each other and the world) may be as small as at the
-            path's first row, less ``ARMS_START_SLACK``, where that is below ``config.clearance``: a short
+            path's first row, less ``ARMS_START_SLACK``, where that is below ``config.clearance`` plus the
+            slack (the collision spheres are conservative; a hand closed on an object rests there): a short
             segment out of a contact the robot is already in (fingers closed down to the table after a grasp,
             two hands together on the object at a handover). Without it such a path is refused at its start.
         config: resolution and clearance.
@@ -418,8 +419,8 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
         checker.relax_to_endpoints([X[0], X[-1]], cfg.contact_slack)
     if arms_from_start:
         start = float(checker.parts(checker.full(X[:1]))[_ARMS][0])
-        if start < cfg.clearance:
-            checker.floors[_ARMS] = start - ARMS_START_SLACK
+        if start < cfg.clearance + ARMS_START_SLACK:  # in contact or within the slack of it
+            checker.floors[_ARMS] = min(cfg.clearance, start) - ARMS_START_SLACK
     samples = [X[:1]]
     row_of = [np.zeros(1, dtype=np.int64)]
     for i in range(1, len(X)):
