@@ -68,6 +68,11 @@ class AgentConfig:
     motion: MotionConfig = field(default_factory=MotionConfig, metadata={"cli": False, "help": "motion planning"})
 
 
+#: Lifts and retreats (moves away from a contact): waypoints may miss the straight line by this much (m);
+#: a retreat at the edge of the arm's reach was refused for an IK solution 2 mm off.
+AWAY_TOLERANCE = 0.004
+
+
 class AgentFailure(RegraspError):
     """The regrasp could not be completed; ``reason`` is one of :data:`regrasp.episode.FAILURE_REASONS`."""
 
@@ -194,15 +199,21 @@ class RegraspAgent:
             raise AgentFailure("motion", f"{what}: {exc}") from None
 
     def _ik_near(self, side: str, T_world_grasp: Pose, q_seed: FloatArray, rng: np.random.Generator,
-                 what: str) -> FloatArray:
+                 what: str, *, tolerance: float = 0.0) -> FloatArray:
+        """IK seeded with ``q_seed``; ``tolerance`` (m): a position error this large is accepted too (with
+        the orientation within 2 degrees), for moves away from a contact, where millimetres do not matter."""
         ik = self.world.solve(side, T_world_grasp[None], rng=rng, seeds=q_seed[None])
-        if not ik.success[0]:
+        near = tolerance > 0.0 and ik.pos_err[0] <= tolerance and ik.rot_err[0] <= math.radians(2.0)
+        if not (ik.success[0] or near):
             raise AgentFailure("motion", f"{what}: no IK solution ({ik.pos_err[0] * 1000:.0f} mm off)")
         return np.asarray(ik.q[0], dtype=np.float64)
 
     def _cartesian(self, side: str, q_start: FloatArray, T_goal: Pose, rng: np.random.Generator, what: str, *,
-                   step: float = 0.02) -> FloatArray:
-        """Return (K, 7) joints moving the grasp frame on a straight line (and a slerp) to ``T_goal``."""
+                   step: float = 0.02, tolerance: float = 0.0) -> FloatArray:
+        """Return (K, 7) joints moving the grasp frame on a straight line (and a slerp) to ``T_goal``.
+
+        ``tolerance``: waypoints may miss the line by this much (m, see :meth:`_ik_near`): lifts and retreats.
+        """
         from scipy.spatial.transform import Rotation, Slerp
 
         T0 = self._grasp_pose(side, q_start)
@@ -213,7 +224,7 @@ class RegraspAgent:
             T = np.eye(4)
             T[:3, :3] = slerp([u]).as_matrix()[0]
             T[:3, 3] = (1.0 - u) * T0[:3, 3] + u * T_goal[:3, 3]
-            q = self._ik_near(side, T, q, rng, what)
+            q = self._ik_near(side, T, q, rng, what, tolerance=tolerance)
             rows.append(q)
         return np.stack(rows)
 
@@ -308,7 +319,8 @@ class RegraspAgent:
         last: AgentFailure | None = None
         for fraction in (1.0, 0.7, 0.45):
             goals = self._away_goals(T_world_grasp, fraction * self.config.lift_height, up=True)
-            makes = [lambda T=T: {self.sup: self._cartesian(self.sup, q_grasp, T, rng, "lift")} for T in goals]
+            makes = [lambda T=T: {self.sup: self._cartesian(self.sup, q_grasp, T, rng, "lift",
+                                                            tolerance=AWAY_TOLERANCE)} for T in goals]
             try:
                 lift = self._straight(io, run, None, held=held, touching=True, endpoint_contact=True, what="lift",
                                       from_contact=True, alternatives=makes)
@@ -331,7 +343,7 @@ class RegraspAgent:
         T = self._grasp_pose(self.sup, q)
         T[:3, 3] -= self.config.retreat * T[:3, 2]
         try:
-            back = self._cartesian(self.sup, q, T, rng, "retreat")
+            back = self._cartesian(self.sup, q, T, rng, "retreat", tolerance=AWAY_TOLERANCE)
             self._straight(io, run, {self.sup: back}, touching=True, from_contact=True,
                            what="retreat after a failed grasp")
         except AgentFailure:
@@ -457,7 +469,8 @@ class RegraspAgent:
         held_f = HeldObject(perceived.spheres, T_fun_obj, side=self.fun)
         goals = self._away_goals(self._grasp_pose(self.sup, q), self.config.retreat, up=False,
                                  other=self._grasp_pose(self.fun, io.joint_positions(self.fun))[:3, 3])
-        makes = [lambda T=T: {self.sup: self._cartesian(self.sup, q, T, rng, "supportive retreat")} for T in goals]
+        makes = [lambda T=T: {self.sup: self._cartesian(self.sup, q, T, rng, "supportive retreat",
+                                                        tolerance=AWAY_TOLERANCE)} for T in goals]
         self._straight(io, run, None, held=held_f, touching=True, endpoint_contact=True, leaving=2,
                        what="supportive retreat", from_contact=True, alternatives=makes)
         self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held_f, endpoint_contact=True,
