@@ -18,6 +18,7 @@ on the table and everything is planned again from a new observation.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -65,6 +66,8 @@ class AgentConfig:
     index_rest: float = option(0.55, "Index finger target (fraction of its range) while gripping a trigger object: "
                                "curled onto the trigger without pulling it (at 0.2 the fingertip stays 8 cm off).")
     tilt_deg: float = option(70.0, "Pouring tilt of a can or mug in use (deg).")
+    planner_retry_factor: float = option(3.0, "A joint-space path RRT-Connect did not find in time is planned once "
+                                         "more with this many times the time (1: no retry).")
     motion: MotionConfig = field(default_factory=MotionConfig, metadata={"cli": False, "help": "motion planning"})
 
 
@@ -138,7 +141,17 @@ class RegraspAgent:
                 plan = plan_motion(self.world, start, full, held=held, obstacles_obj=obstacle, rng=rng,
                                    endpoint_contact=endpoint_contact, config=self.config.motion)
             except NoPathError as exc:
-                raise AgentFailure("motion", f"{what}: {exc}") from None
+                if "RRT-Connect" not in str(exc) or self.config.planner_retry_factor <= 1.0:
+                    raise AgentFailure("motion", f"{what}: {exc}") from None  # start or goal invalid: no retry
+                # RRT-Connect ran out of time (a narrow passage, or a loaded machine): once more, longer.
+                longer = dataclasses.replace(self.config.motion, planner_time=self.config.motion.planner_time
+                                             * self.config.planner_retry_factor)
+                try:
+                    plan = plan_motion(self.world, start, full, held=held, obstacles_obj=obstacle, rng=rng,
+                                       endpoint_contact=endpoint_contact, config=longer)
+                except NoPathError as exc2:
+                    raise AgentFailure("motion", f"{what}: {exc2}") from None
+                run.log("motion", f"{what}: RRT-Connect found a path only with {longer.planner_time:.1f} s")
         run.log("motion", f"{what}: {plan.planner}, {len(plan.path[self.sup])} waypoints, "
                           f"clearance {plan.min_clearance * 1000:.0f} mm")
         self._execute(io, plan.path, what)

@@ -64,6 +64,9 @@ class PipelineConfig:
         "with 0.02 (a third of the spray bottles' supportive grasps closed on nothing).")
     registration_candidates: int = option(
         2, "Pose hypotheses (the most consistent turns of the detected pose) registered; the lowest cost wins.")
+    handover_retry_factor: int = option(
+        4, "A handover search that finds no feasible candidate is run once more with this many times the transforms "
+        "per grasp (1: no retry); it costs time only where the first search failed.")
     threads: int = option(2, "torch threads of the network.")
 
 
@@ -326,7 +329,6 @@ class RegraspPipeline:
             NoSupportGraspError, NoFeasibleHandoverError, UnreachableError: a stage found nothing.
         """
         from regrasp.grasping.support import sample_support_grasps
-        from regrasp.planning.handover import plan_handover
         from regrasp.planning.view_pose import plan_view_pose
 
         with timer("supportive_grasp_sampling"):
@@ -335,8 +337,7 @@ class RegraspPipeline:
         grasps = [g for g in support.grasps
                   if all(np.linalg.norm(g.T_obj_grasp[:3, 3] - T[:3, 3]) > exclude_radius for T in exclude)]
         with timer("handover_pose_computation"):
-            handover = plan_handover(self.world, perceived.T_world_obj, grasps, perceived.T_obj_functional,
-                                     perceived.spheres, rng=rng, config=self.handover_config)
+            handover = self._handover(perceived.T_world_obj, grasps, perceived, rng=rng)
         with timer("observation_pose_computation"):
             view = plan_view_pose(self.world, handover.grasp, perceived.T_obj_functional, perceived.spheres, rng=rng)
         return InitialPlan(support, grasps, handover, view)
@@ -396,10 +397,30 @@ class RegraspPipeline:
         Raises:
             NoFeasibleHandoverError, NoSupportGraspError: no handover for this grasp.
         """
-        from regrasp.planning.handover import plan_handover
 
         g = Grasp(invert(T_grasp_obj), width=0.0, quality=1.0)
         with timer("handover_pose_computation"):
-            handover = plan_handover(self.world, T_world_obj, [g], perceived.T_obj_functional, perceived.spheres,
-                                     rng=rng, config=self.handover_config, held_q=q_support)
+            handover = self._handover(T_world_obj, [g], perceived, rng=rng, held_q=q_support)
         return g, handover
+
+    def _handover(self, T_world_obj: Pose, grasps: list[Grasp], perceived: Perceived, *, rng: np.random.Generator,
+                  held_q: FloatArray | None = None) -> HandoverPlan:
+        """Algorithm 1; when it finds no feasible candidate, once more with ``handover_retry_factor`` times the
+        transforms per grasp (spray trials failed 2-5 of 30 on 192 candidates over a few grasps)."""
+        import dataclasses
+
+        from regrasp.errors import NoFeasibleHandoverError
+        from regrasp.planning.handover import plan_handover
+
+        cfg = self.handover_config
+        try:
+            return plan_handover(self.world, T_world_obj, grasps, perceived.T_obj_functional, perceived.spheres,
+                                 rng=rng, config=cfg, held_q=held_q)
+        except NoFeasibleHandoverError:
+            k = self.config.handover_retry_factor
+            if k <= 1:
+                raise
+            more = dataclasses.replace(cfg, samples_per_grasp=cfg.samples_per_grasp * k,
+                                       min_candidates=cfg.min_candidates * k)
+            return plan_handover(self.world, T_world_obj, grasps, perceived.T_obj_functional, perceived.spheres,
+                                 rng=rng, config=more, held_q=held_q)

@@ -1,0 +1,95 @@
+"""Bounded second tries: RRT-Connect with more time, the handover search with more transforms."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import regrasp.episode.agent as agent_module
+import regrasp.planning.handover as handover_module
+from regrasp.episode.agent import AgentConfig, AgentFailure, AgentRun, RegraspAgent
+from regrasp.episode.pipeline import PipelineConfig, RegraspPipeline
+from regrasp.errors import NoFeasibleHandoverError, NoPathError
+from regrasp.planning.handover import HandoverConfig
+from regrasp.planning.motion import MotionConfig, MotionPlan
+
+
+class _Arms:
+    """A robot interface with two arms at rest, recording the paths it is told to move along."""
+
+    def __init__(self) -> None:
+        self.moved: list[dict[str, np.ndarray]] = []
+
+    def joint_positions(self, side: str) -> np.ndarray:
+        return np.zeros(7)
+
+    def move(self, paths: dict[str, np.ndarray], *, contact: bool = False) -> None:
+        self.moved.append(paths)
+
+
+def _agent(config: AgentConfig) -> RegraspAgent:
+    limits = {s: np.tile([-3.0, 3.0], (7, 1)) for s in ("left", "right")}
+    world = SimpleNamespace(support_side="left", functional_side="right", limits=limits)
+    return RegraspAgent(SimpleNamespace(world=world), config)  # type: ignore[arg-type]
+
+
+def _timeouts(times: int, calls: list[float]):
+    def plan(world, start, goal, *, config: MotionConfig, **kwargs) -> MotionPlan:
+        calls.append(config.planner_time)
+        if len(calls) <= times:
+            raise NoPathError("joint-space path", expected="one found by RRT-Connect within 1.0 s", got="Timeout")
+        path = {s: np.stack([start[s], goal[s]]) for s in start}
+        return MotionPlan(path, "rrt_connect", 0.01, 0.01)
+    return plan
+
+
+def test_a_timed_out_rrt_connect_is_tried_once_more_with_more_time(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[float] = []
+    monkeypatch.setattr(agent_module, "plan_motion", _timeouts(1, calls))
+    agent, io, run = _agent(AgentConfig(planner_retry_factor=3.0)), _Arms(), AgentRun()
+    agent._goto(io, run, {"left": np.ones(7)}, rng=np.random.default_rng(0), what="home")  # type: ignore[arg-type]
+    assert calls == [1.0, 3.0] and len(io.moved) == 1
+    assert any("only with 3.0 s" in message for _, message in run.events)
+    # Twice out of time: the failure names the motion; no third try.
+    calls.clear()
+    monkeypatch.setattr(agent_module, "plan_motion", _timeouts(2, calls))
+    with pytest.raises(AgentFailure, match="home.*RRT-Connect") as exc:
+        agent._goto(io, run, {"left": np.ones(7)}, rng=np.random.default_rng(0), what="home")  # type: ignore[arg-type]
+    assert exc.value.reason == "motion" and calls == [1.0, 3.0]
+
+
+def test_an_invalid_goal_is_not_planned_again(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[int] = []
+
+    def invalid(*args, **kwargs):
+        calls.append(1)
+        raise NoPathError("goal", expected="a configuration keeping the clearance", got="held object in the table")
+    monkeypatch.setattr(agent_module, "plan_motion", invalid)
+    with pytest.raises(AgentFailure, match="goal"):
+        _agent(AgentConfig())._goto(_Arms(), AgentRun(), {"left": np.ones(7)}, rng=np.random.default_rng(0),  # type: ignore[arg-type]
+                                    what="observation pose")
+    assert calls == [1]
+
+
+def test_a_failed_handover_search_is_run_once_more_with_more_transforms(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen: list[HandoverConfig] = []
+
+    def search(world, T_world_obj, grasps, T_obj_functional, spheres, *, rng, config, held_q=None):
+        seen.append(config)
+        if len(seen) == 1:
+            raise NoFeasibleHandoverError("handover pose", expected="a feasible candidate", got="none of 192")
+        return "plan"
+    monkeypatch.setattr(handover_module, "plan_handover", search)
+    pipeline = RegraspPipeline.__new__(RegraspPipeline)  # the search alone: no shape space, no network
+    pipeline.world, pipeline.handover_config = None, HandoverConfig()
+    pipeline.config = PipelineConfig(handover_retry_factor=4)
+    perceived = SimpleNamespace(T_obj_functional=np.eye(4), spheres=None)
+    assert pipeline._handover(np.eye(4), [], perceived, rng=np.random.default_rng(0)) == "plan"  # type: ignore[arg-type]
+    assert [c.samples_per_grasp for c in seen] == [64, 256] and seen[1].min_candidates == 4 * seen[0].min_candidates
+    seen.clear()
+    pipeline.config = PipelineConfig(handover_retry_factor=1)
+    with pytest.raises(NoFeasibleHandoverError):
+        pipeline._handover(np.eye(4), [], perceived, rng=np.random.default_rng(0))  # type: ignore[arg-type]
+    assert len(seen) == 1
