@@ -29,8 +29,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
 
+from regrasp.episode.reference import reference_placement  # noqa: E402
 from regrasp.geometry.transforms import invert  # noqa: E402
 from regrasp.objects import get_category  # noqa: E402
 from regrasp.planning.feasibility import PlanningWorld  # noqa: E402
@@ -42,9 +42,6 @@ from regrasp.sim.world import SimWorld  # noqa: E402
 #: hand's index is nearly straight (0.86 rad of summed flexion): its fingertip stays 40-80 mm from
 #: any trigger the wrapped grip can carry; at 0.55 it has curled round onto the trigger's face.
 INDEX_REST = 0.55
-#: Where the object is put in front of the functional (right) arm; positions and yaws are tried until
-#: IK reaches the grasp with the arm clear of the torso, the table and the other arm (at home).
-OBJECT_XYZ = ((0.42, -0.10, 0.95), (0.45, -0.20, 0.95), (0.40, -0.05, 1.0))
 SPRAY_SEEDS = (0, 1, 2)
 HANDLE_CASES = [("watering_can", 0), ("watering_can", 1), ("mug", 0), ("mug", 1)]
 SIDE = "right"
@@ -69,19 +66,10 @@ def _robot() -> tuple[RobotModel, PlanningWorld]:
 
 def _placement(category: str, seed: int) -> tuple[object, np.ndarray, np.ndarray]:
     """The instance, an upright object pose in front of the right arm and the arm's IK solution at its grasp."""
-    robot, pw = _robot()
+    _, pw = _robot()
     inst = get_category(category).generate(seed)
-    rng = np.random.default_rng(0)
-    q_other = np.asarray(pw.home[pw.support_side], dtype=np.float64)[None]
-    for xyz in OBJECT_XYZ:
-        for yaw in np.radians(np.arange(0.0, 360.0, 30.0)):
-            T = np.eye(4)
-            T[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
-            T[:3, 3] = xyz
-            ik = pw.solve(SIDE, (T @ inst.T_obj_functional)[None], rng=rng)
-            if ik.success[0] and pw.arm_clearance(q_other, ik.q[:1])[0] > 0.01:
-                return inst, T, ik.q[0]
-    raise AssertionError(f"no upright placement of {inst.id} lets the right arm reach its functional grasp")
+    T, q = reference_placement(pw, inst, SIDE, rng=np.random.default_rng(0))
+    return inst, T, q
 
 
 def _subtree_geoms(model: mujoco.MjModel, root: int) -> set[int]:

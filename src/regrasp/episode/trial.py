@@ -10,8 +10,11 @@ truth what the issue asks:
   relative to the hand;
 * ``functional_success``: grasp success, and the hand within tolerance of the instance's ground-truth
   functional grasp: for a trigger, the index fingertip within ``trigger_tolerance`` of the trigger point;
-  for a handle, the grasp centre within ``handle_tolerance`` of the handle's; and the hand's orientation
-  within ``angle_tolerance_deg`` of the functional grasp's;
+  and the hand's orientation within ``angle_tolerance_deg`` of the functional grasp's; for a handle, the
+  object in the closed hand within ``handle_tolerance`` (the annotated grasp origin) and
+  ``angle_tolerance_deg`` of where a hand closed at the annotated grasp holds it
+  (:mod:`regrasp.episode.reference`: closing sweeps a handle 35-45 mm from the open hand's grasp origin,
+  so the annotation itself is no reference for a closed hand);
 * ``functional_use``: the trigger turned through at least ``use_trigger_fraction`` of its range while
   held, or the object tilted by at least ``use_tilt_deg`` without dropping.
 """
@@ -49,7 +52,9 @@ class EpisodeConfig:
     hold_seconds: float = option(2.0, "Hold test: seconds the functional hand alone holds the object.")
     hold_tolerance: float = option(0.01, "Hold test: largest motion of the object relative to the hand (m).")
     trigger_tolerance: float = option(0.015, "Functional grasp: index fingertip to the trigger point at most (m).")
-    handle_tolerance: float = option(0.02, "Functional grasp: grasp centre to the handle's at most (m).")
+    handle_tolerance: float = option(0.02, "Functional grasp of a handle: the annotated grasp origin, in the closed "
+                                     "hand, at most this far from where a hand closed at the annotated grasp holds it "
+                                     "(m).")
     angle_tolerance_deg: float = option(20.0, "Functional grasp: hand orientation error at most (deg).")
     use_trigger_fraction: float = option(0.5, "Use: fraction of the trigger's range it must turn through.")
     use_tilt_deg: float = option(45.0, "Use: tilt of a can or mug at least (deg).")
@@ -190,8 +195,14 @@ def _hold_test(world: SimWorld, fun: str, sup: str, seconds: float) -> tuple[boo
     return True, worst, ""
 
 
-def _functional_errors(world: SimWorld, instance: Any, fun: str) -> dict[str, float]:
-    """Position and orientation errors of the functional hand against the instance's ground truth."""
+def _functional_errors(world: SimWorld, instance: Any, fun: str, T_grasp_obj_held: Pose | None = None
+                       ) -> dict[str, float]:
+    """Position and orientation errors of the functional hand against the instance's ground truth.
+
+    ``functional_*``: against the annotated grasp (where the open hand goes). ``held_*`` (with
+    ``T_grasp_obj_held``, see :mod:`regrasp.episode.reference`): the object in the hand's grasp frame against
+    where a hand closed at the annotated grasp holds it; the annotated grasp origin's distance, and the angle.
+    """
     from regrasp.robot.hands import Hand
 
     T_obj = world.T_world_obj_true()
@@ -199,6 +210,11 @@ def _functional_errors(world: SimWorld, instance: Any, fun: str) -> dict[str, fl
     T_hand = world.robot.T_world_grasp(world.data, fun)
     out = {"functional_angle_deg": _angle_deg(T_true[:3, :3], T_hand[:3, :3]),
            "functional_centre_mm": 1000.0 * float(np.linalg.norm(T_true[:3, 3] - T_hand[:3, 3]))}
+    if T_grasp_obj_held is not None:
+        T_now = invert(T_hand) @ T_obj
+        origin = np.append(instance.T_obj_functional[:3, 3], 1.0)
+        out["held_centre_mm"] = 1000.0 * float(np.linalg.norm((T_now @ origin - T_grasp_obj_held @ origin)[:3]))
+        out["held_angle_deg"] = _angle_deg(T_now[:3, :3], T_grasp_obj_held[:3, :3])
     if instance.trigger is not None:
         hand = Hand(world.robot, fun)
         names = list(hand.description.fingertip_sites)
@@ -207,6 +223,20 @@ def _functional_errors(world: SimWorld, instance: Any, fun: str) -> dict[str, fl
         point = T_obj[:3, :3] @ instance.functional_point + T_obj[:3, 3]
         out["index_to_trigger_mm"] = 1000.0 * float(np.linalg.norm(tips[index] - point))
     return out
+
+
+_HELD: dict[tuple[str, str, int], Pose] = {}
+
+
+def _held_reference(pipeline: RegraspPipeline, instance: Any, fun: str) -> Pose:
+    """The instance's annotated grasp as the closed functional hand holds it (computed once per process)."""
+    from regrasp.episode.reference import held_reference
+
+    key = (pipeline.category, instance.id, len(instance.mesh.vertices))
+    if key not in _HELD:
+        close = dict(pipeline.robot.arm(fun).hand.close)
+        _HELD[key] = held_reference(pipeline.robot, pipeline.world, instance, fun, close=close)
+    return _HELD[key]
 
 
 def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: EpisodeConfig | None = None) -> TrialOutcome:
@@ -265,16 +295,19 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
             held, slip, why = _hold_test(world, fun, sup, cfg.hold_seconds)
             out.metrics["hold_slip_mm"] = 1000.0 * slip
             out.grasp_success = held
-            errs = _functional_errors(world, instance, fun)
+            T_held = None if instance.trigger is not None else _held_reference(pipeline, instance, fun)
+            errs = _functional_errors(world, instance, fun, T_held)
             out.metrics.update(errs)
             if not held:
                 out.failure_reason, out.detail = "drop", why
             else:
                 if instance.trigger is not None:
-                    ok = errs["index_to_trigger_mm"] <= 1000 * cfg.trigger_tolerance
-                else:
-                    ok = errs["functional_centre_mm"] <= 1000 * cfg.handle_tolerance
-                out.functional_success = ok and errs["functional_angle_deg"] <= cfg.angle_tolerance_deg
+                    ok = (errs["index_to_trigger_mm"] <= 1000 * cfg.trigger_tolerance
+                          and errs["functional_angle_deg"] <= cfg.angle_tolerance_deg)
+                else:  # like with like: the closed hand against a hand closed at the annotated grasp
+                    ok = (errs["held_centre_mm"] <= 1000 * cfg.handle_tolerance
+                          and errs["held_angle_deg"] <= cfg.angle_tolerance_deg)
+                out.functional_success = ok
                 if not out.functional_success:
                     out.failure_reason = "functional_miss"
                     out.detail = ", ".join(f"{k} {v:.1f}" for k, v in errs.items())
