@@ -10,10 +10,15 @@ Planning uses the ground-truth mesh and functional grasp (allowed by issue 5; th
 ``shape_source``). Timings exclude the one-off construction of the planning world and the supportive pose
 pool (cached for every later plan),
 and each instance's ray caster (shared by its three yaws).
+With ``--rest`` the object is first settled in MuJoCo as the trials do (``_place_stably`` of
+:mod:`regrasp.episode.trial`: a lying watering can rolls over its handle, 60-105 degrees away from the
+protocol's pose), and everything is planned there; each scene row also keeps the supportive sampler's
+counts per check (``support_counts``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -21,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from regrasp.config import option
-from regrasp.errors import PlanningError
+from regrasp.errors import NoSupportGraspError, PlanningError
 
 _SOURCES = {"sampler": "regrasp.grasping.support.sample_support_grasps (V-B: top view and views tilted toward the "
                        "supportive shoulder)",
@@ -41,6 +46,17 @@ class Config:
                          choices=("sampler", "body"))
     approach_tilts: str = option("", "Comma-separated tilts (deg) about each grasp's closing axis added as variants "
                                  "(e.g. -45,-30,30,45); empty: none.")
+    rest: bool = option(False, "Plan at the pose the object settles into in MuJoCo from the protocol's pose (as the "
+                        "trials do, regrasp.episode.trial), not at the protocol's pose itself.")
+
+
+def _resting_pose(robot: Any, instance: Any, T_world_obj: np.ndarray) -> np.ndarray:
+    """Return the (4, 4) pose the trials start from: the object settled in MuJoCo, put back where it rolled off."""
+    from regrasp.episode.trial import _place_stably  # the trials' own placement: the same pose, not a copy of it
+    from regrasp.sim.world import SimConfig, SimWorld
+
+    with SimWorld.build(robot, instance, T_world_obj, config=SimConfig(noise=False)) as world:
+        return np.asarray(_place_stably(world, T_world_obj), dtype=np.float64)
 
 
 def run(config: Config) -> dict[str, Any]:
@@ -71,20 +87,46 @@ def run(config: Config) -> dict[str, Any]:
     rng = np.random.default_rng(config.seed)
     shoulder = world.support_shoulder
     rows: list[dict[str, Any]] = []
+    sim_s = 0.0
     for i in range(config.instances):
         inst = category.generate(i)
         spheres = object_spheres(inst.mesh)
         caster = MeshRayCaster(inst.mesh)  # one per instance: the three yaws share it
         for yaw in SCENE_YAWS_DEG:
-            scene = make_scene(inst.mesh, inst.T_obj_functional, yaw, rng, name=inst.id)
+            # Each scene's placement from its own stream: the same scenes whatever the sampler and the search
+            # draw (before/after comparisons of the sampler see the same objects in the same places).
+            placement_rng = np.random.default_rng([config.seed, i, int(round(yaw)) % 360])
+            scene = make_scene(inst.mesh, inst.T_obj_functional, yaw, placement_rng, name=inst.id)
+            rest_deg = None
+            if config.rest:
+                t_sim = time.perf_counter()
+                T_rest = _resting_pose(robot, inst, scene.T_world_obj)
+                sim_s += time.perf_counter() - t_sim
+                R0 = scene.T_world_obj[:3, :3]
+                rest_deg = float(np.degrees(np.arccos(np.clip((np.trace(R0.T @ T_rest[:3, :3]) - 1.0) / 2.0, -1, 1))))
+                scene = dataclasses.replace(scene, T_world_obj=T_rest)
+                lowest = float((inst.mesh.vertices @ T_rest[:3, :3].T + T_rest[:3, 3])[:, 2].min())
+                if lowest < TABLE_HEIGHT - 0.005:  # it rolled off the table (or sank into it): no scene to plan
+                    rows.append({"instance": inst.id, "yaw_deg": yaw, "direct_feasible": False,
+                                 "direct_reason": "not on the table", "rest_rotation_deg": rest_deg, "feasible": False,
+                                 "failure": f"OffTable: lowest point {TABLE_HEIGHT - lowest:.3f} m below the table"})
+                    continue
             direct = direct_functional_feasible(scene, world, rng=rng)
             row: dict[str, Any] = {"instance": inst.id, "yaw_deg": yaw, "direct_feasible": direct.feasible,
                                    "direct_reason": direct.reason}
+            if rest_deg is not None:
+                row["rest_rotation_deg"] = rest_deg
             try:
                 t0 = time.perf_counter()
                 if config.grasps == "sampler":
-                    grasps = sample_support_grasps(caster, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT,
-                                                   reference_world=shoulder).grasps
+                    try:
+                        support = sample_support_grasps(caster, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT,
+                                                        reference_world=shoulder)
+                    except NoSupportGraspError as exc:
+                        row["support_counts"] = dict(exc.result.counts)  # type: ignore[attr-defined]
+                        raise
+                    grasps = support.grasps
+                    row["support_counts"] = dict(support.counts)
                 else:
                     grasps = body_grasps(scene, max_width=max_width)
                 if tilts:
@@ -124,6 +166,8 @@ def run(config: Config) -> dict[str, Any]:
         "n_support_grasps_median": med("n_support_grasps"),
         "failures": failures,
         "world_build_s": build_s,
+        "pose": "resting pose in MuJoCo (regrasp.episode.trial._place_stably)" if config.rest else "protocol pose",
+        "rest_sim_s": sim_s if config.rest else None,
         "handover_config": {k: getattr(hcfg, k) for k in hcfg.__dataclass_fields__},
         "scenes": rows,
         "note": "timings on a shared 2-core machine with other agents' load",

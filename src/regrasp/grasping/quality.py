@@ -42,7 +42,7 @@ from regrasp.grasping.gripper import SupportGripper
 from regrasp.grasping.raycast import MeshRayCaster
 from regrasp.typing import FloatArray
 
-__all__ = ["QualityParams", "PadContact", "QualityResult", "pad_contact", "robust_quality"]
+__all__ = ["QualityParams", "PadContact", "QualityResult", "pad_contact", "robust_quality", "slide_to_pads"]
 
 
 @dataclass(frozen=True)
@@ -54,11 +54,11 @@ class QualityParams:
     sigma_translation: float = 0.003
     sigma_rotation_deg: float = 5.0
     torque_length: float = 0.04
-    pad_columns: int = 3
+    pad_columns: int = 5
     pad_rows: int = 3
     compliance: float = 0.005
-    min_pad_contact: float = 0.3
-    min_pad_coverage: float = 0.6
+    min_pad_contact: float = 0.25
+    min_pad_coverage: float = 0.4
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,8 +140,11 @@ def pad_contact(
     minus, plus = np.asarray(gripper.fingers_minus_x), np.asarray(gripper.fingers_plus_x)
     # Finger positions (grasp y) used on each side: as sampled, and turned by 180 degrees (y -> -y).
     ys = np.unique(np.concatenate([minus, plus, -minus, -plus]))
-    cols = np.linspace(-1.0, 1.0, params.pad_columns) if params.pad_columns > 1 else np.zeros(1)
-    cols = cols * gripper.pad_width / 3
+    # Column rays at the centres of pad_columns equal strips across the pad (so that the share of columns
+    # touching is the share of the pad's width in contact); rows at the centres of the pad's two
+    # halves of its contact length and between them.
+    n_cols = max(int(params.pad_columns), 1)
+    cols = ((np.arange(n_cols) + 0.5) / n_cols - 0.5) * gripper.pad_width
     rows = (np.linspace(-1.0, 1.0, params.pad_rows) if params.pad_rows > 1 else np.zeros(1)) * gripper.pad_height / 4
     grid = np.array([(f, c, r) for f in ys for c in cols for r in rows])  # (F*C*R, 3): finger y, column, row
     offsets = (grid[None, :, 0, None] + grid[None, :, 1, None]) * y[:, None, :] + grid[None, :, 2, None] * z[:, None, :]
@@ -171,6 +174,47 @@ def pad_contact(
         worst_coverage = np.minimum(worst_coverage, np.where(layout[None], coverage, 1.0).min(axis=(1, 2)))
     return PadContact(ok=ok, contacts=points0[:, :, 0], normals=normals0[:, :, 0], fraction=worst_fraction,
                       coverage=worst_coverage)
+
+
+def slide_to_pads(
+    caster: MeshRayCaster, T_obj_grasp: FloatArray, width: FloatArray, gripper: SupportGripper, params: QualityParams,
+    shifts: FloatArray,
+) -> tuple[FloatArray, FloatArray, PadContact]:
+    """Slide grasps along their y axis (across the closing plane) until the pad contact test passes.
+
+    A grasp across a short body (a mug lying on its side, 7-8 cm long) holds only near the body's middle:
+    the two paired fingers, 7.4 cm apart, overhang both ends, and an image pair a centimetre off the middle
+    fails the pad test. Each grasp is tried at its own place and shifted by ``shifts`` (S,) metres along its
+    y axis, in that order; the first place that passes is kept (the grasp's own when none does).
+
+    Args:
+        T_obj_grasp: (N, 4, 4) grasps; width: (N,) their nominal widths.
+        shifts: (S,) offsets along y to try after the grasp's own place (e.g. 6 mm, -6 mm, 12 mm, -12 mm).
+
+    Returns:
+        T: (N, 4, 4) the grasps at the chosen places; shift: (N,) the offset taken (0 where none passed);
+        pads: the :class:`PadContact` there.
+    """
+    T_out = np.array(T_obj_grasp, dtype=np.float64, copy=True)
+    width = np.asarray(width, dtype=np.float64)
+    pads = pad_contact(caster, T_out, width, gripper, params)
+    ok, contacts, normals = pads.ok.copy(), pads.contacts.copy(), pads.normals.copy()
+    fraction, coverage = pads.fraction.copy(), pads.coverage.copy()
+    taken = np.zeros(len(T_out))
+    for offset in np.asarray(shifts, dtype=np.float64).ravel():  # a few places, each for the grasps still failing
+        todo = np.flatnonzero(~ok)
+        if len(todo) == 0:
+            break
+        T_try = T_out[todo].copy()
+        T_try[:, :3, 3] += offset * T_try[:, :3, 1]
+        p = pad_contact(caster, T_try, width[todo], gripper, params)
+        hold = todo[p.ok]
+        T_out[hold] = T_try[p.ok]
+        taken[hold] = offset
+        ok[hold] = True
+        contacts[hold], normals[hold] = p.contacts[p.ok], p.normals[p.ok]
+        fraction[hold], coverage[hold] = p.fraction[p.ok], p.coverage[p.ok]
+    return T_out, taken, PadContact(ok=ok, contacts=contacts, normals=normals, fraction=fraction, coverage=coverage)
 
 
 def _antipodal_margin(points: FloatArray, normals: FloatArray, mu: float) -> tuple[FloatArray, FloatArray]:

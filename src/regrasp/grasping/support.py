@@ -39,7 +39,7 @@ from regrasp.geometry.camera import CameraIntrinsics
 from regrasp.geometry.transforms import check_pose, invert
 from regrasp.grasping.grasp import Grasp
 from regrasp.grasping.gripper import SupportGripper
-from regrasp.grasping.quality import QualityParams, pad_contact, robust_quality
+from regrasp.grasping.quality import QualityParams, robust_quality, slide_to_pads
 from regrasp.grasping.raycast import MeshRayCaster
 from regrasp.grasping.sampler import REJECTIONS as IMAGE_REJECTIONS
 from regrasp.grasping.sampler import ImageSamplerParams, sample_image_candidates
@@ -71,8 +71,13 @@ class SupportSamplerConfig:
     sigma_translation: float = option(0.003, "Std of the grasp-centre noise per axis (m).")
     sigma_rotation_deg: float = option(5.0, "Std of the grasp-rotation noise per axis (deg).")
     torque_length: float = option(0.04, "Length scale of the gravity-torque factor (m).")
-    min_pad_contact: float = option(0.3, "Least fraction of a finger pad's rays touching the object.")
-    min_pad_coverage: float = option(0.6, "Least fraction of a finger pad's width touching the object.")
+    min_pad_contact: float = option(0.25, "Least fraction of a finger pad's rays touching the object.")
+    min_pad_coverage: float = option(0.4, "Least fraction of a finger pad's width touching the object (two of its "
+                                     "five columns: a paired finger may overhang the end of a short body, a mug "
+                                     "lying across, by up to 60 percent of its width).")
+    pad_slide_step: float = option(0.006, "Step (m) by which a candidate failing the pad test is slid along its "
+                                   "grasp y axis (across the closing plane), toward a short body's middle.")
+    pad_slide_steps: int = option(2, "Slides tried either way; the first place passing the pad test is kept (0: none).")
     min_separation: float = option(0.01, "Least horizontal distance between selected grasp centres (m).")
     min_grasps: int = option(10, "Select at least this many grasps (before doubling).")
     max_grasps: int = option(30, "Select at most this many grasps (before doubling).")
@@ -116,6 +121,9 @@ class SupportSamplerConfig:
                               got=repr(self.view_tilts_deg))
         if not all(np.isfinite(a) for a in self.view_azimuths_deg):
             raise ConfigError("view_azimuths_deg", expected="finite angles (deg)", got=repr(self.view_azimuths_deg))
+        if not (np.isfinite(self.pad_slide_step) and self.pad_slide_step > 0) or self.pad_slide_steps < 0:
+            raise ConfigError("pad sliding", expected="pad_slide_step > 0 m and pad_slide_steps >= 0",
+                              got=f"{self.pad_slide_step}, {self.pad_slide_steps}")
         if self.min_grasps_per_view < 0:
             raise ConfigError("min_grasps_per_view", expected=">= 0", got=repr(self.min_grasps_per_view))
         if self.tilted_image_size < 16:
@@ -391,7 +399,7 @@ def _score_view(
     """Image stage, pad test and quality of one view; adds to ``counts`` and ``timings``."""
     t = time.perf_counter()
     cands = sample_image_candidates(view, grip, cfg.image_params(tilted=tilted), rng, caster=caster)
-    for key, value in {**cands.counts, "pads": 0, "no_closure": 0}.items():
+    for key, value in {**cands.counts, "pads": 0, "slid": 0, "no_closure": 0}.items():
         counts[key] = counts.get(key, 0) + value
     _add_time(timings, "image", time.perf_counter() - t)
     R_obj_cam, p_obj_cam = view.T_obj_cam[:3, :3], view.T_obj_cam[:3, 3]
@@ -407,9 +415,13 @@ def _score_view(
     centre = cands.centre_cam[todo] @ R_obj_cam.T + p_obj_cam
     x = cands.axis_cam[todo] @ R_obj_cam.T
     z = np.broadcast_to(R_obj_cam[:, 2], x.shape)
-    pads = pad_contact(caster, _frames(centre, x, z), cands.width[todo], grip, cfg.quality_params())
+    step = cfg.pad_slide_step
+    shifts = np.array([sign * step * (i + 1) for i in range(cfg.pad_slide_steps) for sign in (1.0, -1.0)])
+    _, shift, pads = slide_to_pads(caster, _frames(centre, x, z), cands.width[todo], grip, cfg.quality_params(),
+                                   shifts)
     reason[todo[~pads.ok]] = REJECTIONS.index("pads")
     counts["pads"] += int((~pads.ok).sum())
+    counts["slid"] = counts.get("slid", 0) + int((pads.ok & (shift != 0.0)).sum())
     _add_time(timings, "pads", time.perf_counter() - t)
     t = time.perf_counter()
     keep = np.flatnonzero(pads.ok)
