@@ -22,6 +22,7 @@ BENCHMARKS: dict[str, str] = {
     "motion": "regrasp.bench.motion",
     "sim": "regrasp.bench.sim",
     "raycast": "regrasp.bench.raycast",
+    "perceive": "regrasp.bench.perceive",
 }
 
 

@@ -72,8 +72,10 @@ class ClassicalDetector(DetectorBase):
         self._canonical = dict(canonical or {})
         self.class_names = ("background", "spray_bottle", "watering_can", "mug")
 
-    def detect(self, frame: RGBDFrame, category: str, *, rng: np.random.Generator | None = None) -> list[Detection]:
-        """Return every object-sized cluster above the table as a candidate of ``category``."""
+    def detect(self, frame: RGBDFrame, category: str, *, rng: np.random.Generator | None = None,
+               limit: int | None = None) -> list[Detection]:
+        """Return every object-sized cluster above the table as a candidate of ``category``, largest first
+        (the ``limit`` largest when given; only those are refined by ICP)."""
         frame.require_depth()
         rng = rng or np.random.default_rng(0)
         cfg = self.classical
@@ -95,11 +97,13 @@ class ClassicalDetector(DetectorBase):
         point_label = labels[tuple(cells.T)]
         t_seg = time.perf_counter() - t0
         model = self.canonical(category)
+        sizes = np.bincount(point_label, minlength=n_labels + 1)
+        # Largest first (ties in label order), as the score below is the cluster's share of the points.
+        kept = [lab for lab in sorted(range(1, n_labels + 1), key=lambda lab: (-sizes[lab], lab))
+                if sizes[lab] >= cfg.min_cluster_points]
         detections = []
-        for lab in range(1, n_labels + 1):
+        for lab in kept if self.config.refine_all else kept[:limit]:
             sel = point_label == lab
-            if sel.sum() < cfg.min_cluster_points:
-                continue
             t1 = time.perf_counter()
             cp = pts[sel]
             centre = cp.mean(axis=0)
@@ -123,5 +127,4 @@ class ClassicalDetector(DetectorBase):
                 score=float(sel.sum()) / len(pts), icp_inlier_fraction=inliers,
                 timings={"network": 0.0, "voting": t_seg, "pose": t_pose, "icp": t_icp},
             ))
-        detections.sort(key=lambda det: -det.score)
-        return detections
+        return detections[:limit]

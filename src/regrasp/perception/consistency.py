@@ -20,7 +20,6 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import minimum_filter
 
 from regrasp.geometry.icp import RegistrationTarget, register
 from regrasp.geometry.transforms import check_pose, invert
@@ -29,8 +28,8 @@ from regrasp.typing import FloatArray, Pose, check_points
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["Consistency", "view_consistency", "turned_copies", "cube_copies", "rank_consistent_poses",
-           "choose_consistent_pose"]
+__all__ = ["Consistency", "view_consistency", "nearest_reading", "turned_copies", "cube_copies",
+           "rank_consistent_poses", "choose_consistent_pose"]
 
 
 @dataclass(frozen=True)
@@ -82,14 +81,30 @@ def view_consistency(frame: RGBDFrame, model_points_obj: object, T_world_obj: ob
         return Consistency(free_space=1.0, below_table=below)
     # The nearest reading around each pixel: a model point on the silhouette that rounds onto a pixel
     # seeing the table behind is not a contradiction.
-    near = minimum_filter(np.where(frame.depth > 0, frame.depth, np.inf), size=3)
-    d = near[v[inside], u[inside]]
+    d = nearest_reading(frame.depth, v[inside], u[inside])
     zm = z[front][inside]
     measured = np.isfinite(d)
     if not np.any(measured):
         return Consistency(free_space=0.0, below_table=below)
     violation = zm[measured] < d[measured] - tolerance
     return Consistency(free_space=float(np.mean(violation)), below_table=below)
+
+
+def nearest_reading(depth: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Return (N,) the smallest positive depth in the 3x3 pixels around each (v, u) (inf where there is none).
+
+    The same values as ``minimum_filter(where(depth > 0, depth, inf), size=3)[v, u]`` (border pixels take
+    their in-image neighbours, as the filter's reflection does), from nine gathers at the N pixels rather
+    than a filter over the whole image (20 ms a call at 960 x 540, four calls per ranking).
+    """
+    h, w = depth.shape
+    best = np.full(len(v), np.inf, dtype=depth.dtype)
+    for dv in (-1, 0, 1):
+        rows = np.clip(v + dv, 0, h - 1)
+        for du in (-1, 0, 1):
+            d = depth[rows, np.clip(u + du, 0, w - 1)]
+            best = np.minimum(best, np.where(d > 0, d, np.inf))
+    return best
 
 
 def turned_copies(T_world_obj: object, centre_obj: object) -> FloatArray:

@@ -48,6 +48,10 @@ class DetectorConfig:
     multi_hypothesis: bool = option(True, "Try the 24 axis flips of the coarse pose and keep the best fit.")
     max_depth_m: float = option(2.5, "Points farther from the camera are ignored.")
     threads: int = option(2, "torch threads for the network.")
+    channels_last: bool = option(True, "Run the network on channels-last (NHWC) tensors: oneDNN's convolutions are "
+                                 "3-4x faster on this layout on CPU; same outputs up to float rounding (1e-5).")
+    refine_all: bool = option(False, "Refine every instance by ICP, also those a limited detect (detect_one) does not "
+                              "return (the earlier behaviour: the same result, slower).")
     voting: VotingConfig = field(default_factory=VotingConfig, metadata={"cli": False, "help": "voting"})
 
 
@@ -113,8 +117,12 @@ class DetectorBase:
     config: DetectorConfig
     _canonical: dict[str, CanonicalModel]
 
-    def detect(self, frame: RGBDFrame, category: str, *, rng: np.random.Generator | None = None) -> list[Detection]:
-        """Return the detected instances of ``category``, best first."""
+    def detect(self, frame: RGBDFrame, category: str, *, rng: np.random.Generator | None = None,
+               limit: int | None = None) -> list[Detection]:
+        """Return the detected instances of ``category``, best first (the ``limit`` best when given).
+
+        The ranking does not depend on the ICP refinement, so only the returned instances are refined.
+        """
         raise NotImplementedError
 
     def canonical(self, category: str) -> CanonicalModel:
@@ -127,7 +135,8 @@ class DetectorBase:
 
     def detect_one(self, frame: RGBDFrame, category: str, **kwargs: Any) -> Detection:
         """Return the best detection of ``category``; NoDetectionError when there is none."""
-        found = self.detect(frame, category, **kwargs)
+        # Only the best is refined: ICP of the spurious small instances cost as much as the best's.
+        found = self.detect(frame, category, limit=1, **kwargs)
         if not found:
             raise NoDetectionError(f"{category} in the camera frame", expected="at least one detection", got="none",
                                    hint="is the object in view and lit?")
@@ -167,6 +176,8 @@ class Detector(DetectorBase):
 
         self.config = config or DetectorConfig()
         self.model, self.metadata = load_weights(weights or DEFAULT_WEIGHTS)
+        if self.config.channels_last:
+            self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.class_names = self.model.config.class_names
         self._canonical = dict(canonical or {})
         self._torch = torch
@@ -181,19 +192,25 @@ class Detector(DetectorBase):
         from regrasp.perception.train import network_input
 
         torch = self._torch
+        if torch.get_num_threads() != self.config.threads:  # another detector (or user code) changed it
+            torch.set_num_threads(self.config.threads)
         x = torch.from_numpy(network_input(frame.rgb, frame.depth))[None]
+        if self.config.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        h, w = (frame.intrinsics.height + 3) // 4, (frame.intrinsics.width + 3) // 4
         with torch.inference_mode():
             out = self.model(x)
-        h, w = (frame.intrinsics.height + 3) // 4, (frame.intrinsics.width + 3) // 4
-        return {
-            "prob": torch.softmax(out.logits, dim=1)[0, :, :h, :w].numpy(),
-            "direction": out.direction[0, :, :h, :w].numpy(),
-            "depth": out.depth[0, 0, :h, :w].numpy(),
-            "quaternion": out.quaternion[0, :, :h, :w].numpy(),
-        }
+            # Channels-last outputs are strided views; the voting indexes them per class and cell.
+            return {
+                "prob": np.ascontiguousarray(torch.softmax(out.logits, dim=1)[0, :, :h, :w].numpy()),
+                "direction": np.ascontiguousarray(out.direction[0, :, :h, :w].numpy()),
+                "depth": np.ascontiguousarray(out.depth[0, 0, :h, :w].numpy()),
+                "quaternion": np.ascontiguousarray(out.quaternion[0, :, :h, :w].numpy()),
+            }
 
-    def detect(self, frame: RGBDFrame, category: str, *, rng: np.random.Generator | None = None) -> list[Detection]:
-        """Return the detected instances of ``category``, best first.
+    def detect(self, frame: RGBDFrame, category: str, *, rng: np.random.Generator | None = None,
+               limit: int | None = None) -> list[Detection]:
+        """Return the detected instances of ``category``, best first (the ``limit`` best when given).
 
         Raises:
             UnknownNameError: the network does not know ``category``.
@@ -214,10 +231,18 @@ class Detector(DetectorBase):
         voted = hough_vote(class_cells, direction, rng=rng, config=self.config.voting)
         t_vote = time.perf_counter() - t1
         K = frame.intrinsics
-        detections = []
+        # Ranked by score x mask size before any pose work: only the ``limit`` best get a pose and ICP.
+        ranked: list[tuple[float, int, Any, np.ndarray]] = []
         for inst in voted:
             if len(inst.pixels) < self.config.min_pixels:
                 continue
+            r, c = inst.pixels[:, 0], inst.pixels[:, 1]
+            mask = self._full_mask(inst.mask(labels.shape), K.shape)
+            mask &= (frame.depth > 0) & (frame.depth < self.config.max_depth_m)
+            ranked.append((-float(np.mean(dense["prob"][cls, r, c])) * int(mask.sum()), len(ranked), inst, mask))
+        ranked.sort(key=lambda e: (e[0], e[1]))
+        detections = []
+        for _, _, inst, mask in ranked if self.config.refine_all else ranked[:limit]:
             t2 = time.perf_counter()
             r, c = inst.pixels[:, 0], inst.pixels[:, 1]
             weights = dense["prob"][cls, r, c]
@@ -232,8 +257,6 @@ class Detector(DetectorBase):
             T_cam_centre[:3, :3], T_cam_centre[:3, 3] = R_cam, center_cam
             model = self.canonical(category)
             T_world_obj_coarse = frame.T_world_cam @ T_cam_centre @ model.T_centre_obj
-            mask = self._full_mask(inst.mask(labels.shape), K.shape)
-            mask &= (frame.depth > 0) & (frame.depth < self.config.max_depth_m)
             points = frame.points_world(mask)
             t_pose = time.perf_counter() - t2
             T_world_obj, inliers, t_icp = T_world_obj_coarse, float("nan"), 0.0
@@ -247,8 +270,7 @@ class Detector(DetectorBase):
                 icp_inlier_fraction=inliers,
                 timings={"network": t_net, "voting": t_vote, "pose": t_pose, "icp": t_icp},
             ))
-        detections.sort(key=lambda d: -d.score * d.mask.sum())
-        return detections
+        return detections[:limit]
 
     @staticmethod
     def _full_mask(cells: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

@@ -65,6 +65,10 @@ class RegistrationConfig:
     init_angle_deg: float = option(30.0, "Rotation of the extra starts about each object axis (deg); 0: one start.")
     refine_starts: int = option(2, "Best-ranked starts refined in full; the lowest final cost wins.")
     init_outer_iterations: int = option(3, "Rigid correspondence updates per start before choosing the best.")
+    init_keep: int = option(5, "Successive halving of the rigid starts: after their first correspondence update "
+                            "only this many best continue to init_outer_iterations (0: every start runs them all; "
+                            "on 36 rendered trial frames 5 kept the functional grasp's errors and took 0.6x the "
+                            "time).")
     max_init_distance: float = option(0.1, "Refuse clouds whose median distance to the initial model exceeds this (m).")
     max_observed: int = option(600, "Observed points used at most (a seeded random subset beyond).")
     init_points: int = option(300, "Observed points used to rank the rotated starts.")
@@ -78,6 +82,8 @@ class RegistrationConfig:
                 raise ConfigError(name, expected="a positive number", got=repr(getattr(self, name)))
         if min(self.outer_iterations, self.inner_iterations, self.init_outer_iterations, self.refine_starts) < 1:
             raise ConfigError("iterations", expected=">= 1")
+        if self.init_keep < 0:
+            raise ConfigError("init_keep", expected=">= 0", got=repr(self.init_keep))
         if self.model_points < 100:
             raise ConfigError("model_points", expected=">= 100", got=repr(self.model_points))
 
@@ -158,6 +164,7 @@ class _Model(NamedTuple):
     jac: npt.NDArray[np.float64]  # (P, 3, K) their motion per unit of latent code
     normals: npt.NDArray[np.float64]  # (P, 3) canonical normals
     field_jac: npt.NDArray[np.float64]  # (P, 3, 3, K + 1) dD/dx at the samples: mean, then per code unit
+    mean_normals: npt.NDArray[np.float64]  # (P, 3) unit normals under the mean shape (code 0: every rigid start)
 
 
 class _State(NamedTuple):
@@ -289,7 +296,8 @@ def _model(space: ShapeSpace, cfg: RegistrationConfig) -> _Model:
         + [zero.from_parameters(b).jacobian(canonical) for b in space.basis],
         axis=3,
     )
-    model = _Model(offset, jac, np.asarray(mesh.face_normals[faces], dtype=np.float64), field_jac)
+    normals = np.asarray(mesh.face_normals[faces], dtype=np.float64)
+    model = _Model(offset, jac, normals, field_jac, _warped_normals(normals, field_jac, np.zeros(len(space.basis))))
     cached[key] = model
     return model
 
@@ -299,12 +307,19 @@ def _positions(model: _Model, state: _State, idx: Any) -> npt.NDArray[np.float64
     return math.exp(state.logs) * p_obj @ state.R.T + state.t
 
 
+def _warped_normals(normals: npt.NDArray[np.float64], field_jac: npt.NDArray[np.float64],
+                    z: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    # Normals move with the field: n' ~ (I + dD/dx)^-T n.
+    J = np.eye(3) + field_jac @ np.concatenate([[1.0], z])
+    out = np.linalg.solve(np.transpose(J, (0, 2, 1)), normals[:, :, None])[:, :, 0]
+    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
+
+
 def _normals(model: _Model, z: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Return the unit normals (P, 3) of the model samples under code ``z``, in the object frame."""
-    # Normals move with the field: n' ~ (I + dD/dx)^-T n.
-    J = np.eye(3) + model.field_jac @ np.concatenate([[1.0], z])
-    normals = np.linalg.solve(np.transpose(J, (0, 2, 1)), model.normals[:, :, None])[:, :, 0]
-    return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    if not np.any(z):  # the rigid starts: solved once per model
+        return model.mean_normals
+    return _warped_normals(model.normals, model.field_jac, z)
 
 
 def _fit(
@@ -412,13 +427,20 @@ def register(
     few = obs[rng.choice(obs.shape[0], min(cfg.init_points, obs.shape[0]), replace=False)]
     centre = model.offset.mean(axis=0)
     candidates = []
+    halving = 0 < cfg.init_keep and cfg.init_outer_iterations > 1
+    first = 1 if halving else cfg.init_outer_iterations
     for motion in _starts(cfg.init_angle_deg, centre):
         T = T0 @ motion
         start = _State(T[:3, :3], T[:3, 3], 0.0, np.zeros(k))
-        state, cost, _, _, _ = _fit(model, space, few, start, cfg, outer=cfg.init_outer_iterations,
-                                    free_shape=False, camera=camera)
+        state, cost, _, _, _ = _fit(model, space, few, start, cfg, outer=first, free_shape=False, camera=camera)
         candidates.append((cost, state))
     candidates.sort(key=lambda c: c[0])
+    if halving:
+        # Starts far from the truth already fit badly after one correspondence update; only the best
+        # continue (the rest stay ranked behind them).
+        go_on = [_fit(model, space, few, st, cfg, outer=cfg.init_outer_iterations - 1, free_shape=False,
+                      camera=camera)[:2] for _, st in candidates[: cfg.init_keep]]
+        candidates = sorted([(c, st) for st, c in go_on], key=lambda c: c[0]) + candidates[cfg.init_keep:]
     # Refine the best few in full (shape and scale free): the rigid ranking of a nearly symmetric object
     # can be close, and the deformation decides between them.
     fits = [
