@@ -11,6 +11,11 @@ of a regrasp (:data:`PIPELINE_STEPS`) on protocol scenes with their Algorithm-1 
 motion is planned once (straight segment, RRT-Connect where it collides);
 the figures are the share solved, the share straight, planning times (median, p90) per planner and the
 paths' smallest clearance.
+
+With ``reference`` every motion is planned a second time, from the same planner seed, with the reference
+collision checks (:attr:`MotionConfig.reference_checks`: full clearances of every state, the collision
+model's plain refinement): the same verdicts must give the same paths, and the two times are the
+before/after of the fast checks (``reference_*`` figures, ``agreement``).
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ class Config:
     planner_time: float = option(1.0, "RRT-Connect's time limit (s).")
     seed: int = option(2026, "Random seed of the poses and the planner.")
     scenes: int = option(6, "Scenes (spray bottle, watering can, mug in turn) whose regrasp motions are planned.")
+    reference: bool = option(True, "Also plan every motion with the reference collision checks and compare.")
 
 
 def _endpoints(world: Any, side: str, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -88,7 +94,7 @@ def _pipeline_records(world: Any, config: Config, cfg: Any, rng: np.random.Gener
     from regrasp.objects import get_category
     from regrasp.planning.feasibility import object_spheres
     from regrasp.planning.handover import HandoverConfig, plan_handover
-    from regrasp.planning.motion import HeldObject, plan_motion
+    from regrasp.planning.motion import HeldObject
     from regrasp.planning.scene import SCENE_YAWS_DEG, body_grasps, make_scene
 
     sup, fun = world.support_side, world.functional_side
@@ -122,16 +128,44 @@ def _pipeline_records(world: Any, config: Config, cfg: Any, rng: np.random.Gener
             ((hs, hf), (h_s, hf), {"held": held_f, "endpoint_contact": True}),
         ]
         for name, (a, b, kw) in zip(PIPELINE_STEPS, steps):
-            rec: dict[str, Any] = {"kind": f"pipeline: {name}", "scene": f"{inst.category}/{1 + i // 3}"}
-            t = time.perf_counter()
-            try:
-                p = plan_motion(world, {sup: a[0], fun: a[1]}, {sup: b[0], fun: b[1]}, rng=rng, config=cfg, **kw)
-                rec.update(solved=True, planner=p.planner, seconds=p.seconds, waypoints=len(p.path[sup]),
-                           min_clearance=p.min_clearance)
-            except NoPathError as exc:
-                rec.update(solved=False, planner="none", seconds=time.perf_counter() - t, reason=str(exc)[:200])
+            rec = _plan_record(world, {sup: a[0], fun: a[1]}, {sup: b[0], fun: b[1]}, kw, rng, cfg,
+                               reference=config.reference)
+            rec.update(kind=f"pipeline: {name}", scene=f"{inst.category}/{1 + i // 3}")
             records.append(rec)
     return records
+
+
+def _plan_record(world: Any, start: dict[str, np.ndarray], goal: dict[str, np.ndarray], kw: dict[str, Any],
+                 rng: np.random.Generator, cfg: Any, *, reference: bool) -> dict[str, Any]:
+    """Return one motion's record: planned with the fast checks and, with ``reference``, the reference ones.
+
+    Both plans start from the same generator state, so equal verdicts give equal paths.
+    """
+    import copy
+    import dataclasses
+
+    from regrasp.planning.motion import plan_motion
+
+    def plan(generator: np.random.Generator, c: Any) -> tuple[dict[str, Any], Any]:
+        t = time.perf_counter()
+        try:
+            p = plan_motion(world, start, goal, rng=generator, config=c, **kw)
+            return {"solved": True, "planner": p.planner, "seconds": p.seconds,
+                    "waypoints": len(p.path[world.support_side]), "min_clearance": p.min_clearance}, p
+        except NoPathError as exc:
+            return {"solved": False, "planner": "none", "seconds": time.perf_counter() - t,
+                    "reason": str(exc)[:200]}, None
+
+    twin = copy.deepcopy(rng)
+    rec, p = plan(rng, cfg)
+    if reference:
+        ref, p_ref = plan(twin, dataclasses.replace(cfg, reference_checks=True))
+        same = (ref["solved"] == rec["solved"] and ref["planner"] == rec["planner"]
+                and (p is None or all(np.array_equal(p.path[s], p_ref.path[s]) for s in p.path)))
+        rec.update(reference_seconds=ref["seconds"], reference_solved=ref["solved"], same_as_reference=bool(same))
+        if p is not None and p_ref is not None:
+            rec["clearance_diff_m"] = abs(p.min_clearance - p_ref.min_clearance)
+    return rec
 
 
 def run(config: Config) -> dict[str, Any]:
@@ -190,15 +224,9 @@ def run(config: Config) -> dict[str, Any]:
                         for q in (a, b)):
                     continue
             made += 1
-            rec: dict[str, Any] = {"kind": kind}
-            t = time.perf_counter()
-            try:
-                plan = plan_motion(world, a, b, held=held if kind == "support_holding" else None,
-                                   obstacles_obj=obstacle, rng=rng, config=cfg)
-                rec.update(solved=True, planner=plan.planner, seconds=plan.seconds, waypoints=len(plan.path[sup]),
-                           min_clearance=plan.min_clearance)
-            except NoPathError as exc:
-                rec.update(solved=False, planner="none", seconds=time.perf_counter() - t, reason=str(exc)[:200])
+            rec = _plan_record(world, a, b, {"held": held if kind == "support_holding" else None,
+                                             "obstacles_obj": obstacle}, rng, cfg, reference=config.reference)
+            rec["kind"] = kind
             records.append(rec)
 
     records.extend(_pipeline_records(world, config, cfg, rng))
@@ -219,6 +247,21 @@ def run(config: Config) -> dict[str, Any]:
             "rrt_median_waypoints": percentile([r["waypoints"] for r in solved if r["planner"] == "rrt_connect"], 50),
             "median_min_clearance_m": percentile([r["min_clearance"] for r in solved], 50),
             "failures": [r["reason"] for r in rs if not r["solved"]],
+            **(reference_summary(rs) if config.reference else {}),
+        }
+
+    def reference_summary(rs: list[dict[str, Any]]) -> dict[str, Any]:
+        solved = [r for r in rs if r["solved"]]
+        rrt = [r for r in solved if r["planner"] == "rrt_connect"]
+        return {
+            "reference_all_median_s": percentile([r["reference_seconds"] for r in solved], 50),
+            "reference_all_p90_s": percentile([r["reference_seconds"] for r in solved], 90),
+            "reference_rrt_median_s": percentile([r["reference_seconds"] for r in rrt], 50),
+            "reference_rrt_p90_s": percentile([r["reference_seconds"] for r in rrt], 90),
+            "reference_total_s": float(sum(r["reference_seconds"] for r in rs)),
+            "total_s": float(sum(r["seconds"] for r in rs)),
+            "same_as_reference": float(np.mean([r["same_as_reference"] for r in rs])) if rs else float("nan"),
+            "max_clearance_diff_m": float(max((r.get("clearance_diff_m", 0.0) for r in rs), default=0.0)),
         }
 
     return {

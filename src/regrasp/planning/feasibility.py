@@ -206,11 +206,21 @@ class PlanningWorld:
 
     # --------------------------------------------------------------------------------- collisions
 
-    def arm_clearance(self, q_support: object, q_functional: object) -> FloatArray:
-        """Return (B,) the smallest gap (m, < 0 = penetration) of both arms to each other and the world."""
+    def arm_clearance(self, q_support: object, q_functional: object, *, floor: float | None = None,
+                      reference: bool = False) -> FloatArray:
+        """Return (B,) the smallest gap (m, < 0 = penetration) of both arms to each other and the world.
+
+        floor: only whether each gap is >= floor matters (a validity test): the values keep that verdict
+            exactly, and are computed faster (see :meth:`CollisionModel.check`).
+        reference: use the collision model's reference path (:meth:`CollisionModel.check_reference`), for
+            comparisons; ``floor`` is then ignored.
+        """
         q_s = check_array("q_support", q_support, ("B", 7))
         q_f = check_array("q_functional", q_functional, (q_s.shape[0], 7))
-        return self.collision.check({self.support_side: q_s, self.functional_side: q_f}).clearance
+        q = {self.support_side: q_s, self.functional_side: q_f}
+        if reference:
+            return self.collision.check_reference(q).clearance
+        return self.collision.check(q, floor=floor).clearance
 
     def object_clearance(self, spheres: ObjectSpheres, T_world_obj: object, q_support: object,
                          q_functional: object) -> FloatArray:

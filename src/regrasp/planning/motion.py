@@ -78,6 +78,9 @@ class MotionConfig:
     planner_range: float = option(
         0.0, "RRT-Connect's extension step (rad, joint-space Euclidean); 0 = OMPL's default (a fifth of the "
         "joint space's extent).")
+    reference_checks: bool = option(
+        False, "Check every state with the full clearances of the reference collision path (slow; the same "
+        "verdicts, hence the same paths: for comparisons).", cli=False)
 
     def __post_init__(self) -> None:
         if not (self.resolution > 0 and self.planner_time > 0 and self.planner_range >= 0
@@ -145,8 +148,9 @@ class _Checker:
 
     def __init__(self, world: PlanningWorld, fixed: Mapping[str, FloatArray], moving: tuple[str, ...], *,
                  held: HeldObject | None, obstacles_obj: tuple[ObjectSpheres, Pose] | None,
-                 ignore_hand_object: bool, threshold: float) -> None:
+                 ignore_hand_object: bool, threshold: float, reference: bool = False) -> None:
         self.world = world
+        self.reference = reference
         self.sides = (world.support_side, world.functional_side)
         self.fixed = {s: np.asarray(fixed[s], dtype=np.float64) for s in self.sides}
         self.moving = moving
@@ -189,11 +193,18 @@ class _Checker:
             q[s] = x[:, 7 * i: 7 * i + 7]
         return q
 
-    def parts(self, q: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
-        """Return the gaps (B,) of every part of the check, by name."""
+    def parts(self, q: Mapping[str, FloatArray], *, verdict: bool = False) -> dict[str, FloatArray]:
+        """Return the gaps (B,) of every part of the check, by name.
+
+        verdict: only whether each part's gap is at or above its floor counts (see :meth:`valid`); the
+            gaps keep that verdict exactly, and the parts after a configuration's first invalid one are
+            left out for it (reported as +inf).
+        """
         w = self.world
         q_s, q_f = q[w.support_side], q[w.functional_side]
-        out = {_ARMS: w.arm_clearance(q_s, q_f)}
+        if verdict and not self.reference:
+            return self._parts_verdict(q)
+        out = {_ARMS: w.arm_clearance(q_s, q_f, reference=self.reference)}
         if self.held is None and self.obstacle is None:
             return out
         frames = {s: w.kinematics[s].link_frames(q[s]) for s in self.sides}  # (B, L, 4, 4) base frame
@@ -215,12 +226,62 @@ class _Checker:
                                                                           self._obstacle_clusters)
         return out
 
+    def _parts_verdict(self, q: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
+        """:meth:`parts` for verdicts: each part's check stops at its floor, and only still-valid rows go on."""
+        w = self.world
+        sides = (w.support_side, w.functional_side)
+        floor = self.floors.get(_ARMS, self.threshold)
+        arms = w.arm_clearance(q[sides[0]], q[sides[1]], floor=floor)
+        out = {_ARMS: arms}
+        if self.held is None and self.obstacle is None:
+            return out
+        B = len(arms)
+        live = np.flatnonzero(arms >= floor)
+        names = []
+        if self.held is not None:
+            names += ["held object with the world", "held object with the arms"]
+        if self.obstacle is not None:
+            names.append("object on the table with the arms")
+        for name in names:
+            out[name] = np.full(B, np.inf)
+        if not len(live):
+            return out
+        ql = {s: q[s][live] for s in sides}
+        frames = {s: w.kinematics[s].link_frames(ql[s]) for s in sides}
+        if self.held is not None:
+            T = w.T_base_world @ w.grasp_poses(self._held_side, ql[self._held_side]) @ self._T_grasp_obj
+            sph = self.held.spheres
+            c = np.einsum("bij,kj->bki", T[:, :3, :3], sph.centers) + T[:, None, :3, 3]  # (b, K, 3)
+            gap = np.full(len(live), np.inf)
+            for fld in w.collision.fields:
+                d = fld.distance(c.reshape(-1, 3)).reshape(c.shape[:2]) - sph.radii
+                gap = np.minimum(gap, d.min(axis=1))
+            name = "held object with the world"
+            out[name][live] = gap
+            keep = gap >= self.floors.get(name, self.threshold)
+            live, c = live[keep], c[keep]
+            frames = {s: F[keep] for s, F in frames.items()}
+            name = "held object with the arms"
+            if len(live):
+                out[name][live] = self._object_arm_gap(frames, c, sph.radii, self._held_clusters,
+                                                       floor=self.floors.get(name, self.threshold))
+                keep = out[name][live] >= self.floors.get(name, self.threshold)
+                live = live[keep]
+                frames = {s: F[keep] for s, F in frames.items()}
+        if self.obstacle is not None and len(live):
+            name = "object on the table with the arms"
+            c = np.broadcast_to(self._obstacle_centers, (len(live), *self._obstacle_centers.shape))
+            out[name][live] = self._object_arm_gap(frames, c, self.obstacle[0].radii, self._obstacle_clusters,
+                                                   floor=self.floors.get(name, self.threshold))
+        return out
+
     def _object_arm_gap(self, frames: Mapping[str, FloatArray], centers: FloatArray, radii: FloatArray,
-                        clusters: np.ndarray) -> FloatArray:
+                        clusters: np.ndarray, *, floor: float | None = None) -> FloatArray:
         """Return (B,) the smallest gap of object spheres (B, K, 3) to the arm spheres of ``clusters``.
 
         Clusters whose bounding sphere stays farther than the threshold plus the model's margin count with
-        their bounding gap (a lower bound); nearer ones sphere by sphere.
+        their bounding gap (a lower bound); nearer ones sphere by sphere. With ``floor`` only those whose
+        bounding gap is below the floor are refined: the verdict ``gap >= floor`` stays exact.
         """
         cm = self.world.collision
         B = centers.shape[0]
@@ -233,7 +294,7 @@ class _Checker:
                 cpos[:, sel] = np.einsum("bgij,gj->bgi", T[:, :, :3, :3], cm.cluster_center[g]) + T[:, :, :3, 3]
         d = np.linalg.norm(centers[:, :, None, :] - cpos[:, None, :, :], axis=3)
         bound = d - radii[None, :, None] - cm.cluster_radius[clusters][None, None, :]  # (B, K, G)
-        near_cluster = bound.min(axis=1) < self.threshold + cm.margin  # (B, G)
+        near_cluster = bound.min(axis=1) < (self.threshold + cm.margin if floor is None else floor)  # (B, G)
         gap = np.where(near_cluster, np.inf, bound.min(axis=1)).min(axis=1, initial=np.inf)
         b_all, g_all = np.nonzero(near_cluster)
         for r0 in range(0, len(b_all), _REFINE_ROWS):  # (config, cluster) rows, in chunks: bounded temporaries
@@ -282,6 +343,21 @@ class _Checker:
                                                        for k, v in parts.items()]), axis=0)
         return gap, margin
 
+    def valid(self, x: FloatArray) -> np.ndarray:
+        """Return (B,) whether moving-arm states x: (B, d) are valid (every part at or above its floor).
+
+        The same verdicts as ``evaluate(x)[1] >= 0``, from checks that stop at each part's floor (with
+        ``reference``, from :meth:`evaluate` itself).
+        """
+        if self.reference:
+            return self.evaluate(x)[1] >= 0.0
+        ok = np.empty(x.shape[0], dtype=bool)
+        for b0 in range(0, x.shape[0], _BATCH):
+            parts = self.parts(self.full(x[b0: b0 + _BATCH]), verdict=True)
+            ok[b0: b0 + _BATCH] = np.all(np.stack([v >= self.floors.get(k, self.threshold)
+                                                   for k, v in parts.items()]), axis=0)
+        return ok
+
     def describe(self, x: FloatArray) -> tuple[float, float, str]:
         """Return (margin, gap, name) of the part of one state x: (d,) nearest to its floor."""
         parts = self.parts(self.full(x[None]))
@@ -315,8 +391,19 @@ class _Checker:
         return low_gap, low_margin
 
     def segment_valid(self, a: FloatArray, b: FloatArray, resolution: float) -> bool:
-        """Return whether every sample of the segment a -> b (b included) is valid."""
-        return self.scan(self.segment_samples(a, b, resolution))[1] >= 0.0
+        """Return whether every sample of the segment a -> b (b included) is valid.
+
+        The samples go in the spread-out order of :meth:`scan`, in doubling batches, through :meth:`valid`,
+        up to the first invalid one.
+        """
+        x = self.segment_samples(a, b, resolution)
+        order = _spread_order(len(x))
+        b0, size = 0, _FIRST_SCAN
+        while b0 < len(order):
+            if not np.all(self.valid(x[order[b0: b0 + size]])):
+                return False
+            b0, size = b0 + size, 2 * size
+        return True
 
 
 def _spread_order(n: int) -> np.ndarray:
@@ -413,7 +500,8 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
         raise ConfigError("path", expected="the same K >= 1 rows for both arms",
                           got=f"{rows[sides[0]].shape[0]}, {rows[sides[1]].shape[0]}")
     checker = _Checker(world, {s: rows[s][0] for s in sides}, sides, held=held, obstacles_obj=obstacles_obj,
-                       ignore_hand_object=ignore_hand_object, threshold=cfg.clearance)
+                       ignore_hand_object=ignore_hand_object, threshold=cfg.clearance,
+                       reference=cfg.reference_checks)
     X = np.concatenate([rows[s] for s in sides], axis=1)
     if endpoint_contact:
         checker.relax_to_endpoints([X[0], X[-1]], cfg.contact_slack)
@@ -471,7 +559,8 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
     sides = (world.support_side, world.functional_side)
     moving = tuple(s for s in sides if np.any(q0[s] != q1[s]))
     checker = _Checker(world, q0, moving, held=held, obstacles_obj=obstacles_obj,
-                       ignore_hand_object=ignore_hand_object, threshold=cfg.clearance)
+                       ignore_hand_object=ignore_hand_object, threshold=cfg.clearance,
+                       reference=cfg.reference_checks)
     x0 = np.concatenate([q0[s] for s in moving]) if moving else np.zeros(0)
     x1 = np.concatenate([q1[s] for s in moving]) if moving else np.zeros(0)
     if endpoint_contact:
@@ -538,7 +627,7 @@ def _rrt_connect(checker: _Checker, x0: FloatArray, x1: FloatArray, lower: Float
             return checker.segment_valid(vec(s1), vec(s2), cfg.resolution)
 
     def state_valid(s: Any) -> bool:
-        return bool(checker.evaluate(vec(s)[None])[1][0] >= 0.0)
+        return bool(checker.valid(vec(s)[None])[0])
 
     # OMPL derives every sampler's seed from this one; it complains (harmlessly) once sampling has started.
     level = ou.getLogLevel()

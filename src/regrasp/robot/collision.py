@@ -508,6 +508,27 @@ class _Hierarchy(NamedTuple):
     link_pair_table: np.ndarray  # (LP, M) indices into pairs, -1 padded
 
 
+class _Static(NamedTuple):
+    types: np.ndarray  # (G,) mujoco geom type of each cluster's primitive (-1: none)
+    sizes: FloatArray  # (G, 3)
+    T_link_geom: FloatArray  # (G, 4, 4)
+    field_slack: FloatArray  # (F,) how far a field's interpolated value may exceed its exact one (m)
+    maps: tuple[tuple[tuple[np.ndarray, FloatArray], ...], ...]  # links, clusters, spheres: per arm (idx, M)
+
+
+#: Rounding allowance of a bounding sphere pair's clearance as a lower bound of its members' (m).
+_PAIR_SLACK = 1e-9
+#: Cluster-pair candidates refined sphere by sphere at a time (bounded (C, K, K) temporaries).
+_FINE_CHUNK = 2048
+
+
+def _cap(best: FloatArray, floor: float | None) -> FloatArray:
+    """Return (B,) the bound at or above which a candidate cannot change a configuration's result."""
+    if floor is None:
+        return best
+    return np.where(best < floor, -np.inf, floor)
+
+
 class CollisionResult(NamedTuple):
     """Per-configuration verdicts.
 
@@ -794,12 +815,11 @@ class CollisionModel:
         frames = self._frames(q)
         return self._positions(frames, self.sphere_arm, self.sphere_link, self.sphere_center)
 
-    def check(self, q: Mapping[str, object]) -> CollisionResult:
-        """Return collision flags and clearances for configurations ``{arm: (B, n)}`` of every arm.
+    def check_reference(self, q: Mapping[str, object]) -> CollisionResult:
+        """Return what :meth:`check` returns, by the plain three-level refinement it is checked against.
 
-        Raises:
-            UnknownNameError: an arm missing from ``q``.
-            ShapeError, NonFiniteError: malformed configurations (all arms must share B).
+        Every (configuration, link, cluster) below the margin is refined sphere by sphere, whatever the
+        other candidates show; kept to compare the fast path with (tests, ``regrasp bench collision``).
         """
         frames = self._frames(q)
         B = next(iter(frames)).shape[0]
@@ -940,6 +960,279 @@ class CollisionModel:
             return self._exact_pairs(frames, b_idx[r], self.pairs[p, 0], self.pairs[p, 1], value)
 
         return self._refine(np.full(len(b_idx), np.inf), coarse, fine)
+
+    # ------------------------------------------------------------------------------------ fast path
+    #
+    # check() returns the reference's clearances (the minimum over the same attained values) while
+    # refining far fewer candidates: every bounding clearance is a lower bound of whatever lies below
+    # it (for a field up to its interpolation error, _Static.field_slack), so a candidate whose bound is
+    # not below a value already attained in its configuration cannot lower the minimum and is skipped.
+    # Each configuration's most promising candidate is refined first, which attains a small value early.
+    # With a floor only the verdict against it counts, and a configuration found below it is done.
+
+    def check(self, q: Mapping[str, object], *, floor: float | None = None) -> CollisionResult:
+        """Return collision flags and clearances for configurations ``{arm: (B, n)}`` of every arm.
+
+        The clearances are those of :meth:`check_reference` (to rounding). With ``floor`` (m), only the
+        verdict ``clearance >= floor`` is exact: a clearance at or above the floor is a lower bound of
+        the reference's (still >= floor), one below it lies between the reference's and the floor.
+
+        Raises:
+            UnknownNameError: an arm missing from ``q``.
+            ShapeError, NonFiniteError: malformed configurations (all arms must share B).
+        """
+        frames = self._frames(q)
+        B = frames[0].shape[0]
+        h, st = self._hierarchy, self._static
+        best = np.full(B, np.inf)  # per configuration: the smallest value attained so far
+        lpos, cpos, spos = (self._map_positions(frames, m) for m in st.maps)  # (B, L | G | S, 3) base frame
+
+        # Links: bounds at or above the margin are final values (as in the reference).
+        link_levels = []
+        for f, (fld, links) in enumerate(zip(self.fields, h.field_links)):
+            coarse = fld._lookup(lpos[:, links].reshape(-1, 3)).reshape(B, -1) - h.link_radius[links]
+            link_levels.append((f, coarse, 2.0 * st.field_slack[f]))
+        if len(h.link_pairs):
+            li, lj = h.link_pairs[:, 0], h.link_pairs[:, 1]
+            gap = np.linalg.norm(lpos[:, li] - lpos[:, lj], axis=2) - h.link_radius[li] - h.link_radius[lj]
+            link_levels.append((-1, gap, _PAIR_SLACK))
+        for _, coarse, _ in link_levels:
+            best = np.minimum(best, np.where(coarse < self.margin, np.inf, coarse).min(axis=1, initial=np.inf))
+
+        # Clusters of the links that may still matter; their bounds at or above the margin are final too.
+        cands: list[tuple[int, np.ndarray, np.ndarray, FloatArray]] = []  # (field or -1, rows, items, bound)
+        for f, coarse, slack in link_levels:
+            cap = _cap(best, floor)
+            b_idx, x_idx = np.nonzero((coarse < self.margin) & (coarse - slack < cap[:, None]))
+            if not len(b_idx):
+                continue
+            if f >= 0:
+                items = h.field_link_clusters[f][x_idx]  # (C, M) clusters, -1 padded
+                valid = items >= 0
+                rows = np.broadcast_to(b_idx[:, None], items.shape)[valid]
+                it = items[valid]
+                value = self.fields[f]._lookup(cpos[rows, it]) - self.cluster_radius[it]
+                slack = st.field_slack[f]
+            else:
+                items = h.link_pair_table[x_idx]  # (C, M) indices into pairs, -1 padded
+                valid = items >= 0
+                rows = np.broadcast_to(b_idx[:, None], items.shape)[valid]
+                it = items[valid]
+                ci, cj = self.pairs[it, 0], self.pairs[it, 1]
+                value = (np.linalg.norm(cpos[rows, ci] - cpos[rows, cj], axis=1)
+                         - self.cluster_radius[ci] - self.cluster_radius[cj])
+            near = value < self.margin
+            np.minimum.at(best, rows[~near], value[~near])
+            cands.append((f, rows[near], it[near], value[near] - slack))
+
+        # Spheres (and the exact stage): first each configuration's lowest bound, then what may still matter.
+        if cands:
+            bound = np.concatenate([c[3] for c in cands])
+            rows_all = np.concatenate([c[1] for c in cands])
+            order = np.lexsort((bound, rows_all))
+            first = np.zeros(len(bound), dtype=bool)
+            if len(order):
+                head = np.ones(len(order), dtype=bool)
+                head[1:] = rows_all[order[1:]] != rows_all[order[:-1]]
+                first[order[head]] = True
+            cap = _cap(best, floor)
+            first &= bound < cap[rows_all]
+            done = first.copy()
+            for select in (first, None):
+                if select is None:
+                    cap = _cap(best, floor)
+                    select = ~done & (bound < cap[rows_all])
+                start = 0
+                for f, rows, it, _ in cands:
+                    part = select[start: start + len(rows)]
+                    start += len(rows)
+                    if not np.any(part):
+                        continue
+                    r, k = rows[part], it[part]
+                    fine = (self._fine_field(frames, spos, f, r, k, _cap(best, floor)[r]) if f >= 0
+                            else self._fine_pairs(frames, spos, cpos, r, self.pairs[k, 0], self.pairs[k, 1],
+                                                  _cap(best, floor)[r]))
+                    np.minimum.at(best, r, fine)
+        return CollisionResult(best < 0.0, best)
+
+    @functools.cached_property
+    def _static(self) -> _Static:
+        """Per-cluster primitive arrays and the fields' interpolation slack, for the fast path."""
+        G = len(self.cluster_arm)
+        have = len(self.cluster_shapes) == G
+        types = np.array([s[0] for s in self.cluster_shapes], dtype=np.int64) if have else np.full(G, -1)
+        sizes = (np.array([s[1][:3] for s in self.cluster_shapes]).reshape(-1, 3) if have else np.zeros((G, 3)))
+        T = np.array([s[2] for s in self.cluster_shapes]).reshape(-1, 4, 4) if have else np.zeros((G, 4, 4))
+        # Trilinear interpolation of a 1-Lipschitz distance departs from it by at most the mean corner
+        # distance, <= sqrt(3)/2 voxel (Jensen), plus float32 storage; rasterised fields (EDT) have no
+        # such bound with the exact values, so nothing is skipped against them.
+        slack = np.array([np.inf if fld.rasterised else 0.5 * math.sqrt(3.0) * fld.voxel_size + 1e-6
+                          for fld in self.fields])
+        h = self._hierarchy
+        maps = tuple(self._position_map(arm, link, local) for arm, link, local in (
+            (h.link_arm, h.link_link, h.link_center), (self.cluster_arm, self.cluster_link, self.cluster_center),
+            (self.sphere_arm, self.sphere_link, self.sphere_center)))
+        return _Static(types, sizes, T, slack, maps)
+
+    def _position_map(self, arm: np.ndarray, link: np.ndarray,
+                      local: FloatArray) -> tuple[tuple[np.ndarray, FloatArray], ...]:
+        """Per arm: (point indices, M (links * 4, k)) with ``frames[:, :, :3, :] @ M`` giving the points.
+
+        M holds each point's homogeneous local coordinates in its link's four rows: one matrix product
+        per arm moves every point of a batch (instead of gathering a 4x4 frame per point).
+        """
+        out = []
+        for a, kin in enumerate(self.arms.values()):
+            idx = np.flatnonzero(arm == a)
+            M = np.zeros((len(kin.link_names) * 4, len(idx)))
+            for col, i in enumerate(idx):
+                M[4 * link[i]: 4 * link[i] + 4, col] = (*local[i], 1.0)
+            out.append((idx, M))
+        return tuple(out)
+
+    @staticmethod
+    def _map_positions(frames: list[FloatArray], maps: tuple[tuple[np.ndarray, FloatArray], ...]) -> FloatArray:
+        B = frames[0].shape[0]
+        out = np.empty((B, sum(len(idx) for idx, _ in maps), 3))
+        for F, (idx, M) in zip(frames, maps):
+            if len(idx):
+                A = F[:, :, :3, :].transpose(0, 2, 1, 3).reshape(B, 3, -1)  # (B, 3, links * 4)
+                out[:, idx] = (A @ M).transpose(0, 2, 1)
+        return out
+
+    def _poses_fast(self, frames: list[FloatArray], b_idx: np.ndarray, clusters: np.ndarray) -> FloatArray:
+        """Return (C, 4, 4) base-frame poses of the clusters' primitives."""
+        out = np.empty((len(b_idx), 4, 4))
+        T_link_geom = self._static.T_link_geom[clusters]
+        for a, F in enumerate(frames):
+            sel = self.cluster_arm[clusters] == a
+            if np.any(sel):
+                out[sel] = F[b_idx[sel], self.cluster_link[clusters[sel]]] @ T_link_geom[sel]
+        return out
+
+    def _gather(self, spos: FloatArray, b_idx: np.ndarray, clusters: np.ndarray,
+                pad: float) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        """Return member sphere centres (C, K, 3) (padding at ``pad``), radii (C, K) (padding 0), valid (C, K)."""
+        table = self.cluster_members[clusters]
+        valid = table >= 0
+        safe = np.where(valid, table, 0)
+        pos = spos[b_idx[:, None], safe]
+        pos[~valid] = pad
+        rad = np.where(valid, self.sphere_radius[safe], 0.0)
+        return pos, rad, valid
+
+    def _fine_field(self, frames: list[FloatArray], spos: FloatArray, f: int, b_idx: np.ndarray,
+                    clusters: np.ndarray, cap: FloatArray) -> FloatArray:
+        """Return (C,) what the reference refines (config, cluster) field candidates to, where below ``cap`` (C,).
+
+        Where the reference's value is at or above the cap, the value returned is too: a shape whose
+        spheres' gap to it is at or above the cap is left out of the exact stage (its exact gap is no
+        smaller than its spheres').
+        """
+        fld = self.fields[f]
+        pos, rad, valid = self._gather(spos, b_idx, clusters, 0.0)
+        exact = self.narrowphase and bool(self.cluster_shapes) and bool(fld.shapes) and not fld.rasterised
+        if fld.rasterised or not fld.shapes:
+            gap = np.full(valid.shape, np.inf)
+            gap[valid] = fld.exact_distance(pos[valid]) - rad[valid]
+            return gap.min(axis=1)
+        # Per shape, the spheres' smallest gap (their minimum over the shapes is the reference's value).
+        level = np.empty((len(b_idx), len(fld.shapes)))
+        pv, rv = pos[valid], rad[valid]
+        for k, (stype, ssize, sT) in enumerate(fld.shapes):
+            g = np.full(valid.shape, np.inf)
+            g[valid] = geom_signed_distance(stype, ssize, (pv - sT[:3, 3]) @ sT[:3, :3]) - rv
+            level[:, k] = g.min(axis=1)
+        value = level.min(axis=1)
+        if not exact:
+            return value
+        todo = np.flatnonzero((value < 0.0) & (value < cap))
+        if not len(todo):
+            return value
+        st = self._static
+        b, c = b_idx[todo], clusters[todo]
+        T_all, types_all, sizes_all = self._poses_fast(frames, b, c), st.types[c], st.sizes[c]
+        best = np.full(len(todo), np.inf)
+        for k, (stype, ssize, sT) in enumerate(fld.shapes):
+            per = level[todo, k].copy()  # the spheres' gap: kept where no exact rule applies, or it cannot matter
+            need = per < cap[todo]
+            T, types, sizes = T_all[need], types_all[need], sizes_all[need]
+            sub = np.full(int(need.sum()), np.nan)  # NaN: no exact rule for this combination
+            line = (types == _SPHERE) | (types == _CAPSULE)
+            box = types == _BOX
+            if np.any(line) and stype in (_BOX, _SPHERE, _CAPSULE, _CYLINDER, _PLANE):
+                n = int(line.sum())
+                sub[line] = _segment_clearance_fast(T[line], sizes[line], types[line], stype, _rows(sT, n),
+                                                    _rows(ssize[:3], n))
+            if np.any(box):
+                n = int(box.sum())
+                if stype == _PLANE:
+                    sub[box] = _box_plane_clearance(T[box], sizes[box], sT)
+                elif stype == _BOX:
+                    overlap = _boxes_overlap(T[box], sizes[box], _rows(sT, n), _rows(ssize[:3], n))
+                    sub[box] = np.where(overlap, -np.inf, 0.0)
+                elif stype in (_SPHERE, _CAPSULE):
+                    sub[box] = _segment_clearance_fast(_rows(sT, n), _rows(ssize[:3], n), np.full(n, stype), _BOX,
+                                                       T[box], sizes[box])
+            ruled = np.isfinite(sub)  # -inf (boxes overlap) and NaN (no rule) keep the spheres' gap
+            per[np.flatnonzero(need)[ruled]] = sub[ruled]
+            best = np.minimum(best, per)
+        value = value.copy()
+        value[todo] = best
+        return value
+
+    def _fine_pairs(self, frames: list[FloatArray], spos: FloatArray, cpos: FloatArray, b_idx: np.ndarray,
+                    ci: np.ndarray, cj: np.ndarray, cap: FloatArray) -> FloatArray:
+        """Return (C,) what the reference refines (config, cluster pair) candidates to, where below ``cap`` (C,).
+
+        Where the reference's value is at or above the cap, the value returned is too (not necessarily
+        the same): only sphere pairs whose spheres both come below the cap against the other cluster's
+        bounding sphere are measured (a lower bound of the pair's gap, as the sphere lies within it).
+        """
+        ti_, tj_ = self.cluster_members[ci], self.cluster_members[cj]  # (C, K) sphere indices, -1 padded
+        vi, vj = ti_ >= 0, tj_ >= 0
+        si_, sj_ = np.where(vi, ti_, 0), np.where(vj, tj_, 0)
+        rows = b_idx[:, None]
+        pi, pj = spos[rows, si_], spos[rows, sj_]  # (C, K, 3)
+        ri, rj = self.sphere_radius[si_], self.sphere_radius[sj_]
+        bi = np.linalg.norm(pi - cpos[b_idx, cj][:, None], axis=2) - ri - self.cluster_radius[cj][:, None]
+        bj = np.linalg.norm(pj - cpos[b_idx, ci][:, None], axis=2) - rj - self.cluster_radius[ci][:, None]
+        keep_i = vi & (bi - _PAIR_SLACK < cap[:, None])
+        keep_j = vj & (bj - _PAIR_SLACK < cap[:, None])
+        c, a, b = np.nonzero(keep_i[:, :, None] & keep_j[:, None, :])
+        out = np.full(len(b_idx), np.inf)
+        if len(c):
+            d = np.linalg.norm(pi[c, a] - pj[c, b], axis=1) - ri[c, a] - rj[c, b]
+            starts = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
+            out[c[starts]] = np.minimum.reduceat(d, starts)
+        if not (self.narrowphase and self.cluster_shapes):
+            return out
+        todo = np.flatnonzero((out < 0.0) & (out < cap))
+        if not len(todo):
+            return out
+        st = self._static
+        b, i, j = b_idx[todo], ci[todo], cj[todo]
+        Ti, Tj = self._poses_fast(frames, b, i), self._poses_fast(frames, b, j)
+        ti, tj, si, sj = st.types[i], st.types[j], st.sizes[i], st.sizes[j]
+        value = out[todo]
+        res = value.copy()
+        line_i = (ti == _SPHERE) | (ti == _CAPSULE)
+        line_j = (tj == _SPHERE) | (tj == _CAPSULE)
+        solid = np.isin(tj, (_BOX, _SPHERE, _CAPSULE, _CYLINDER))
+        solid_i = np.isin(ti, (_BOX, _SPHERE, _CAPSULE, _CYLINDER))
+        for other in (_BOX, _SPHERE, _CAPSULE, _CYLINDER):
+            sel = line_i & (tj == other)
+            if np.any(sel):
+                res[sel] = _segment_clearance_fast(Ti[sel], si[sel], ti[sel], other, Tj[sel], sj[sel])
+            sel = ~line_i & line_j & (ti == other) & solid_i
+            if np.any(sel):
+                res[sel] = _segment_clearance_fast(Tj[sel], sj[sel], tj[sel], other, Ti[sel], si[sel])
+        boxes = (ti == _BOX) & (tj == _BOX) & solid
+        if np.any(boxes):
+            apart = ~_boxes_overlap(Ti[boxes], si[boxes], Tj[boxes], sj[boxes])
+            res[boxes] = np.where(apart, 0.0, value[boxes])
+        out[todo] = res
+        return out
 
     # ---------------------------------------------------------------------------------- exact stage
     #
@@ -1158,6 +1451,32 @@ def _segment_clearance(T_line: FloatArray, size_line: FloatArray, type_line: np.
         hi = np.where(left, m2, hi)
         lo = np.where(left, lo, m1)
     return sdf(0.5 * (lo + hi)) - radius
+
+
+def _segment_clearance_fast(T_line: FloatArray, size_line: FloatArray, type_line: np.ndarray, other_type: int,
+                            T_other: FloatArray, size_other: FloatArray) -> FloatArray:
+    """Return what :func:`_segment_clearance` returns, with the segment in the other primitive's frame.
+
+    The segment's points are then linear in the parameter (no rotation per step), and both probes of a
+    ternary step go through one signed-distance call.
+    """
+    radius = size_line[:, 0]
+    half = np.where(type_line == _CAPSULE, size_line[:, 1], 0.0)
+    R_o, t_o = T_other[:, :3, :3], T_other[:, :3, 3]
+    centre = np.einsum("cij,ci->cj", R_o, T_line[:, :3, 3] - t_o)
+    axis = np.einsum("cij,ci->cj", R_o, T_line[:, :3, 2])
+    centre2, axis2, size2 = np.concatenate([centre, centre]), np.concatenate([axis, axis]), \
+        np.concatenate([size_other, size_other])
+    n = len(centre)
+    lo, hi = -half, half.copy()
+    for _ in range(40):  # (2/3)^40 ~ 1e-7 of the segment
+        third = (hi - lo) / 3.0
+        t = np.concatenate([lo + third, hi - third])
+        d = _sdf_rows(other_type, size2, centre2 + t[:, None] * axis2)
+        left = d[:n] < d[n:]
+        hi = np.where(left, t[n:], hi)
+        lo = np.where(left, lo, t[:n])
+    return _sdf_rows(other_type, size_other, centre + (0.5 * (lo + hi))[:, None] * axis) - radius
 
 
 def _sdf_rows(gtype: int, sizes: FloatArray, local: FloatArray) -> FloatArray:

@@ -1,0 +1,80 @@
+"""Verdict-only checks of the motion planner against its full-clearance reference: same verdicts, same paths."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
+from regrasp.planning.motion import HeldObject, MotionConfig, _Checker, plan_motion
+from regrasp.robot.model import RobotModel
+
+
+@pytest.fixture(scope="module")
+def world() -> PlanningWorld:
+    return PlanningWorld.for_robot(RobotModel.default())
+
+
+def _states(world: PlanningWorld, n: int, seed: int) -> np.ndarray:
+    """(n, 7) supportive-arm states around home: many near contact with the table, torso and other arm."""
+    rng = np.random.default_rng(seed)
+    lim = world.limits[world.support_side]
+    return np.clip(world.home[world.support_side] + rng.normal(0.0, 0.6, (n, 7)), lim[:, 0], lim[:, 1])
+
+
+@pytest.mark.parametrize("clearance", [0.0, 0.01])
+def test_arm_clearance_with_a_floor_keeps_the_verdict(world: PlanningWorld, clearance: float) -> None:
+    q = _states(world, 300, 0)
+    home = np.repeat(world.home[world.functional_side][None], len(q), axis=0)
+    ref = world.arm_clearance(q, home, reference=True)
+    np.testing.assert_allclose(world.arm_clearance(q, home), ref, rtol=0, atol=1e-7)
+    fast = world.arm_clearance(q, home, floor=clearance)
+    decided = np.abs(ref - clearance) > 1e-7
+    assert np.array_equal((fast >= clearance)[decided], (ref >= clearance)[decided])
+    assert 0.05 < np.mean(ref < clearance) < 0.95  # both verdicts occur
+
+
+def test_valid_equals_the_full_evaluation_with_a_held_object_and_an_obstacle(world: PlanningWorld) -> None:
+    sup, fun = world.support_side, world.functional_side
+    held = HeldObject(ObjectSpheres(np.array([[0.0, 0.0, 0.10], [0.0, 0.05, 0.12]]), np.array([0.04, 0.03])),
+                      np.eye(4))
+    T_obj = np.eye(4)
+    T_obj[:3, 3] = world.grasp_poses(sup, world.home[sup][None])[0, :3, 3] + [0.1, 0.0, -0.1]
+    obstacle = (ObjectSpheres(np.zeros((1, 3)), np.array([0.08])), T_obj)
+    x = _states(world, 300, 1)
+    for kw in ({"held": held}, {"obstacles_obj": obstacle}, {"held": held, "obstacles_obj": obstacle}):
+        fixed = {sup: world.home[sup], fun: world.home[fun]}
+        checker = _Checker(world, fixed, (sup,), ignore_hand_object=False, threshold=0.005,
+                           held=kw.get("held"), obstacles_obj=kw.get("obstacles_obj"))
+        checker.floors["held object with the world"] = -0.01  # a relaxed part, as after endpoint_contact
+        margin = checker.evaluate(x)[1]
+        ok = checker.valid(x)
+        decided = np.abs(margin) > 1e-7
+        assert np.array_equal(ok[decided], (margin >= 0.0)[decided]), kw
+        assert 0 < ok.sum() < len(ok)
+
+
+def test_rrt_connect_with_the_fast_checks_plans_the_reference_path(world: PlanningWorld) -> None:
+    sup = world.support_side
+    rng = np.random.default_rng(11)
+    q = world.kinematics[sup].random_configurations(80, rng)
+    home = np.repeat(world.home[world.functional_side][None], len(q), axis=0)
+    free = q[world.arm_clearance(q, home) >= 0.01]
+    cfg = MotionConfig(planner_time=5.0)
+    planned = 0
+    for a, b in zip(free[0::2], free[1::2]):
+        start = {sup: a, world.functional_side: world.home[world.functional_side]}
+        goal = {sup: b, world.functional_side: world.home[world.functional_side]}
+        fast = plan_motion(world, start, goal, rng=np.random.default_rng(3), config=cfg)
+        if fast.planner != "rrt_connect":
+            continue
+        ref = plan_motion(world, start, goal, rng=np.random.default_rng(3), config=replace(cfg, reference_checks=True))
+        assert ref.planner == "rrt_connect"
+        np.testing.assert_array_equal(fast.path[sup], ref.path[sup])
+        assert abs(fast.min_clearance - ref.min_clearance) < 1e-7
+        planned += 1
+        if planned == 2:
+            break
+    assert planned >= 1
