@@ -10,6 +10,14 @@ band of MuJoCo's signed distance, since a conservative cover alone must disagree
 ``spheres_only`` gives the figures of the sphere model without its exact stage. The
 sphere model's "never in contact" calibration of within-arm pairs runs on its own random
 configurations (another seed).
+
+``fast_vs_reference``: :meth:`CollisionModel.check` (the fast path) against
+:meth:`CollisionModel.check_reference` (the plain refinement it replaced) in the same run: checks per
+second of both on the sets above (one batch each) and, with the planning world's model
+(:meth:`PlanningWorld.arm_clearance`, hands in their planning posture), on planner-like batches: joint-space
+segments between IK solutions of reachable poses (both arms moving), sampled at the planner's resolution
+and checked 8 states at a time (the first batch of a segment scan) and whole; with ``floor=0`` (the
+planner's validity test) too; and the agreement: the largest clearance difference and the verdicts that differ.
 """
 
 from __future__ import annotations
@@ -41,6 +49,7 @@ class Config:
     voxel_size: float = option(0.01, "Voxel size of the static distance field (m).")
     repeats: int = option(5, "Timed repeats (median reported).")
     seed: int = option(2026, "Random seed.")
+    segments: int = option(60, "Planner-like segments (both arms) for the fast-vs-reference comparison.")
 
 
 class _MujocoOracle:
@@ -81,6 +90,54 @@ class _MujocoOracle:
     def distances(self, q: dict[str, np.ndarray]) -> np.ndarray:
         B = len(next(iter(q.values())))
         return np.array([self.distance(q, k) for k in range(B)])
+
+
+def _compare(cm: CollisionModel, batches: list[dict[str, np.ndarray]], repeats: int) -> dict[str, Any]:
+    """Return checks/s of the fast path (exact, and with floor 0) and the reference over the batches, and agreement."""
+    n = sum(len(next(iter(b.values()))) for b in batches)
+
+    def run_all(fn: Any) -> list[np.ndarray]:
+        return [fn(b).clearance for b in batches]
+
+    t_ref, ref = median_time(lambda: run_all(cm.check_reference), repeats=repeats, warmup=1)
+    t_fast, fast = median_time(lambda: run_all(cm.check), repeats=repeats, warmup=1)
+    t_floor, floor = median_time(lambda: run_all(lambda b: cm.check(b, floor=0.0)), repeats=repeats, warmup=1)
+    r, f, v = np.concatenate(ref), np.concatenate(fast), np.concatenate(floor)
+    return {
+        "configurations": int(n), "batches": len(batches),
+        "reference_checks_per_s": n / t_ref, "fast_checks_per_s": n / t_fast, "floor0_checks_per_s": n / t_floor,
+        "speedup": t_ref / t_fast, "speedup_floor0": t_ref / t_floor,
+        "max_clearance_diff_m": float(np.max(np.abs(r - f))),
+        "verdicts_differing": int(np.sum((r < 0) != (f < 0))),
+        "floor0_verdicts_differing": int(np.sum((r < 0) != (v < 0))),
+        "reference_colliding": float(np.mean(r < 0)),
+    }
+
+
+def _planner_batches(config: Config) -> dict[str, Any]:
+    """Fast vs reference on the planning world's model, with joint-space segments as the planner checks them."""
+    from regrasp.bench.motion import _endpoints
+    from regrasp.planning.feasibility import PlanningWorld
+    from regrasp.planning.motion import _spread_order
+    from regrasp.robot.model import RobotModel
+
+    world = PlanningWorld.for_robot(RobotModel.default())
+    rng = np.random.default_rng(config.seed + 2)
+    sup, fun = world.support_side, world.functional_side
+    ends = {s: _endpoints(world, s, 300, rng) for s in (sup, fun)}
+    scan: list[dict[str, np.ndarray]] = []
+    whole: list[dict[str, np.ndarray]] = []
+    for _ in range(config.segments):
+        a = np.concatenate([ends[s][rng.integers(len(ends[s]))] for s in (sup, fun)])
+        b = np.concatenate([ends[s][rng.integers(len(ends[s]))] for s in (sup, fun)])
+        k = max(1, int(np.ceil(np.max(np.abs(b - a)) / 0.02)))  # the planner's default resolution
+        x = a + (np.arange(1, k + 1) / k)[:, None] * (b - a)
+        whole.append({sup: x[:, :7], fun: x[:, 7:]})
+        first = x[_spread_order(k)[:8]]
+        scan.append({sup: first[:, :7], fun: first[:, 7:]})
+    cm = world.collision
+    return {"planner_scan_batches_of_8": _compare(cm, scan, config.repeats),
+            "planner_whole_segments": _compare(cm, whole, config.repeats)}
 
 
 def _copy(model: Any) -> Any:
@@ -160,8 +217,14 @@ def run(config: Config) -> dict[str, Any]:
                 "configurations": int(sel.sum()), "agreement": float(np.mean((d_all[sel] < 0) == c_all[sel])),
             }
     s_spheres = stats(d_all, np.concatenate([res_rand_s.colliding, res_near_s.colliding]))
+    fast_vs_reference = {
+        "random": _compare(cm, [q_rand], config.repeats),
+        "near_contact": _compare(cm, [q_near], config.repeats),
+        **_planner_batches(config),
+    }
     return {
         "robot": f"default robot ({robot.description.mjcf_path.name}), hands in their reference pose",
+        "fast_vs_reference": fast_vs_reference,
         "checks_per_s": config.random / elapsed,
         "agreement_with_mujoco": s_all["agreement"],
         "missed_deep": s_all["missed_deep"],

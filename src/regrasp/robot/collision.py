@@ -458,6 +458,11 @@ class DistanceField:
         return c0 * (1 - fz) + c1 * fz - off_grid
 
 
+def _shape_radius(gtype: int, size: FloatArray) -> float:
+    """Return the radius of a ball about a primitive's origin that holds it."""
+    return float(np.linalg.norm(_local_extent(gtype, size)))
+
+
 def _local_extent(gtype: int, size: FloatArray) -> FloatArray:
     if gtype == _SPHERE:
         return np.full(3, size[0])
@@ -513,7 +518,7 @@ class _Static(NamedTuple):
     sizes: FloatArray  # (G, 3)
     T_link_geom: FloatArray  # (G, 4, 4)
     field_slack: FloatArray  # (F,) how far a field's interpolated value may exceed its exact one (m)
-    maps: tuple[tuple[tuple[np.ndarray, FloatArray], ...], ...]  # links, clusters, spheres: per arm (idx, M)
+    maps: tuple[FloatArray, FloatArray, FloatArray]  # links, clusters, spheres: see _position_map
 
 
 #: Rounding allowance of a bounding sphere pair's clearance as a lower bound of its members' (m).
@@ -985,7 +990,8 @@ class CollisionModel:
         B = frames[0].shape[0]
         h, st = self._hierarchy, self._static
         best = np.full(B, np.inf)  # per configuration: the smallest value attained so far
-        lpos, cpos, spos = (self._map_positions(frames, m) for m in st.maps)  # (B, L | G | S, 3) base frame
+        A = self._frame_rows(frames)
+        lpos, cpos, spos = ((A @ M).transpose(0, 2, 1) for M in st.maps)  # (B, L | G | S, 3) base frame
 
         # Links: bounds at or above the margin are final values (as in the reference).
         link_levels = []
@@ -1049,7 +1055,7 @@ class CollisionModel:
                     if not np.any(part):
                         continue
                     r, k = rows[part], it[part]
-                    fine = (self._fine_field(frames, spos, f, r, k, _cap(best, floor)[r]) if f >= 0
+                    fine = (self._fine_field(frames, spos, cpos, f, r, k, _cap(best, floor)[r]) if f >= 0
                             else self._fine_pairs(frames, spos, cpos, r, self.pairs[k, 0], self.pairs[k, 1],
                                                   _cap(best, floor)[r]))
                     np.minimum.at(best, r, fine)
@@ -1069,36 +1075,29 @@ class CollisionModel:
         slack = np.array([np.inf if fld.rasterised else 0.5 * math.sqrt(3.0) * fld.voxel_size + 1e-6
                           for fld in self.fields])
         h = self._hierarchy
-        maps = tuple(self._position_map(arm, link, local) for arm, link, local in (
-            (h.link_arm, h.link_link, h.link_center), (self.cluster_arm, self.cluster_link, self.cluster_center),
-            (self.sphere_arm, self.sphere_link, self.sphere_center)))
+        maps = (self._position_map(h.link_arm, h.link_link, h.link_center),
+                self._position_map(self.cluster_arm, self.cluster_link, self.cluster_center),
+                self._position_map(self.sphere_arm, self.sphere_link, self.sphere_center))
         return _Static(types, sizes, T, slack, maps)
 
-    def _position_map(self, arm: np.ndarray, link: np.ndarray,
-                      local: FloatArray) -> tuple[tuple[np.ndarray, FloatArray], ...]:
-        """Per arm: (point indices, M (links * 4, k)) with ``frames[:, :, :3, :] @ M`` giving the points.
+    def _position_map(self, arm: np.ndarray, link: np.ndarray, local: FloatArray) -> FloatArray:
+        """Return M (sum of links * 4, k) with ``_frame_rows(frames) @ M`` (B, 3, k) giving the points.
 
-        M holds each point's homogeneous local coordinates in its link's four rows: one matrix product
-        per arm moves every point of a batch (instead of gathering a 4x4 frame per point).
+        Each point's homogeneous local coordinates sit in the four rows of its arm's link: one matrix
+        product moves every point of a batch (instead of gathering a 4x4 frame per point).
         """
-        out = []
-        for a, kin in enumerate(self.arms.values()):
-            idx = np.flatnonzero(arm == a)
-            M = np.zeros((len(kin.link_names) * 4, len(idx)))
-            for col, i in enumerate(idx):
-                M[4 * link[i]: 4 * link[i] + 4, col] = (*local[i], 1.0)
-            out.append((idx, M))
-        return tuple(out)
+        offsets = np.cumsum([0] + [4 * len(k.link_names) for k in self.arms.values()])
+        M = np.zeros((int(offsets[-1]), len(arm)))
+        for col in range(len(arm)):
+            row = int(offsets[arm[col]]) + 4 * int(link[col])
+            M[row: row + 4, col] = (*local[col], 1.0)
+        return M
 
     @staticmethod
-    def _map_positions(frames: list[FloatArray], maps: tuple[tuple[np.ndarray, FloatArray], ...]) -> FloatArray:
+    def _frame_rows(frames: list[FloatArray]) -> FloatArray:
+        """Return (B, 3, sum of links * 4): the top three rows of every link frame of every arm, side by side."""
         B = frames[0].shape[0]
-        out = np.empty((B, sum(len(idx) for idx, _ in maps), 3))
-        for F, (idx, M) in zip(frames, maps):
-            if len(idx):
-                A = F[:, :, :3, :].transpose(0, 2, 1, 3).reshape(B, 3, -1)  # (B, 3, links * 4)
-                out[:, idx] = (A @ M).transpose(0, 2, 1)
-        return out
+        return np.concatenate([F[:, :, :3, :].transpose(0, 2, 1, 3).reshape(B, 3, -1) for F in frames], axis=2)
 
     def _poses_fast(self, frames: list[FloatArray], b_idx: np.ndarray, clusters: np.ndarray) -> FloatArray:
         """Return (C, 4, 4) base-frame poses of the clusters' primitives."""
@@ -1121,13 +1120,15 @@ class CollisionModel:
         rad = np.where(valid, self.sphere_radius[safe], 0.0)
         return pos, rad, valid
 
-    def _fine_field(self, frames: list[FloatArray], spos: FloatArray, f: int, b_idx: np.ndarray,
+    def _fine_field(self, frames: list[FloatArray], spos: FloatArray, cpos: FloatArray, f: int, b_idx: np.ndarray,
                     clusters: np.ndarray, cap: FloatArray) -> FloatArray:
         """Return (C,) what the reference refines (config, cluster) field candidates to, where below ``cap`` (C,).
 
         Where the reference's value is at or above the cap, the value returned is too: a shape whose
         spheres' gap to it is at or above the cap is left out of the exact stage (its exact gap is no
-        smaller than its spheres').
+        smaller than its spheres'), and so is one the cluster's bounding sphere is not below the cap against:
+        a shape's signed distance at a point is at least the point's distance to the centre of a ball
+        holding the shape, less its radius (a half-space: the point's height above it).
         """
         fld = self.fields[f]
         pos, rad, valid = self._gather(spos, b_idx, clusters, 0.0)
@@ -1136,13 +1137,22 @@ class CollisionModel:
             gap = np.full(valid.shape, np.inf)
             gap[valid] = fld.exact_distance(pos[valid]) - rad[valid]
             return gap.min(axis=1)
-        # Per shape, the spheres' smallest gap (their minimum over the shapes is the reference's value).
-        level = np.empty((len(b_idx), len(fld.shapes)))
-        pv, rv = pos[valid], rad[valid]
+        # Per shape, the spheres' smallest gap (their minimum over the shapes is the reference's value);
+        # +inf where the cluster's bounding sphere is not below the cap against the shape's (see _shape_bounds).
+        level = np.full((len(b_idx), len(fld.shapes)), np.inf)
+        centre, reach = cpos[b_idx, clusters], self.cluster_radius[clusters]
         for k, (stype, ssize, sT) in enumerate(fld.shapes):
-            g = np.full(valid.shape, np.inf)
-            g[valid] = geom_signed_distance(stype, ssize, (pv - sT[:3, 3]) @ sT[:3, :3]) - rv
-            level[:, k] = g.min(axis=1)
+            if stype == _PLANE:
+                bound = (centre - sT[:3, 3]) @ sT[:3, 2] - reach
+            else:
+                bound = np.linalg.norm(centre - sT[:3, 3], axis=1) - reach - _shape_radius(stype, ssize)
+            rows = np.flatnonzero(bound - _PAIR_SLACK < cap)
+            if not len(rows):
+                continue
+            v = valid[rows]
+            g = np.full(v.shape, np.inf)
+            g[v] = geom_signed_distance(stype, ssize, (pos[rows][v] - sT[:3, 3]) @ sT[:3, :3]) - rad[rows][v]
+            level[rows, k] = g.min(axis=1)
         value = level.min(axis=1)
         if not exact:
             return value
@@ -1203,7 +1213,7 @@ class CollisionModel:
         out = np.full(len(b_idx), np.inf)
         if len(c):
             d = np.linalg.norm(pi[c, a] - pj[c, b], axis=1) - ri[c, a] - rj[c, b]
-            starts = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
+            starts = np.concatenate([[0], np.flatnonzero(np.diff(c)) + 1])
             out[c[starts]] = np.minimum.reduceat(d, starts)
         if not (self.narrowphase and self.cluster_shapes):
             return out
