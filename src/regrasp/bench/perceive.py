@@ -19,7 +19,8 @@ degrees from the truth (ICP and registration chose a wrong turn of the object).
 Paths. ``current`` is the pipeline as configured (torch threads ``threads``). ``previous`` (with
 ``--compare``) is the path before the speed-ups, in the same process on the same frames: the network
 on NCHW tensors with ``previous_threads`` torch threads, ICP of every detected instance, every rigid
-start of the shape registration run to the end (``RegistrationConfig(init_keep=0)``).
+start of the shape registration run to the end (``RegistrationConfig(init_keep=0)``), the free-space test's
+minimum filter over the whole depth image.
 """
 
 from __future__ import annotations
@@ -114,20 +115,35 @@ def _previous(pipe: Any, threads: int) -> Any:
     return old
 
 
+def _filtered_nearest_reading(depth: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The previous free-space lookup: a minimum filter over the whole depth image, read at the pixels."""
+    from scipy.ndimage import minimum_filter
+
+    return np.asarray(minimum_filter(np.where(depth > 0, depth, np.inf), size=3)[v, u])
+
+
 @contextmanager
-def _registration(config: Any) -> Iterator[None]:
-    """Let the pipeline's shape registration (called without a config) use ``config``."""
+def _path(registration_config: Any, *, previous: bool) -> Iterator[None]:
+    """Let the pipeline's shape registration (called without a config) use ``registration_config``; on the
+    previous path, the free-space test filter the whole image again."""
     from unittest import mock
 
+    import regrasp.perception.consistency as consistency
     import regrasp.shape.registration as registration
 
-    with mock.patch.object(registration, "register", functools.partial(registration.register, config=config)):
-        yield
+    fit = functools.partial(registration.register, config=registration_config)
+    with mock.patch.object(registration, "register", fit):
+        if previous:
+            with mock.patch.object(consistency, "nearest_reading", _filtered_nearest_reading):
+                yield
+        else:
+            yield
 
 
 def _angle_deg(A: np.ndarray, B: np.ndarray) -> float:
-    c = (np.trace(A.T @ B) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+    from scipy.spatial.transform import Rotation
+
+    return float(np.degrees(Rotation.from_matrix(A.T @ B).magnitude()))
 
 
 def _run_case(pipe: Any, case: _Case, repeats: int) -> dict[str, Any]:
@@ -204,7 +220,7 @@ def run(config: Config) -> dict[str, Any]:
     rows: dict[str, list[dict[str, Any]]] = {name: [] for name in paths}
     for case in cases:  # paths alternate per frame, so that the machine's load falls on both alike
         for name, (pipes, reg_config) in paths.items():
-            with _registration(reg_config):  # each detector sets its own torch threads per call
+            with _path(reg_config, previous=name == "previous"):  # detectors set their torch threads per call
                 rows[name].append(_run_case(pipes[case.category], case, config.repeats))
     result["load_average_end"] = list(os.getloadavg())
     for name in paths:
