@@ -518,18 +518,23 @@ class RegraspAgent:
         centre = T_obj[:3, :3] @ run.perceived.mesh.centroid + T_obj[:3, 3]
         held = HeldObject(run.perceived.spheres, run.T_grasp_obj_functional, side=self.fun)
         last: AgentFailure | None = None
-        for deg in (self.config.tilt_deg, 0.8 * self.config.tilt_deg, 0.7 * self.config.tilt_deg):
-            R = _axis_angle(axis, math.radians(deg))
-            M = np.eye(4)
-            M[:3, :3], M[:3, 3] = R, centre - R @ centre
-            try:
-                q_tilt = self._ik_near(self.fun, M @ T_grasp, q, rng, "pouring tilt")
-                self._goto(io, run, {self.fun: q_tilt}, rng=rng, held=held, what=f"pour ({deg:.0f} deg)")
-            except AgentFailure as exc:
-                last = exc
-                continue
-            io.wait(0.5)
-            return
+        # Tilted where it was handed over, a long spout may dip into the table or the torso: the can is then
+        # raised and moved out in front first (the same tilt about the moved centre).
+        for shift in ((0.0, 0.0, 0.0), (0.0, 0.0, 0.12), (0.1, 0.0, 0.12), (0.1, 0.0, 0.0)):
+            for deg in (self.config.tilt_deg, 0.8 * self.config.tilt_deg, 0.7 * self.config.tilt_deg):
+                R = _axis_angle(axis, math.radians(deg))
+                moved = centre + np.asarray(shift)
+                M = np.eye(4)
+                M[:3, :3], M[:3, 3] = R, moved - R @ centre
+                what = f"pour ({deg:.0f} deg" + (f", moved {np.round(shift, 2).tolist()} m)" if any(shift) else ")")
+                try:
+                    q_tilt = self._ik_near(self.fun, M @ T_grasp, q, rng, "pouring tilt")
+                    self._goto(io, run, {self.fun: q_tilt}, rng=rng, held=held, what=what)
+                except AgentFailure as exc:
+                    last = exc
+                    continue
+                io.wait(0.5)
+                return
         raise AgentFailure("use_failed", f"no feasible pouring motion: {last}")
 
 

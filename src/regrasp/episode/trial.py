@@ -312,9 +312,11 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
                     out.failure_reason = "functional_miss"
                     out.detail = ", ".join(f"{k} {v:.1f}" for k, v in errs.items())
                 monitor.use_started = world.T_world_obj_true()
+                use_error = ""
                 try:
                     agent.use(io, run, rng=rng)
                 except AgentFailure as exc:
+                    use_error = exc.detail
                     if out.functional_success:
                         out.failure_reason, out.detail = exc.reason, exc.detail
                 monitor()
@@ -329,7 +331,7 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
                     out.failure_reason = "use_failed"
                     out.detail = (f"trigger {monitor.max_trigger:.2f} of its range" if instance.trigger is not None
                                   else f"tilt {monitor.max_tilt:.0f} deg") + (
-                        ", dropped" if monitor.dropped_in_use else "")
+                        ", dropped" if monitor.dropped_in_use else "") + (f" ({use_error})" if use_error else "")
                 if out.functional_success and out.functional_use:
                     out.failure_reason = "none"
     except RegraspError as exc:
