@@ -1,7 +1,7 @@
 """Supportive grasps on lying bodies: a wide cylinder, a short mug-like one, and what the gripper cannot open to.
 
-The test gripper (conftest) is the default robot's: one finger on -x, two 7.4 cm apart on +x, pads
-3.4 cm wide, a grasp width of at most 10.5 cm.
+The test gripper (conftest) is the default robot's as it was before its fingers opened to 15.5 cm: one
+finger on -x, two 7.4 cm apart on +x, pads 3.4 cm wide, a grasp width of at most 10.5 cm.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def test_a_wide_lying_cylinder_gets_firm_body_grasps_across(gripper):
 
 
 def test_a_cylinder_wider_than_the_opening_has_no_grasp(gripper):
-    """12 cm across, 20 cm long: neither across nor along fits a 10.5 cm grasp (the robot's limit)."""
+    """12 cm across, 20 cm long: neither across nor along fits a 10.5 cm grasp (the test gripper's limit)."""
     mesh, T = _lying_cylinder(0.12, 0.20)
     with pytest.raises(NoSupportGraspError):
         sample_support_grasps(mesh, T, rng=np.random.default_rng(0), gripper=gripper, table_z=0.0)

@@ -248,7 +248,16 @@ def test_open_gripper_reaches_its_stated_opening() -> None:
     assert tips[1:, 0].min() - tips[0, 0] >= hand.description.max_opening
 
 
-@pytest.mark.parametrize("width", [0.03, 0.06, 0.09])
+def test_the_grasp_plane_opening_reaches_the_stated_max_opening() -> None:
+    # Fingertips open wider than the grasp plane: the plane's opening is what a grasp can close round (a
+    # gripper described as 0.15 m but opening 0.11 m there lost every watering can wider than that).
+    robot = RobotModel.default()
+    desc = robot.arm("supportive").hand
+    assert desc.opening is not None
+    assert max(desc.opening.widths) >= desc.max_opening
+
+
+@pytest.mark.parametrize("width", [0.03, 0.06, 0.09, 0.14])
 def test_gripper_preshapes_to_a_requested_width(width: float) -> None:
     robot, d, hand = _free_hand("supportive")
     hand.preshape_for_width(d, width, margin=0.0)

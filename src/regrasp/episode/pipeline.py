@@ -67,7 +67,8 @@ class PipelineConfig:
     handover_retry_factor: int = option(
         4, "A handover search that finds no feasible candidate is run once more with this many times the transforms "
         "per grasp (1: no retry); it costs time only where the first search failed.")
-    threads: int = option(2, "torch threads of the network.")
+    threads: int = option(1, "torch threads of the network (on 2 loaded cores 1 thread took 0.23 s per frame, 2 "
+                          "threads 1.13 s: the other core runs the simulation or a second trial; bench perceive).")
 
 
 _F = TypeVar("_F", bound=Callable[..., Any])

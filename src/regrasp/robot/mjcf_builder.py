@@ -282,8 +282,13 @@ GRIPPER_PALM_TOP = 0.085
 GRIPPER_PHALANGES = (0.055, 0.040, 0.030)
 GRIPPER_FINGER_X = 0.050
 GRIPPER_FINGER_Y = 0.037
-#: Flexion ranges of the three phalanx joints (negative proximal flexion opens the hand wide).
-GRIPPER_JOINT_RANGES = ((-0.35, 1.25), (0.0, 1.55), (0.0, 1.0))
+#: Flexion ranges of the three phalanx joints (negative proximal flexion opens the hand wide). The proximal
+#: joints open to -0.75 rad: 0.156 m between the pads in the grasp plane, the Robotiq 3F's 155 mm; at -0.35
+#: (before) the hand closed round nothing wider than 0.107 m, and 7 of 10 watering cans' bodies were wider.
+GRIPPER_JOINT_RANGES = ((-0.75, 1.25), (0.0, 1.55), (0.0, 1.0))
+#: Proximal target of the "open" command (a release, the hand at home): no wider than needed to let go, so
+#: that a hand opening at a handover does not sweep into the other hand; wider openings are preshapes.
+GRIPPER_OPEN = -0.35
 #: Return springs (N m / rad) of the three phalanx joints: proximal weakest, so it moves first.
 GRIPPER_SPRINGS = (0.01, 0.4, 0.5)
 GRIPPER_SCISSOR_RANGE = (-0.30, 0.30)
@@ -344,7 +349,7 @@ def _gripper(palm: ET.Element, side: str) -> _Parts:
         "type": "three_finger_gripper",
         "palm_body": p + "palm",
         "actuators": [a.name for a in acts],
-        "open": {**{n: lo for n in names}, p + "scissor": 0.0},
+        "open": {**{n: GRIPPER_OPEN for n in names}, p + "scissor": 0.0},
         "preshape": {**{n: 0.0 for n in names}, p + "scissor": 0.0},
         "close": {**{n: hi for n in names}, p + "scissor": 0.0},
         "modes": {"basic": {p + "scissor": 0.0}, "pinch": {p + "scissor": 0.25}, "wide": {p + "scissor": -0.25}},

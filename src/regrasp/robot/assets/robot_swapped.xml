@@ -166,7 +166,7 @@
                       <geom name="right_gripper_palm" type="box" pos="0 0 0.0445" size="0.058 0.066 0.0405" mass="1.3" rgba="0.20 0.45 0.75 1" />
                       <site name="right_grasp" pos="0 0 0.13" size="0.008" rgba="0 1 0 0.6" group="4" />
                       <body name="right_finger_c_1" pos="-0.05 0 0.085" gravcomp="1">
-                        <joint name="right_finger_c_1" type="hinge" axis="0 1 0" range="-0.35 1.25" armature="0.002" damping="0.03" stiffness="0.01" />
+                        <joint name="right_finger_c_1" type="hinge" axis="0 1 0" range="-0.75 1.25" armature="0.002" damping="0.03" stiffness="0.01" />
                         <geom name="right_finger_c_1" type="box" pos="0 0 0.0275" size="0.01 0.017 0.0275" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                         <body name="right_finger_c_2" pos="0 0 0.055" gravcomp="1">
                           <joint name="right_finger_c_2" type="hinge" axis="0 1 0" range="0 1.55" armature="0.002" damping="0.03" stiffness="0.4" />
@@ -182,7 +182,7 @@
                         <joint name="right_finger_a_scissor" type="hinge" axis="0 0 1" range="-0.3 0.3" armature="0.002" damping="0.2" />
                         <geom name="right_finger_a_knuckle" type="cylinder" size="0.016 0.006" pos="0 0 0.003" mass="0.05" rgba="0.22 0.23 0.26 1" contype="0" conaffinity="0" />
                         <body name="right_finger_a_1" pos="0 0 0" gravcomp="1">
-                          <joint name="right_finger_a_1" type="hinge" axis="0 -1 0" range="-0.35 1.25" armature="0.002" damping="0.03" stiffness="0.01" />
+                          <joint name="right_finger_a_1" type="hinge" axis="0 -1 0" range="-0.75 1.25" armature="0.002" damping="0.03" stiffness="0.01" />
                           <geom name="right_finger_a_1" type="box" pos="0 0 0.0275" size="0.01 0.017 0.0275" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="right_finger_a_2" pos="0 0 0.055" gravcomp="1">
                             <joint name="right_finger_a_2" type="hinge" axis="0 -1 0" range="0 1.55" armature="0.002" damping="0.03" stiffness="0.4" />
@@ -199,7 +199,7 @@
                         <joint name="right_finger_b_scissor" type="hinge" axis="0 0 1" range="-0.3 0.3" armature="0.002" damping="0.2" />
                         <geom name="right_finger_b_knuckle" type="cylinder" size="0.016 0.006" pos="0 0 0.003" mass="0.05" rgba="0.22 0.23 0.26 1" contype="0" conaffinity="0" />
                         <body name="right_finger_b_1" pos="0 0 0" gravcomp="1">
-                          <joint name="right_finger_b_1" type="hinge" axis="0 -1 0" range="-0.35 1.25" armature="0.002" damping="0.03" stiffness="0.01" />
+                          <joint name="right_finger_b_1" type="hinge" axis="0 -1 0" range="-0.75 1.25" armature="0.002" damping="0.03" stiffness="0.01" />
                           <geom name="right_finger_b_1" type="box" pos="0 0 0.0275" size="0.01 0.017 0.0275" mass="0.09" rgba="0.22 0.23 0.26 1" condim="4" friction="1.0 0.01 0.001" />
                           <body name="right_finger_b_2" pos="0 0 0.055" gravcomp="1">
                             <joint name="right_finger_b_2" type="hinge" axis="0 -1 0" range="0 1.55" armature="0.002" damping="0.03" stiffness="0.4" />
@@ -287,9 +287,9 @@
     <position name="right_wrist_yaw" joint="right_wrist_yaw" kp="300" kv="8" ctrlrange="-1.8 1.8" />
     <position name="right_wrist_pitch" joint="right_wrist_pitch" kp="300" kv="8" ctrlrange="-1.7 1.7" />
     <position name="right_wrist_roll" joint="right_wrist_roll" kp="300" kv="8" ctrlrange="-1.5 1.5" />
-    <position name="right_finger_a" tendon="right_finger_a" kp="10" kv="0.5" ctrlrange="-0.35 3.8" forcerange="-2 2" />
-    <position name="right_finger_b" tendon="right_finger_b" kp="10" kv="0.5" ctrlrange="-0.35 3.8" forcerange="-2 2" />
-    <position name="right_finger_c" tendon="right_finger_c" kp="10" kv="0.5" ctrlrange="-0.35 3.8" forcerange="-2 2" />
+    <position name="right_finger_a" tendon="right_finger_a" kp="10" kv="0.5" ctrlrange="-0.75 3.8" forcerange="-2 2" />
+    <position name="right_finger_b" tendon="right_finger_b" kp="10" kv="0.5" ctrlrange="-0.75 3.8" forcerange="-2 2" />
+    <position name="right_finger_c" tendon="right_finger_c" kp="10" kv="0.5" ctrlrange="-0.75 3.8" forcerange="-2 2" />
     <position name="right_scissor" joint="right_finger_a_scissor" kp="8" kv="0.3" ctrlrange="-0.3 0.3" forcerange="-3 3" />
   </actuator>
 </mujoco>
