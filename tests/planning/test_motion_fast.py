@@ -78,3 +78,36 @@ def test_rrt_connect_with_the_fast_checks_plans_the_reference_path(world: Planni
         if planned == 2:
             break
     assert planned >= 1
+
+
+def test_object_clearance_equals_every_sphere_pair_and_keeps_floor_verdicts(world: PlanningWorld) -> None:
+    sup, fun = world.support_side, world.functional_side
+    q = _states(world, 200, 2)
+    home = np.repeat(world.home[fun][None], len(q), axis=0)
+    spheres = ObjectSpheres(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.08], [0.03, 0.0, 0.04]]),
+                            np.array([0.04, 0.035, 0.03]))
+    # Objects near the functional hand and along the supportive arm: many near its links.
+    rng = np.random.default_rng(4)
+    T = world.grasp_poses(sup, q)
+    T[:, :3, 3] += rng.normal(0.0, 0.12, (len(q), 3))
+    ref = world.object_clearance(spheres, T, q, home, reference=True)
+    np.testing.assert_allclose(world.object_clearance(spheres, T, q, home), ref, rtol=0, atol=1e-12)
+    for floor in (0.0, 0.02):
+        fast = world.object_clearance(spheres, T, q, home, floor=floor)
+        assert np.array_equal(fast >= floor, ref >= floor)
+        assert 0 < np.sum(ref < floor) < len(ref)
+
+
+def test_deep_collisions_keep_the_reference_clearance(world: PlanningWorld) -> None:
+    # Both arms thrown about home: hands and forearms cross deep in each other, where the exact stage's
+    # depth (crossing capsules: their axes' distance less both radii) lies below the spheres' gaps, so no
+    # bound may prune below 0.
+    sup, fun = world.support_side, world.functional_side
+    rng = np.random.default_rng(7)
+    q = {s: np.clip(world.home[s] + rng.normal(0.0, 0.7, (800, 7)), *world.limits[s].T) for s in (sup, fun)}
+    cm = world.collision
+    ref = np.concatenate([cm.check_reference({s: v[i: i + 200] for s, v in q.items()}).clearance
+                          for i in range(0, 800, 200)])
+    fast = np.concatenate([cm.check({s: v[i: i + 200] for s, v in q.items()}).clearance for i in range(0, 800, 200)])
+    assert np.mean(ref < -0.02) > 0.2
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-7)

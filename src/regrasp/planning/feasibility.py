@@ -163,11 +163,13 @@ class PlanningWorld:
         # Spheres of the arm links a held object is checked against.
         cm = self.collision
         self._object_check_spheres = {}
+        self._object_check_clusters = {}  # the same links' clusters (a link's spheres are whole clusters)
         for role, side, near in (("support", self.support_side, _SUPPORT_LINKS_NEAR_OBJECT),
                                  ("functional", self.functional_side, _FUNCTIONAL_LINKS_NEAR_OBJECT)):
             a = cm.arm_names.index(side)
             last = len(self.kinematics[side].link_names) - 1
             self._object_check_spheres[role] = np.flatnonzero((cm.sphere_arm == a) & (cm.sphere_link <= last - near))
+            self._object_check_clusters[role] = np.flatnonzero((cm.cluster_arm == a) & (cm.cluster_link <= last - near))
 
     @classmethod
     def for_robot(cls, robot: RobotModel, config: WorldConfig | None = None) -> PlanningWorld:
@@ -223,13 +225,17 @@ class PlanningWorld:
         return self.collision.check(q, floor=floor).clearance
 
     def object_clearance(self, spheres: ObjectSpheres, T_world_obj: object, q_support: object,
-                         q_functional: object) -> FloatArray:
+                         q_functional: object, *, floor: float | None = None, reference: bool = False) -> FloatArray:
         """Return (B,) the smallest gap of a held object to the static world and the arms' far links.
 
         Args:
             spheres: the object's sphere cover (object frame).
             T_world_obj: (B, 4, 4) the object's poses.
             q_support, q_functional: (B, 7) the arms' configurations.
+            floor: only whether each gap is >= floor matters: the values keep that verdict exactly.
+            reference: measure every object sphere against every arm sphere (what the default, which
+                goes down to the spheres only for the arm's geom clusters that may matter, is checked
+                against); ``floor`` is then ignored.
         """
         T = check_array("T_world_obj", T_world_obj, ("B", 4, 4))
         B = T.shape[0]
@@ -242,6 +248,8 @@ class PlanningWorld:
             d = fld.distance(c_base.reshape(-1, 3)).reshape(B, -1) - spheres.radii
             gap = np.minimum(gap, d.min(axis=1))
         cm = self.collision
+        if not reference:
+            return self._object_arm_gap(c_base, spheres.radii, q, gap, floor)
         pos = cm.sphere_positions(q)  # (B, S, 3) base frame
         for idx in self._object_check_spheres.values():
             if not len(idx):
@@ -251,6 +259,48 @@ class PlanningWorld:
             d = dist - spheres.radii[None, :, None] - cm.sphere_radius[idx][None, None, :]
             gap = np.minimum(gap, d.reshape(B, -1).min(axis=1))
         return gap
+
+    def _object_arm_gap(self, centers: FloatArray, radii: FloatArray, q: dict[str, FloatArray], gap: FloatArray,
+                        floor: float | None) -> FloatArray:
+        """Fold the object spheres' (B, K, 3) smallest gap to the arm spheres into ``gap`` (B,) (the world's).
+
+        Each (object sphere, arm cluster) bound (the cluster's bounding sphere) is refined sphere by
+        sphere only while below a value already attained for its configuration (or below ``floor``):
+        first each configuration's lowest bound, then the rest that may still matter. The minimum is the
+        same as over every sphere pair.
+        """
+        cm = self.collision
+        clusters = np.concatenate(list(self._object_check_clusters.values()))
+        if not len(clusters):
+            return gap
+        cpos, spos = cm.centres(q)
+        bound = (np.linalg.norm(centers[:, :, None, :] - cpos[:, None, clusters, :], axis=3)
+                 - radii[None, :, None] - cm.cluster_radius[clusters][None, None, :]).reshape(len(gap), -1)
+        best = gap.copy()
+        n_g = len(clusters)
+
+        def cap() -> FloatArray:
+            return best if floor is None else np.where(best < floor, -np.inf, floor)
+
+        def refine(b: np.ndarray, flat: np.ndarray) -> None:
+            k, g = flat // n_g, clusters[flat % n_g]
+            members = cm.cluster_members[g]  # (n, M) -1 padded
+            valid = members >= 0
+            m = np.where(valid, members, 0)
+            d = np.linalg.norm(centers[b, k][:, None, :] - spos[b[:, None], m], axis=2) - radii[k][:, None] \
+                - cm.sphere_radius[m]
+            np.minimum.at(best, b, np.where(valid, d, np.inf).min(axis=1))
+
+        first = np.argmin(bound, axis=1)
+        rows = np.flatnonzero(bound[np.arange(len(gap)), first] < cap())
+        if len(rows):
+            refine(rows, first[rows])
+        rest = bound < cap()[:, None]
+        rest[rows, first[rows]] = False
+        b, flat = np.nonzero(rest)
+        for r0 in range(0, len(b), 4096):  # (n, M) temporaries in bounded chunks
+            refine(b[r0: r0 + 4096], flat[r0: r0 + 4096])
+        return best
 
     def model_data(self) -> Any:
         """Return a fresh ``mujoco.MjData`` of the robot in the planning posture (kinematics computed)."""

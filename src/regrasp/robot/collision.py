@@ -528,10 +528,15 @@ _FINE_CHUNK = 2048
 
 
 def _cap(best: FloatArray, floor: float | None) -> FloatArray:
-    """Return (B,) the bound at or above which a candidate cannot change a configuration's result."""
+    """Return (B,) the bound at or above which a candidate cannot change a configuration's result.
+
+    Never below 0: bounds are lower bounds of the refined values only where they show no contact. In
+    penetration the exact stage measures depth its own way (two crossing capsules: the axes' distance
+    less both radii), which may lie below a bounding sphere's or the cover spheres' negative gap.
+    """
     if floor is None:
-        return best
-    return np.where(best < floor, -np.inf, floor)
+        return np.maximum(best, 0.0)
+    return np.where(best < floor, -np.inf, max(floor, 0.0))
 
 
 class CollisionResult(NamedTuple):
@@ -817,8 +822,13 @@ class CollisionModel:
 
     def sphere_positions(self, q: Mapping[str, object]) -> FloatArray:
         """Return (B, S, 3) sphere centres in the base frame for configurations ``{arm: (B, n)}``."""
-        frames = self._frames(q)
-        return self._positions(frames, self.sphere_arm, self.sphere_link, self.sphere_center)
+        return self.centres(q)[1]
+
+    def centres(self, q: Mapping[str, object]) -> tuple[FloatArray, FloatArray]:
+        """Return (cluster centres (B, G, 3), sphere centres (B, S, 3)) in the base frame."""
+        A = self._frame_rows(self._frames(q))
+        st = self._static
+        return (A @ st.maps[1]).transpose(0, 2, 1), (A @ st.maps[2]).transpose(0, 2, 1)
 
     def check_reference(self, q: Mapping[str, object]) -> CollisionResult:
         """Return what :meth:`check` returns, by the plain three-level refinement it is checked against.
@@ -969,9 +979,10 @@ class CollisionModel:
     # ------------------------------------------------------------------------------------ fast path
     #
     # check() returns the reference's clearances (the minimum over the same attained values) while
-    # refining far fewer candidates: every bounding clearance is a lower bound of whatever lies below
-    # it (for a field up to its interpolation error, _Static.field_slack), so a candidate whose bound is
-    # not below a value already attained in its configuration cannot lower the minimum and is skipped.
+    # refining far fewer candidates: a non-negative bounding clearance is a lower bound of whatever lies
+    # below it (for a field up to its interpolation error, _Static.field_slack), so a candidate whose
+    # bound is not below a value already attained in its configuration, nor below 0, cannot lower the
+    # minimum and is skipped (see _cap for why 0).
     # Each configuration's most promising candidate is refined first, which attains a small value early.
     # With a floor only the verdict against it counts, and a configuration found below it is done.
 
