@@ -66,6 +66,8 @@ class AgentConfig:
     index_rest: float = option(0.55, "Index finger target (fraction of its range) while gripping a trigger object: "
                                "curled onto the trigger without pulling it (at 0.2 the fingertip stays 8 cm off).")
     tilt_deg: float = option(70.0, "Pouring tilt of a can or mug in use (deg).")
+    uncorrected_fallback: bool = option(True, "When the in-hand view shows too little of the object to measure it, go "
+                                        "on with the grasp as planned instead of failing the trial ('inhand').")
     planner_retry_factor: float = option(3.0, "A joint-space path RRT-Connect did not find in time is planned once "
                                          "more with this many times the time (1: no retry).")
     motion: MotionConfig = field(default_factory=MotionConfig, metadata={"cli": False, "help": "motion planning"})
@@ -428,7 +430,15 @@ class RegraspAgent:
                 meas, T_grasp_obj_meas = self.pipeline.measure_in_hand(
                     frame, perceived, io.joint_positions(self.sup), T_grasp_obj, timer=run.timer)
             except TooFewPointsError as exc:
-                raise AgentFailure("inhand", str(exc)) from None
+                if not cfg.uncorrected_fallback:
+                    raise AgentFailure("inhand", str(exc)) from None
+                # Too little of the object in view (a large can mostly behind the gripper): go on with the
+                # grasp as planned; the handover is still re-solved from the arm's measured joints.
+                from regrasp.perception.inhand import InHandResult
+
+                T_world_obj_planned = self._grasp_pose(self.sup, io.joint_positions(self.sup)) @ T_grasp_obj
+                meas, T_grasp_obj_meas = InHandResult(T_world_obj_planned, np.eye(4), float("nan"), 0), T_grasp_obj
+                run.log("in_hand", f"no correction, the grasp as planned ({exc})")
             try:
                 grasp, handover = self.pipeline.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj_meas,
                                                                    rng=rng, timer=run.timer,
@@ -520,7 +530,8 @@ class RegraspAgent:
         last: AgentFailure | None = None
         # Tilted where it was handed over, a long spout may dip into the table or the torso: the can is then
         # raised and moved out in front first (the same tilt about the moved centre).
-        for shift in ((0.0, 0.0, 0.0), (0.0, 0.0, 0.12), (0.1, 0.0, 0.12), (0.1, 0.0, 0.0)):
+        for shift in ((0.0, 0.0, 0.0), (0.0, 0.0, 0.12), (0.1, 0.0, 0.12), (0.1, 0.0, 0.0), (-0.08, -0.08, 0.0),
+                      (0.0, -0.1, 0.1)):
             for deg in (self.config.tilt_deg, 0.8 * self.config.tilt_deg, 0.7 * self.config.tilt_deg):
                 R = _axis_angle(axis, math.radians(deg))
                 moved = centre + np.asarray(shift)
