@@ -366,7 +366,9 @@ def _search(world: PlanningWorld, T_obj0: FloatArray, grasps: list[Grasp], T_of:
             for c0 in range(0, len(by_cost), cfg.check_chunk):
                 sel = by_cost[c0: c0 + cfg.check_chunk]
                 cand, qs, qf = alive[sel], q_s[sel], q_f[sel]
-                clear = np.minimum(world.arm_clearance(qs, qf), world.object_clearance(spheres, T_obj[cand], qs, qf))
+                # Verdicts only (floor 0): the checks stop refining once a configuration is known free or not.
+                clear = np.minimum(world.arm_clearance(qs, qf, floor=0.0),
+                                   world.object_clearance(spheres, T_obj[cand], qs, qf, floor=0.0))
                 free = clear >= 0.0
                 rejected["collision"] += int(np.count_nonzero(~free))
                 cand, qs, qf, sel = cand[free], qs[free], qf[free], sel[free]
@@ -376,8 +378,8 @@ def _search(world: PlanningWorld, T_obj0: FloatArray, grasps: list[Grasp], T_of:
                 ok = ik_p.success.copy()
                 if np.any(ok):
                     o = np.flatnonzero(ok)
-                    clear = np.minimum(world.arm_clearance(qs[o], ik_p.q[o]),
-                                       world.object_clearance(spheres, T_obj[cand[o]], qs[o], ik_p.q[o]))
+                    clear = np.minimum(world.arm_clearance(qs[o], ik_p.q[o], floor=0.0),
+                                       world.object_clearance(spheres, T_obj[cand[o]], qs[o], ik_p.q[o], floor=0.0))
                     ok[o] = clear >= 0.0
                 rejected["functional pregrasp"] += int(np.count_nonzero(~ok))
                 if not np.any(ok):

@@ -151,8 +151,8 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
             ok = np.flatnonzero(ik.success)
             if len(ok):
                 home = np.repeat(world.home[fun][None], len(ok), axis=0)
-                clear = np.minimum(world.arm_clearance(ik.q[ok], home),
-                                   world.object_clearance(spheres, T_obj[ok], ik.q[ok], home))
+                clear = np.minimum(world.arm_clearance(ik.q[ok], home, floor=0.0),  # verdicts only
+                                   world.object_clearance(spheres, T_obj[ok], ik.q[ok], home, floor=0.0))
                 ok = ok[clear >= 0.0]
             if len(ok):
                 j = int(ok[0])  # away before toward, each closest first
