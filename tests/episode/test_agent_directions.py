@@ -10,7 +10,8 @@ from regrasp.episode.agent import RegraspAgent
 def _grasp(approach: tuple[float, float, float]) -> np.ndarray:
     z = np.asarray(approach, dtype=float)
     z /= np.linalg.norm(z)
-    x = np.cross([0.0, 1.0, 0.0], z)
+    ref = [0.0, 1.0, 0.0] if abs(z[1]) < 0.9 else [0.0, 0.0, 1.0]  # any axis not along the approach
+    x = np.cross(ref, z)
     x /= np.linalg.norm(x)
     T = np.eye(4)
     T[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
