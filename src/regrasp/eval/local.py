@@ -50,6 +50,27 @@ def _stop(pool: ProcessPoolExecutor) -> None:
     for process in processes:
         if process.is_alive():
             process.terminate()
+    _forget_manager(pool)
+
+
+def _forget_manager(pool: ProcessPoolExecutor) -> None:
+    """Let the pool's manager thread finish and drop it from the interpreter's exit hook.
+
+    Python 3.11's exit hook wakes every pool's manager through a pipe that the manager closes when its
+    workers were terminated; after a Ctrl-C that raced into "OSError: Bad file descriptor" tracebacks at
+    exit (the test of Ctrl-C and resume failed on it once in two CI runs). Private names, hence the guards.
+    """
+    import concurrent.futures.process as cfp
+
+    thread = getattr(pool, "_executor_manager_thread", None)
+    if thread is None:
+        return
+    thread.join(timeout=10.0)
+    if thread.is_alive():
+        return  # still working: leave it to the exit hook
+    wakeups = getattr(cfp, "_threads_wakeups", None)  # a WeakKeyDictionary: thread -> its wakeup pipe
+    if wakeups is not None and hasattr(wakeups, "pop"):
+        wakeups.pop(thread, None)
 
 
 def _isolated(job: Job, fn_path: str, max_retries: int) -> TrialOutcome:
