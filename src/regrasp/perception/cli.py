@@ -35,6 +35,9 @@ def register(sub: Any) -> None:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel rendering processes")
     p.add_argument("--seed", type=int, default=0, help="base seed; scene i uses the seed sequence (seed, i)")
     p.add_argument("--categories", default=",".join(DEFAULT_CLASSES), help="comma-separated category names")
+    p.add_argument("--extra-instances", type=int, default=0,
+                   help="per category, this many more instances drawn from training-range seeds (never a test "
+                        "instance) beside the category's training set: more shapes for the network to generalise from")
     add_config_arguments(p, SynthConfig)
     p.set_defaults(func=_synth)
 
@@ -62,7 +65,7 @@ def register(sub: Any) -> None:
 
 
 def _synth_worker(job: tuple[int, int, str, tuple[str, ...], Any]) -> str:
-    index, seed, out_dir, categories, config = job
+    index, seed, out_dir, categories, config, extra = job
     import numpy as np
 
     from regrasp.perception.synth import render_scene, save_scene
@@ -70,21 +73,40 @@ def _synth_worker(job: tuple[int, int, str, tuple[str, ...], Any]) -> str:
     path = Path(out_dir) / f"scene_{index:06d}.npz"
     if path.exists():
         return str(path)
-    instances = _instances(categories)
+    instances = _instances(categories, extra)
     scene = render_scene(np.random.default_rng([seed, index]), instances, ("background", *categories), config=config)
     save_scene(scene, path)
     return str(path)
 
 
-_INSTANCE_CACHE: dict[tuple[str, ...], list[Any]] = {}
+_INSTANCE_CACHE: dict[tuple[tuple[str, ...], int], list[Any]] = {}
+
+#: Offset (from TRAINING_SEED_BASE) of the seeds of the extra training instances, past any training set's.
+_EXTRA_SEED_OFFSET = 1_000_000
 
 
-def _instances(categories: tuple[str, ...]) -> list[Any]:
-    if categories not in _INSTANCE_CACHE:
-        from regrasp.objects.category import get_category
+def _instances(categories: tuple[str, ...], extra: int = 0) -> list[Any]:
+    key = (categories, extra)
+    if key not in _INSTANCE_CACHE:
+        import importlib
 
-        _INSTANCE_CACHE[categories] = [inst for c in categories for inst in get_category(c).training]
-    return _INSTANCE_CACHE[categories]
+        import numpy as np
+
+        from regrasp.objects.category import TRAINING_SEED_BASE, build_instance, get_category
+        from regrasp.objects.params import sample_params
+
+        out = []
+        for c in categories:
+            cat = get_category(c)
+            out.extend(cat.training)
+            if extra and cat.generator is not None:
+                space = importlib.import_module(f"regrasp.objects.{c}").PARAMS
+                for i in range(extra):
+                    s = TRAINING_SEED_BASE + _EXTRA_SEED_OFFSET + i
+                    params = sample_params(space, np.random.default_rng(s))
+                    out.append(build_instance(c, params, id=f"{c}_extra_{i:04d}", seed=s))
+        _INSTANCE_CACHE[key] = out
+    return _INSTANCE_CACHE[key]
 
 
 def _synth(args: argparse.Namespace) -> int:
@@ -97,7 +119,7 @@ def _synth(args: argparse.Namespace) -> int:
         get_category(c)  # unknown names fail here, before any worker starts
     config = config_from_namespace(SynthConfig, args)
     args.out.mkdir(parents=True, exist_ok=True)
-    jobs = [(i, args.seed, str(args.out), categories, config) for i in range(args.count)]
+    jobs = [(i, args.seed, str(args.out), categories, config, args.extra_instances) for i in range(args.count)]
     if args.workers <= 1:
         for job in track(jobs, "rendering scenes"):
             _synth_worker(job)

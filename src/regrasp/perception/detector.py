@@ -61,7 +61,7 @@ class Detection:
 
     Attributes:
         category: its class name.
-        mask: (H, W) bool image mask.
+        mask: (H, W) bool image segment (also its pixels without a depth reading).
         points_world: (N, 3) its measured points (world frame).
         T_world_obj: (4, 4) the object pose after refinement (coarse pose when ICP is off).
         T_world_obj_coarse: (4, 4) the network + voting pose.
@@ -237,9 +237,12 @@ class Detector(DetectorBase):
             if len(inst.pixels) < self.config.min_pixels:
                 continue
             r, c = inst.pixels[:, 0], inst.pixels[:, 1]
+            # The mask is the image segment; its points are the pixels with a (near enough) depth reading. A
+            # ToF camera drops much of a curved object's depth at grazing incidence: a mask cut to the
+            # readings is not the object's segment (IoU 0.4 against the true mask for a lying bottle).
             mask = self._full_mask(inst.mask(labels.shape), K.shape)
-            mask &= (frame.depth > 0) & (frame.depth < self.config.max_depth_m)
-            ranked.append((-float(np.mean(dense["prob"][cls, r, c])) * int(mask.sum()), len(ranked), inst, mask))
+            n_points = int(np.count_nonzero(mask & (frame.depth > 0) & (frame.depth < self.config.max_depth_m)))
+            ranked.append((-float(np.mean(dense["prob"][cls, r, c])) * n_points, len(ranked), inst, mask))
         ranked.sort(key=lambda e: (e[0], e[1]))
         detections = []
         for _, _, inst, mask in ranked if self.config.refine_all else ranked[:limit]:
@@ -257,7 +260,7 @@ class Detector(DetectorBase):
             T_cam_centre[:3, :3], T_cam_centre[:3, 3] = R_cam, center_cam
             model = self.canonical(category)
             T_world_obj_coarse = frame.T_world_cam @ T_cam_centre @ model.T_centre_obj
-            points = frame.points_world(mask)
+            points = frame.points_world(mask & (frame.depth < self.config.max_depth_m))
             t_pose = time.perf_counter() - t2
             T_world_obj, inliers, t_icp = T_world_obj_coarse, float("nan"), 0.0
             if self.config.icp and len(points) >= 30:

@@ -44,10 +44,14 @@ class TrainConfig:
     crop_w: int = option(320, "Width of the random training crops, pixels (multiple of 32; 0 = whole image).")
     init_weights: str = option("", "Start from these weights (a safetensors file) instead of a fresh network.")
     checkpoint_every: int = option(250, "Steps between checkpoints written to the output file (0 = only at the end).")
+    foreground_weight: float = option(4.0, "Cross-entropy weight of the object classes against the background's 1 "
+                                      "(higher: fewer missed object pixels, more background called an object).")
 
     def __post_init__(self) -> None:
-        if self.steps < 1 or self.batch_size < 1 or not self.lr > 0 or self.threads < 1:
-            raise ConfigError("TrainConfig", expected="steps, batch_size, threads >= 1 and lr > 0", got=str(self))
+        if (self.steps < 1 or self.batch_size < 1 or not self.lr > 0 or self.threads < 1
+                or not self.foreground_weight > 0):
+            raise ConfigError("TrainConfig", expected="steps, batch_size, threads >= 1, lr > 0, foreground_weight > 0",
+                              got=str(self))
         if self.crop_h % 32 or self.crop_w % 32 or self.crop_h < 0 or self.crop_w < 0:
             raise ConfigError("TrainConfig crop", expected="multiples of 32 (0 = no crop)",
                               got=f"{self.crop_h}x{self.crop_w}")
@@ -187,7 +191,7 @@ def train(
         x = torch.from_numpy(batch_input(rgb, depth))
         parts = [torch.from_numpy(np.ascontiguousarray(t)) for t in targets]
         target = DenseTargets(parts[0], parts[1], parts[2], parts[3])
-        terms = perception_loss(model(x), target)
+        terms = perception_loss(model(x), target, foreground_weight=config.foreground_weight)
         opt.zero_grad(set_to_none=True)
         terms.total.backward()
         opt.step()
