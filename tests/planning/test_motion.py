@@ -289,3 +289,19 @@ def test_a_segment_out_of_an_arm_contact_is_allowed_from_the_start_but_no_deeper
     assert not deeper.ok and deeper.first_bad_index == 1
     # A start that keeps the clearance is not relaxed: the same path from above is checked as usual.
     assert check_path(world, {sup: np.stack([q_high, q_low]), fun: up[fun]}, arms_from_start=True).ok is False
+
+
+def test_a_motion_may_start_where_the_arm_rests_in_a_contact_but_go_no_deeper(world: PlanningWorld) -> None:
+    sup, fun = world.support_side, world.functional_side
+    hs = (0.10, 0.03, 0.02)  # as above: free, fingers just in the table, deeper
+    T = np.stack([_tilted_pose((TABLE_FRONT_X + 0.15, 0.2, TABLE_HEIGHT + h), (0.0, 0.0, -1.0)) for h in hs])
+    rng = np.random.default_rng(0)
+    first = world.solve(sup, T[:1], rng=rng)
+    q_high, q_low, q_lower = world.solve(sup, T, rng=rng, seeds=np.repeat(first.q, 3, axis=0)).q
+    home = world.home[fun]
+    with pytest.raises(NoPathError, match="motion start"):
+        plan_motion(world, {sup: q_low, fun: home}, {sup: q_high, fun: home}, rng=rng)
+    plan = plan_motion(world, {sup: q_low, fun: home}, {sup: q_high, fun: home}, arms_from_start=True, rng=rng)
+    assert check_path(world, plan.path, arms_from_start=True).ok
+    with pytest.raises(NoPathError, match="motion goal"):
+        plan_motion(world, {sup: q_low, fun: home}, {sup: q_lower, fun: home}, arms_from_start=True, rng=rng)

@@ -527,8 +527,8 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
 
 def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping[str, object], *,
                 held: HeldObject | None = None, obstacles_obj: tuple[ObjectSpheres, Pose] | None = None,
-                ignore_hand_object: bool = False, endpoint_contact: bool = False, rng: np.random.Generator,
-                config: MotionConfig | None = None) -> MotionPlan:
+                ignore_hand_object: bool = False, endpoint_contact: bool = False, arms_from_start: bool = False,
+                rng: np.random.Generator, config: MotionConfig | None = None) -> MotionPlan:
     """Return a collision-checked joint-space path from ``start`` to ``goal`` (see the module docstring).
 
     Args:
@@ -542,8 +542,12 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
         endpoint_contact: the object may be as near (or as deep in the conservative sphere covers) as it is
             at the start or the goal, less ``config.contact_slack``, and no nearer: for a lift off or a
             placing on the table with a held object, and for a hand's move to or from a pregrasp next to
-            the object. The arms' own clearance is never relaxed. Without it, an object part below the
+            the object. The arms' own clearance is not relaxed by it. Without it, an object part below the
             clearance at the start or goal makes them invalid.
+        arms_from_start: the start is where the robot measurably is: the arms' own clearance may be as small as
+            there, less ``ARMS_START_SLACK``, where that is below the clearance plus the slack (as in
+            :func:`check_path`; the conservative spheres read a hair of overlap, -0.1 mm, at an arm resting
+            where a retreat from a contact left it). The goal must keep the clearance that is then allowed.
         rng: seeds the planner's sampling.
         config: resolution, clearance, time limits.
 
@@ -565,6 +569,10 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
     x1 = np.concatenate([q1[s] for s in moving]) if moving else np.zeros(0)
     if endpoint_contact:
         checker.relax_to_endpoints([x0, x1], cfg.contact_slack)
+    if arms_from_start and moving:
+        at_start = float(checker.parts(checker.full(x0[None]))[_ARMS][0])
+        if at_start < cfg.clearance + ARMS_START_SLACK:
+            checker.floors[_ARMS] = min(cfg.clearance, at_start) - ARMS_START_SLACK
     gap0 = _require_valid(checker, "start", x0)
     if not moving:
         path = {s: np.stack([q0[s], q1[s]]) for s in sides}
@@ -587,7 +595,7 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
     path = {s: (X[:, 7 * moving.index(s): 7 * moving.index(s) + 7].copy() if s in moving
                 else np.repeat(q0[s][None], len(X), axis=0)) for s in sides}
     verdict = check_path(world, path, held=held, obstacles_obj=obstacles_obj, ignore_hand_object=ignore_hand_object,
-                         endpoint_contact=endpoint_contact, config=cfg)
+                         endpoint_contact=endpoint_contact, arms_from_start=arms_from_start, config=cfg)
     if not verdict.ok:  # the planner checks exactly these segments: this would be a bug, not bad luck
         raise NoPathError("joint-space path", expected="the planned path collision-free when re-checked",
                           got=f"row {verdict.first_bad_index} at {verdict.min_clearance:.4f} m")
