@@ -107,3 +107,22 @@ def test_separation_only_within_a_group():
     assert two.tolist() == [0, 2]
     with pytest.raises(ConfigError):
         select_greedy(q, centres, groups=np.array([0, 1]))
+
+
+def test_priority_class_first_then_fill_up_to_the_minimum():
+    """Reachable grasps (priority 1) are taken first, the others only to make up min_count."""
+    centres = np.stack([np.arange(30) * 0.02, np.zeros(30)], axis=1)  # all 2 cm apart: separation never binds
+    q = np.linspace(1.0, 0.7, 30)
+    priority = np.zeros(30, dtype=int)
+    priority[[5, 17, 29]] = 1  # three reachable, not the best
+    sel = select_greedy(q, centres, min_count=10, max_count=20, threshold=0.5, priority=priority)
+    assert list(sel[:3]) == [5, 17, 29]  # the class first, by quality within it
+    assert len(sel) == 10  # filled with the best others up to the minimum, then stopped
+    assert list(sel[3:]) == [0, 1, 2, 3, 4, 6, 7]
+    # Enough of the first class: the others never come in, even above the threshold.
+    priority[:12] = 1
+    sel = select_greedy(q, centres, min_count=10, max_count=20, threshold=0.5, priority=priority)
+    assert set(sel) <= set(np.flatnonzero(priority))
+    assert len(sel) == 14  # every one of the class (all above the threshold), none of the others
+    with pytest.raises(ConfigError):
+        select_greedy(q, centres, priority=np.zeros(3))

@@ -46,6 +46,8 @@ class Config:
                          choices=("sampler", "body"))
     approach_tilts: str = option("", "Comma-separated tilts (deg) about each grasp's closing axis added as variants "
                                  "(e.g. -45,-30,30,45); empty: none.")
+    reach: bool = option(True, "The supportive sampler asks the supportive arm which grasps it reaches "
+                         "(regrasp.planning.support_reach.SupportReach) and selects those first.")
     rest: bool = option(False, "Plan at the pose the object settles into in MuJoCo from the protocol's pose (as the "
                         "trials do, regrasp.episode.trial), not at the protocol's pose itself.")
 
@@ -68,6 +70,7 @@ def run(config: Config) -> dict[str, Any]:
     from regrasp.planning.feasibility import PlanningWorld, object_spheres
     from regrasp.planning.handover import HandoverConfig, approach_variants, plan_handover, pose_pool
     from regrasp.planning.scene import SCENE_YAWS_DEG, body_grasps, direct_functional_feasible, make_scene
+    from regrasp.planning.support_reach import SupportReach
     from regrasp.planning.view_pose import plan_view_pose
     from regrasp.robot.mjcf_builder import TABLE_HEIGHT
     from regrasp.robot.model import RobotModel
@@ -120,8 +123,10 @@ def run(config: Config) -> dict[str, Any]:
                 t0 = time.perf_counter()
                 if config.grasps == "sampler":
                     try:
+                        reach = (SupportReach(world, T_world_functional=scene.T_world_functional) if config.reach
+                                 else None)
                         support = sample_support_grasps(caster, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT,
-                                                        reference_world=shoulder)
+                                                        reference_world=shoulder, reach=reach)
                     except NoSupportGraspError as exc:
                         row["support_counts"] = dict(exc.result.counts)  # type: ignore[attr-defined]
                         raise

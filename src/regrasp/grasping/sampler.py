@@ -16,6 +16,7 @@ rejected on the depth image.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,8 +29,9 @@ from regrasp.typing import FloatArray
 
 #: Why a candidate was rejected on the image (index = ``ImageCandidates.reason``; 0 = not rejected):
 #: before the contacts are deep enough, the descending fingers would reach the table, the palm would
-#: reach the object, or a descending finger would reach the object outside the contacts.
-REJECTIONS: tuple[str, ...] = ("ok", "table", "palm", "fingers")
+#: reach the object, or a descending finger would reach the object outside the contacts; then the caller's
+#: test of the whole hand (``hand_clear``: e.g. its collision spheres against the table, in both turns).
+REJECTIONS: tuple[str, ...] = ("ok", "table", "palm", "fingers", "hand")
 
 __all__ = ["REJECTIONS", "ImageSamplerParams", "ImageCandidates", "edge_pixels", "sample_image_candidates"]
 
@@ -49,6 +51,7 @@ class ImageSamplerParams:
     palm_clearance: float = 0.005
     merge_distance: float = 0.003
     merge_angle_deg: float = 10.0
+    hand_test_factor: int = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,8 +113,14 @@ def sample_image_candidates(
     rng: np.random.Generator,
     *,
     caster: MeshRayCaster | None = None,
+    hand_clear: Callable[[FloatArray, FloatArray], np.ndarray] | None = None,
 ) -> ImageCandidates:
     """Return antipodal, collision-checked grasp candidates on ``view`` (see the module docstring).
+
+    ``hand_clear(centre_cam (N, 3), axis_cam (N, 3)) -> (N,) bool``: a further test of the candidates that
+    passed the image checks, before the random subset of ``max_candidates`` is drawn (so that the subset
+    is drawn from candidates the hand can take); failures get the reason "hand". It sees a random subset of
+    ``hand_test_factor * max_candidates`` of them at most (the others are dropped like the subset's).
 
     With ``caster`` (the mesh the view shows) the part's underside under each grasp centre is found
     by a ray from the table upwards, so that a part hanging above the table (a spout, a handle) is
@@ -236,6 +245,20 @@ def sample_image_candidates(
     reason[too_high & palm_binding] = REJECTIONS.index("palm")
     reason[too_high & ~palm_binding & strip_on_table] = REJECTIONS.index("table")
     reason[too_high & ~palm_binding & ~strip_on_table] = REJECTIONS.index("fingers")
+    if hand_clear is not None:
+        passed = np.flatnonzero(reason == 0)
+        cap = params.hand_test_factor * params.max_candidates
+        if len(passed) > cap:  # the hand test on a random subset big enough for the mesh stage's share
+            drop = np.setdiff1d(passed, rng.choice(passed, cap, replace=False))
+            keep = np.setdiff1d(np.arange(n), drop)
+            i, j, reason = i[keep], j[keep], reason[keep]
+            axis, dist, mid, z, depth_ref = (a[keep] for a in (axis, dist, mid, z, depth_ref))
+            n = len(i)
+            passed = np.flatnonzero(reason == 0)
+        if len(passed):
+            c = np.concatenate([mid[passed] * (z[passed] / depth_ref[passed])[:, None], z[passed, None]], axis=1)
+            a3 = np.concatenate([axis[passed], np.zeros((len(passed), 1))], axis=1)
+            reason[passed[~np.asarray(hand_clear(c, a3), dtype=bool)]] = REJECTIONS.index("hand")
     for code, name in enumerate(REJECTIONS[1:], start=1):
         counts[name] = int((reason == code).sum())
     counts["image_ok"] = int((reason == 0).sum())

@@ -7,6 +7,10 @@ by 180 degrees around the grasp axis." The candidates are visited in decreasing 
 at the first candidate whose quality falls below the threshold once ``min_count`` grasps are in, or at
 ``max_count``. Below ``min_count`` it keeps taking grasps whatever their quality (but never one with
 zero quality, which is not in force closure at all).
+
+With ``priority`` the walk visits the candidates class by class (highest priority first, by quality
+within a class): the supportive sampler puts the grasps its arm is known to reach first, so the set
+holds the reachable grasps first and is filled up with the others only below ``min_count``.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ def select_greedy(
     max_count: int = 40,
     threshold: float = 0.5,
     groups: object | None = None,
+    priority: object | None = None,
 ) -> np.ndarray:
     """Return the indices (K,) of the selected candidates, best first.
 
@@ -41,6 +46,8 @@ def select_greedy(
         threshold: once ``min_count`` are in, stop at the first candidate scoring below it.
         groups: (N,) int labels; the separation applies only between candidates of the same label
             (grasps of different views approach from different directions: not duplicates). None: one group.
+        priority: (N,) int classes, visited highest first; once ``min_count`` are in, the walk also
+            stops where the first class ends. None: one class.
     """
     q = check_array("quality", quality, ("N",))
     c = check_array("centres_h", centres_h, ("N", 2))
@@ -54,14 +61,18 @@ def select_greedy(
     g = np.zeros(len(q), dtype=np.int64) if groups is None else np.asarray(groups, dtype=np.int64)
     if g.shape != q.shape:
         raise ConfigError("groups", expected=f"({len(q)},) labels, one per quality", got=f"shape {g.shape}")
-    order = np.argsort(-q, kind="stable")
+    p = np.zeros(len(q), dtype=np.int64) if priority is None else np.asarray(priority, dtype=np.int64)
+    if p.shape != q.shape:
+        raise ConfigError("priority", expected=f"({len(q)},) classes, one per quality", got=f"shape {p.shape}")
+    order = np.lexsort((-q, -p))  # by priority, then by quality (stable for ties)
     order = order[q[order] > 0.0]
+    top = p[order[0]] if len(order) else 0
     chosen: list[int] = []
     taken = np.zeros((0, 2))
     taken_group = np.zeros(0, dtype=np.int64)
     sep2 = min_separation**2
     for idx in order:  # greedy: each choice depends on the ones before
-        if len(chosen) >= max_count or (len(chosen) >= min_count and q[idx] < threshold):
+        if len(chosen) >= max_count or (len(chosen) >= min_count and (q[idx] < threshold or p[idx] < top)):
             break
         same = taken_group == g[idx]
         if np.any(same) and np.min(np.sum((taken[same] - c[idx]) ** 2, axis=1)) < sep2:

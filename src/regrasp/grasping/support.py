@@ -14,9 +14,15 @@ Pipeline (each step in its own module):
    evenly spaced in azimuth) are added as well.
 2. :mod:`.sampler` -- Dex-Net-style antipodal pairs of depth-edge pixels within the friction cone and
    the gripper's opening, given a depth; palm, finger and table collisions rejected on the image.
+   With a ``reach`` (the supportive arm's test, :class:`regrasp.planning.support_reach.SupportReach`),
+   candidates whose hand would hit the table or the robot (in both turns) are dropped here, before the
+   random subset of the mesh stage is drawn.
 3. :mod:`.quality` -- on the mesh: finger-pad contact area (no grasp by a thin tip), then the robust
    antipodal margin under pose noise times a gravity-torque factor (replacing GQ-CNN's prior).
-4. :mod:`.selection` -- greedy choice with 1 cm horizontal separation (among the grasps of one view
+4. With a ``reach``: the best separated candidates are asked whether the arm reaches them (IK, both turns),
+   until a few pass; the selection takes those first (on the settled scenes of the trials every selected
+   grasp of 11-22 of 90 watering cans and mugs was out of the arm's reach).
+5. :mod:`.selection` -- greedy choice with 1 cm horizontal separation (among the grasps of one view
    with ``separate_views``), threshold stop after ten grasps, every view keeping at least
    ``min_grasps_per_view``, each grasp doubled by its 180-degree turn about the approach axis.
 
@@ -29,6 +35,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 import trimesh
@@ -48,11 +55,24 @@ from regrasp.grasping.topview import TopView, render_view, view_direction
 from regrasp.typing import FloatArray, check_array
 
 #: Why a sampled candidate was not selectable (index = ``SupportGraspResult.candidate_reason``):
-#: the image checks (:data:`regrasp.grasping.sampler.REJECTIONS`), then the finger-pad contact test
+#: the image checks (:data:`regrasp.grasping.sampler.REJECTIONS`; with a ``reach``, "hand": the supportive
+#: hand would hit the table or the robot in both turns of the grasp), then the finger-pad contact test
 #: (thin tips, edges) and no force closure of the nominal grasp or a width outside the gripper's range.
 REJECTIONS: tuple[str, ...] = IMAGE_REJECTIONS + ("pads", "no_closure")
 
-__all__ = ["REJECTIONS", "SupportSamplerConfig", "SupportGraspResult", "sample_support_grasps"]
+__all__ = ["REJECTIONS", "GraspReach", "SupportSamplerConfig", "SupportGraspResult", "sample_support_grasps"]
+
+
+class GraspReach(Protocol):
+    """What the sampler may ask of the supportive arm (:class:`regrasp.planning.support_reach.SupportReach`)."""
+
+    def hand_clear(self, T_world_grasp: FloatArray) -> np.ndarray:
+        """(N,) whether the hand at grasp poses (N, 4, 4) is clear of the table and the robot (no IK)."""
+        ...
+
+    def reachable(self, T_world_grasp: FloatArray, *, rng: np.random.Generator) -> np.ndarray:
+        """(N,) whether the arm reaches grasp poses (N, 4, 4) clear of the world (True is certain)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -86,8 +106,10 @@ class SupportSamplerConfig:
     extra_views_below: int = option(3, "Add the side views when the top view alone selects fewer grasps than this.")
     side_elevation_deg: float = option(30.0, "Elevation of the side views above the table's plane (deg).")
     view_tilts_deg: tuple[float, ...] = option(
-        (30.0, 50.0, 70.0, 85.0), "Tilted views: their viewing directions' angles from straight down (deg), each at "
-        "every azimuth of view_azimuths_deg; used only when the caller gives a reference point.", cli=False)
+        (30.0,), "Tilted views: their viewing directions' angles from straight down (deg), each at every azimuth of "
+        "view_azimuths_deg; used only when the caller gives a reference point. Steeper tilts (50, 70, 85 deg) gave "
+        "4 of 170 reachable grasps on the settled scenes of all three categories, at three times the time: the "
+        "hand meets the table there.", cli=False)
     view_azimuths_deg: tuple[float, ...] = option(
         (-90.0, -60.0, -30.0, 0.0, 30.0), "Tilted views: azimuths (deg, about world z) of the cameras relative to the "
         "direction from the object toward the reference point (the supportive shoulder).", cli=False)
@@ -99,6 +121,10 @@ class SupportSamplerConfig:
     tilted_image_size: int = option(96, "Image size (pixels, square) of the tilted views.")
     tilted_max_candidates: int = option(40, "Image survivors of each tilted view scored on the mesh.")
     tilted_max_edge_points: int = option(200, "Edge pixels paired in each tilted view (all pairs of a random subset).")
+    reach_batch: int = option(24, "With a reach test: scored candidates (both turns) whose arm reachability is tested "
+                              "per IK batch, best first.")
+    reach_wanted: int = option(16, "With a reach test: stop testing once this many candidates are reachable.")
+    reach_max: int = option(96, "With a reach test: test at most this many candidates.")
 
     def __post_init__(self) -> None:
         if self.image_size < 16:
@@ -129,7 +155,7 @@ class SupportSamplerConfig:
         if self.tilted_image_size < 16:
             raise ConfigError("tilted_image_size", expected=">= 16 pixels", got=repr(self.tilted_image_size))
         for name in ("max_edge_points", "max_candidates", "tilted_max_candidates", "tilted_max_edge_points",
-                     "n_noise_samples", "max_grasps"):
+                     "n_noise_samples", "max_grasps", "reach_batch", "reach_wanted", "reach_max"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, expected=">= 1", got=repr(getattr(self, name)))
         if not 0 <= self.min_grasps <= self.max_grasps:
@@ -199,6 +225,10 @@ class SupportGraspResult:
         return self.view.cam_to_pixels(p_cam)
 
 
+#: The 180-degree turn about the approach axis (:meth:`Grasp.turned`).
+_TURN = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
 def _frames(centre: FloatArray, x: FloatArray, z: FloatArray) -> FloatArray:
     """Grasp poses (N, 4, 4) from centres, closing axes and approach axes (N, 3)."""
     y = np.cross(z, x)
@@ -217,6 +247,7 @@ def sample_support_grasps(
     gripper: SupportGripper | None = None,
     config: SupportSamplerConfig | None = None,
     reference_world: object | None = None,
+    reach: GraspReach | None = None,
 ) -> SupportGraspResult:
     """Return the supportive grasp set Q of ``mesh`` lying at ``T_world_obj`` (paper V-B).
 
@@ -232,6 +263,13 @@ def sample_support_grasps(
             (:attr:`regrasp.planning.feasibility.PlanningWorld.support_shoulder`): the tilted views
             (``view_tilts_deg`` x ``view_azimuths_deg``) look at the object from its side, so that their
             grasps approach from there. None: no tilted views (the paper's top view only).
+        reach: the supportive arm's reachability test at ``T_world_obj``
+            (:class:`regrasp.planning.support_reach.SupportReach`): candidates whose hand would hit the
+            table or the robot in both turns are dropped before the mesh stage, the best scored ones are
+            tested for an IK solution (``reach_batch`` at a time until ``reach_wanted`` pass, at most
+            ``reach_max``), and the selection takes the reachable ones first (the others only to make up
+            ``min_grasps``). Each grasp's ``info["reachable"]`` is then 1.0 (reached), 0.0 (tested, not
+            reached) or -1.0 (not tested). None: no test (the paper's sampler).
 
     Raises:
         MeshError: the mesh is empty, not finite or not watertight.
@@ -269,7 +307,7 @@ def sample_support_grasps(
         _add_time(timings, "render", time.perf_counter() - tv)
         views.append(view)
         scored.append(_score_view(view, caster, grip, cfg, rng, up_obj=up_obj, centre_of_mass=com,
-                                  counts=counts, timings=timings, tilted=tilted))
+                                  counts=counts, timings=timings, tilted=tilted, reach=reach))
         if k == n_planned - 1 and cfg.extra_views > 0:
             # The fallback side views only when the planned views yield too few separated grasps: each
             # costs as much as a planned view.
@@ -289,13 +327,28 @@ def sample_support_grasps(
     source = np.concatenate([np.full(len(v.score), i) for i, v in enumerate(scored)]).astype(np.int64)
     local = np.concatenate([np.arange(len(v.score)) for v in scored]).astype(np.int64)
     coords = horizontal_coordinates(T_all[:, :3, 3], up_obj)
+    # Reachability of each candidate and of its turn: 1 reached, 0 tested and not reached, -1 not tested.
+    reached = np.full((len(score), 2), -1, dtype=np.int64)
+    if reach is not None:
+        tr = time.perf_counter()
+        reached = _reach_test(reach, T_world_obj, T_all, score, coords, source if cfg.separate_views else None, cfg,
+                              rng)
+        timings["reach"] = time.perf_counter() - tr
+        counts["reach_tested"] = int(np.count_nonzero(reached[:, 0] >= 0))
+        counts["reachable"] = int(np.count_nonzero(reached.max(axis=1) > 0))
+    priority = (reached.max(axis=1) > 0).astype(np.int64)
     chosen_idx = select_greedy(score, coords, min_separation=cfg.min_separation, min_count=cfg.min_grasps,
                                max_count=cfg.max_grasps, threshold=cfg.quality_threshold,
-                               groups=source if cfg.separate_views else None)
+                               groups=source if cfg.separate_views else None, priority=priority)
     if cfg.separate_views and cfg.min_grasps_per_view > 0 and len(scored) > 1:
-        chosen_idx = _at_least_per_view(chosen_idx, score, coords, source, cfg)
+        chosen_idx = _at_least_per_view(chosen_idx, score, coords, source, cfg,
+                                        None if reach is None else priority > 0)
     chosen = [scored[source[c]].grasp(local[c], grip) for c in chosen_idx]
     grasps = double_by_turning(chosen)
+    if reach is not None:
+        for k, c in enumerate(chosen_idx):
+            grasps[2 * k].info["reachable"] = float(reached[c, 0])
+            grasps[2 * k + 1].info["reachable"] = float(reached[c, 1])
     top = scored[0]
     counts["selected"] = len(chosen)
     timings["select"] = time.perf_counter() - ts
@@ -315,16 +368,18 @@ def sample_support_grasps(
 
 
 def _at_least_per_view(chosen: np.ndarray, score: FloatArray, coords: FloatArray, source: np.ndarray,
-                       cfg: SupportSamplerConfig) -> np.ndarray:
+                       cfg: SupportSamplerConfig, allowed: np.ndarray | None = None) -> np.ndarray:
     """Extend the selection ``chosen`` so that every view keeps its ``min_grasps_per_view`` best separated grasps.
 
     The threshold stop of the whole set would otherwise leave the views of lower quality (the tilted
     ones, whose grasps the supportive arm can reach) with none. Within one view the greedy order is that
     of the whole set's selection (separation per view), so its choice there is a prefix of this one.
+    ``allowed``: (N,) bool, the candidates that may be added (the reachable ones, when the arm was asked,
+    which then come first in the result); None: all.
     """
     extra: list[np.ndarray] = [chosen]
     for v in np.unique(source):
-        idx = np.flatnonzero(source == v)
+        idx = np.flatnonzero((source == v) & (True if allowed is None else allowed))
         have = int(np.count_nonzero(source[chosen] == v))
         want = max(have, cfg.min_grasps_per_view)
         if want > have:
@@ -332,7 +387,33 @@ def _at_least_per_view(chosen: np.ndarray, score: FloatArray, coords: FloatArray
                                 max_count=want, threshold=cfg.quality_threshold)
             extra.append(idx[sel[have:]])
     out = np.concatenate(extra).astype(np.int64)
-    return out[np.argsort(-score[out], kind="stable")]
+    first = np.zeros(len(out)) if allowed is None else allowed[out].astype(np.float64)
+    return out[np.lexsort((-score[out], -first))]
+
+
+def _reach_test(reach: GraspReach, T_world_obj: FloatArray, T_obj: FloatArray, score: FloatArray,
+                coords: FloatArray, groups: np.ndarray | None, cfg: SupportSamplerConfig,
+                rng: np.random.Generator) -> np.ndarray:
+    """Return (N, 2) int: whether the arm reaches each candidate (column 0) and its turn (column 1).
+
+    1 reached, 0 not, -1 not tested. The candidates the selection could take (positive score, separated
+    as it separates them) are tested best first, ``reach_batch`` at a time (both turns in one IK batch),
+    until ``reach_wanted`` are reached (either turn) or ``reach_max`` were tested: the near-duplicates of a
+    tested candidate would only be skipped by the selection.
+    """
+    out = np.full((len(score), 2), -1, dtype=np.int64)
+    order = select_greedy(score, coords, min_separation=cfg.min_separation, min_count=cfg.reach_max,
+                          max_count=cfg.reach_max, threshold=0.0, groups=groups)
+    found = 0
+    for b0 in range(0, len(order), cfg.reach_batch):
+        idx = order[b0: b0 + cfg.reach_batch]
+        Tw = T_world_obj @ T_obj[idx]
+        ok = np.asarray(reach.reachable(np.concatenate([Tw, Tw @ _TURN]), rng=rng), dtype=bool)
+        out[idx, 0], out[idx, 1] = ok[: len(idx)], ok[len(idx):]
+        found += int(np.count_nonzero(ok[: len(idx)] | ok[len(idx):]))
+        if found >= cfg.reach_wanted:
+            break
+    return out
 
 
 def _planned_views(caster: MeshRayCaster, T_world_obj: FloatArray, cfg: SupportSamplerConfig,
@@ -395,11 +476,23 @@ def _score_view(
     counts: dict[str, int],
     timings: dict[str, float],
     tilted: bool = False,
+    reach: GraspReach | None = None,
 ) -> _ViewScores:
     """Image stage, pad test and quality of one view; adds to ``counts`` and ``timings``."""
     t = time.perf_counter()
-    cands = sample_image_candidates(view, grip, cfg.image_params(tilted=tilted), rng, caster=caster)
-    for key, value in {**cands.counts, "pads": 0, "slid": 0, "no_closure": 0}.items():
+    hand_clear = None
+    if reach is not None:
+        T_cam = view.T_world_cam
+
+        def hand_clear(centre_cam: FloatArray, axis_cam: FloatArray) -> np.ndarray:
+            """Either turn of the grasp clear (the set holds both): approach along the camera's z."""
+            Tw = _frames(centre_cam @ T_cam[:3, :3].T + T_cam[:3, 3], axis_cam @ T_cam[:3, :3].T,
+                         np.broadcast_to(T_cam[:3, 2], centre_cam.shape))
+            return np.asarray(reach.hand_clear(Tw) | reach.hand_clear(Tw @ _TURN), dtype=bool)
+
+    cands = sample_image_candidates(view, grip, cfg.image_params(tilted=tilted), rng, caster=caster,
+                                    hand_clear=hand_clear)
+    for key, value in {**cands.counts, "pads": 0, "slid": 0, "no_closure": 0}.items():  # "hand" among the image's
         counts[key] = counts.get(key, 0) + value
     _add_time(timings, "image", time.perf_counter() - t)
     R_obj_cam, p_obj_cam = view.T_obj_cam[:3, :3], view.T_obj_cam[:3, 3]

@@ -1,7 +1,9 @@
 """Handover pose generation, the paper's Algorithm 1 (V-C), batched.
 
-1. Supportive grasps nearer than ``min_grasp_separation`` to the functional grasp are dropped (the hands
-   would collide at the handover), then, best quality first and ``filter_chunk`` at a time until
+1. Supportive grasps nearer than ``min_grasp_separation`` to the functional grasp are dropped, and so are
+   those whose hand overlaps the functional hand (:meth:`SupportReach.hands_apart`: the two grasp frames
+   keep their relative pose at every handover, so such a grasp can never be handed over), then, grasps
+   the sampler found reachable first (``info["reachable"]``) and best quality first and ``filter_chunk`` at a time until
    ``feasible_grasps_wanted`` are left, those whose grasp or pregrasp is out of reach or collides at the
    object's initial pose (:func:`filter_initial_grasps`: one IK call per chunk, one collision call).
 2. The remaining grasps, best quality first, are taken a few at a time. For each grasp ``q_i`` and the
@@ -13,6 +15,10 @@
    of them) or ``f`` (the other half) onto a grasp pose of a pool of that arm's configurations (random
    within the limits, away from them by eq. (2), collision-free, the grasp frame inside the workspace);
    the rest are uniform (R on SO(3), c in the box). A guided candidate's pool configuration seeds its IK.
+   The pool poses are not drawn uniformly: putting one grasp onto a pool pose puts the other grasp at a
+   fixed transform from it, and the poses whose partner lies nearest a pose of the other arm's pool are
+   drawn (:func:`matched_picks`), that pose's configuration seeding the other arm's IK (both IKs then
+   start near comfortable solutions).
 3. All candidates of the batch go through the checks together, each stage only on the survivors of the
    previous one: supportive IK, functional IK, collision (arms with each other and the world, the object's
    sphere cover with the world and the arms' far links), functional pregrasp IK (seeded with the grasp's
@@ -32,6 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from regrasp.config import option
@@ -43,12 +50,13 @@ from regrasp.grasping.quality import QualityParams, pad_contact
 from regrasp.grasping.raycast import MeshRayCaster
 from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
 from regrasp.planning.plan import HandoverPlan
+from regrasp.planning.support_reach import SupportReach
 from regrasp.robot.cost import joint_limit_cost
 from regrasp.robot.ik import IkConfig
 from regrasp.typing import FloatArray, check_array
 
 __all__ = ["HandoverConfig", "INITIAL_IK", "InitialGrasps", "approach_variants", "filter_initial_grasps",
-           "plan_handover", "pose_pool", "sample_transforms"]
+           "matched_picks", "plan_handover", "pose_pool", "sample_transforms"]
 
 
 @dataclass(frozen=True)
@@ -73,7 +81,8 @@ class HandoverConfig:
     min_candidates: int = option(
         192, "Candidates per search at least: with few feasible grasps each gets more transforms.")
     min_grasp_separation: float = option(
-        0.06, "A supportive grasp centre at least this far from the functional grasp centre (m): hands apart.")
+        0.04, "A supportive grasp centre at least this far from the functional grasp centre (m): hands apart (the "
+        "search checks the hands against each other anyway; 0.06 left a lying mug no grasp in 4 of 30 scenes).")
 
     def __post_init__(self) -> None:
         if self.samples_per_grasp < 1 or self.grasps_per_batch < 1 or self.max_grasps < 1:
@@ -212,6 +221,41 @@ def sample_transforms(count: int, midpoint: object, low: object, high: object, r
 
 
 _POOLS: dict[tuple[object, ...], tuple[FloatArray, FloatArray]] = {}
+_TREES: dict[int, tuple[FloatArray, cKDTree]] = {}
+#: Metres of pose distance one unit of rotation-matrix (Frobenius) distance weighs in the pool matching
+#: (30 degrees: 0.73 units, 7 cm).
+_MATCH_ROTATION_WEIGHT = 0.1
+
+
+def _pose_features(T: FloatArray) -> FloatArray:
+    """(N, 12) features of poses (N, 4, 4): position, then the weighted rotation matrix."""
+    return np.concatenate([T[:, :3, 3], _MATCH_ROTATION_WEIGHT * T[:, :3, :3].reshape(-1, 9)], axis=1)
+
+
+def _pool_tree(T_pool: FloatArray) -> cKDTree:
+    key = id(T_pool)
+    hit = _TREES.get(key)
+    if hit is None or hit[0] is not T_pool:
+        hit = (T_pool, cKDTree(_pose_features(T_pool)))
+        _TREES[key] = hit
+    return hit[1]
+
+
+def matched_picks(T_from: FloatArray, X: FloatArray, T_to: FloatArray, count: int,
+                  rng: np.random.Generator, *, shortlist: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Return (picks into T_from (count,), their nearest poses in T_to (count,)) for the pool guidance.
+
+    Putting one hand's grasp onto a pool pose ``T_from[i]`` puts the other hand's grasp at ``T_from[i] @ X``
+    (X: the fixed transform between the two grasp frames). The poses of ``T_from`` whose image lies nearest a
+    pose of the other arm's pool ``T_to`` (position and orientation) are the ones where the other arm has
+    a comfortable configuration nearby too, a good IK seed: ``count`` picks are drawn from the
+    ``shortlist * count`` best matches (all of them when the pool is smaller), without repeats while
+    there are enough.
+    """
+    d, j = _pool_tree(T_to).query(_pose_features(T_from @ X), k=1)
+    best = np.argsort(d, kind="stable")[: max(count, shortlist * count)]
+    pick = rng.choice(best, size=count, replace=count > len(best))
+    return pick, j[pick]
 
 
 def pose_pool(world: PlanningWorld, side: str, cfg: HandoverConfig) -> tuple[FloatArray, FloatArray]:
@@ -281,7 +325,17 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
     if not apart:
         raise NoSupportGraspError("supportive grasps", expected=f">= {cfg.min_grasp_separation} m from the functional "
                                   "grasp", got=f"{len(grasps)} candidates, all nearer")
-    ranked = sorted(apart, key=lambda i: -grasps[i].quality)
+    # Grasps the sampler found reachable (``info["reachable"]``, see its ``reach``) first, then by quality.
+    # The two hands keep their relative pose at every handover: a grasp whose hand overlaps the functional
+    # hand there can never be handed over (most body grasps of a mug, next to its handle).
+    reach = SupportReach(world, T_world_functional=T_obj0 @ T_of)
+    clear = reach.hands_apart(T_obj0 @ np.stack([grasps[i].T_obj_grasp for i in apart]))
+    overlap = int(np.count_nonzero(~clear))
+    apart = [i for i, c in zip(apart, clear) if c]
+    if not apart:
+        raise NoSupportGraspError("supportive grasps", expected="a hand clear of the functional hand",
+                                  got=f"{overlap} candidates apart from the functional grasp, each hand overlapping it")
+    ranked = sorted(apart, key=lambda i: (-(grasps[i].info.get("reachable", -1.0) > 0), -grasps[i].quality))
     # Best first, a chunk at a time: the search needs a few feasible grasps, not every one of them.
     found: list[InitialGrasps] = []
     reasons: dict[str, int] = {}
@@ -293,6 +347,8 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
         found.append(part._replace(indices=chunk[part.indices]))
         if sum(len(f.indices) for f in found) >= cfg.feasible_grasps_wanted:
             break
+    if overlap:
+        reasons["hands overlap"] = overlap
     init = InitialGrasps(np.concatenate([f.indices for f in found]), np.concatenate([f.q_pregrasp for f in found]),
                          np.concatenate([f.q_grasp for f in found]), reasons)
     if not len(init.indices):
@@ -327,15 +383,24 @@ def _search(world: PlanningWorld, T_obj0: FloatArray, grasps: list[Grasp], T_of:
         parts, seeds_s, seeds_f = [], [], []
         for k in rows:
             Q0 = T_obj0 @ grasps[init.indices[k]].T_obj_grasp
-            pick_s = rng.integers(0, max(1, len(pools[sup][0])), size=n_sup)
-            pick_f = rng.integers(0, max(1, len(pools[fun][0])), size=n_fun)
+            X = np.linalg.inv(Q0) @ F0  # the functional grasp frame in the supportive one (fixed by the grasps)
+            home_s = np.repeat(world.home[sup][None], M, axis=0)
+            home_f = np.repeat(world.home[fun][None], M, axis=0)
+            if n_sup and n_fun:
+                # Pool poses of one arm whose partner pose lies near the other arm's pool: both IKs start
+                # from comfortable configurations near their targets.
+                pick_s, mate_f = matched_picks(pools[sup][1], X, pools[fun][1], n_sup, rng)
+                pick_f, mate_s = matched_picks(pools[fun][1], np.linalg.inv(X), pools[sup][1], n_fun, rng)
+                home_f[:n_sup] = pools[fun][0][mate_f]
+                home_s[n_sup:n_sup + n_fun] = pools[sup][0][mate_s]
+            else:
+                pick_s = rng.integers(0, max(1, len(pools[sup][0])), size=n_sup)
+                pick_f = rng.integers(0, max(1, len(pools[fun][0])), size=n_fun)
             parts.append(np.concatenate([
                 pools[sup][1][pick_s] @ np.linalg.inv(Q0),  # puts q_i onto the supportive pool's grasp poses
                 pools[fun][1][pick_f] @ np.linalg.inv(F0),  # puts f onto the functional pool's grasp poses
                 sample_transforms(n_uni, 0.5 * (Q0[:3, 3] + F0[:3, 3]), cfg.workspace_low, cfg.workspace_high, rng),
             ]))
-            home_s = np.repeat(world.home[sup][None], M, axis=0)
-            home_f = np.repeat(world.home[fun][None], M, axis=0)
             home_s[:n_sup] = pools[sup][0][pick_s]
             home_f[n_sup:n_sup + n_fun] = pools[fun][0][pick_f]
             seeds_s.append(home_s)

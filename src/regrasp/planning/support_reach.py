@@ -1,0 +1,206 @@
+"""Which supportive grasps the supportive arm can take on the table: a fast test for the grasp sampler.
+
+The sampler of :mod:`regrasp.grasping.support` ranks grasps by their hold on the object; the handover
+search (:func:`regrasp.planning.handover.filter_initial_grasps`) then drops those the supportive arm
+cannot take at the object's initial pose. On a lying watering can or mug every selected grasp was
+dropped there often enough (18 and 22 of 90 trials ended without a supportive grasp): near the table
+the arm reaches only some approach directions, and the hand's own bulk (palm, fingers) hits the table
+for low, tilted approaches the sampler's depth-image checks let through. :class:`SupportReach` tells
+the sampler which grasps the arm can take, in two steps of rising cost:
+
+* :meth:`SupportReach.hand_clear`: the supportive hand's collision spheres (the planning model's, in
+  its planning posture) placed at the grasp frame, against the static world's distance fields (table,
+  robot body): no IK, microseconds per grasp, run before the sampler's mesh stage;
+* :meth:`SupportReach.hands_apart` (given the functional grasp): the two hands at their grasps do not
+  overlap; they keep that relative pose at every handover, so for a mug, whose handle (the functional
+  grasp) lies a few centimetres from its body, most body grasps could never be handed over;
+* :meth:`SupportReach.reachable`: those, and an IK solution of the supportive arm's grasp frame (a small
+  seed budget: a success is a real solution, a failure may be a miss) whose arm is clear of the table
+  and the robot (the functional arm at home), run on the scored candidates before the selection.
+
+It implements the :class:`regrasp.grasping.support.GraspReach` protocol.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from regrasp.geometry.transforms import check_pose
+from regrasp.planning.feasibility import PlanningWorld
+from regrasp.robot.ik import IkConfig
+from regrasp.typing import FloatArray, check_array
+
+__all__ = ["REACH_IK", "HandSpheres", "SupportReach", "hand_spheres"]
+
+_HANDS: dict[int, tuple[PlanningWorld, HandSpheres, HandSpheres]] = {}
+
+#: IK budget of the reachability test: seeds from the arm's table of nearest tip poses only. The test ranks
+#: grasps for the selection, which wants a dozen reachable ones out of hundreds, so a reachable grasp that
+#: this budget misses costs little; the handover search's initial filter solves the chosen ones again with
+#: its larger budget (:data:`regrasp.planning.handover.INITIAL_IK`).
+REACH_IK = IkConfig(table_seeds=4, random_seeds=1, iterations_per_seed=20)
+
+
+class HandSpheres(NamedTuple):
+    """A hand's collision spheres in its grasp frame, in the collision model's clusters (G of them, M members).
+
+    cluster_centres (G, 3), cluster_radii (G,), member_centres (G, M, 3), member_radii (G, M), member_valid
+    (G, M) bool (clusters have up to M members), ball: radius about the grasp origin holding them all.
+    """
+
+    cluster_centres: FloatArray
+    cluster_radii: FloatArray
+    member_centres: FloatArray
+    member_radii: FloatArray
+    member_valid: np.ndarray
+    ball: float
+
+
+def hand_spheres(world: PlanningWorld, side: str) -> HandSpheres:
+    """Return the spheres of arm ``side``'s last link (the hand, rigid in the planning posture) in its grasp frame."""
+    kin = world.kinematics[side]
+    cm = world.collision
+    last = len(kin.link_names) - 1
+    q0 = world.home[side][None]
+    # The grasp frame and the last link move together.
+    T_grasp_link = np.linalg.inv(kin.forward(q0)[0]) @ kin.link_frames(q0)[0, last]
+    R, t = T_grasp_link[:3, :3], T_grasp_link[:3, 3]
+    clusters = np.flatnonzero((cm.cluster_arm == cm.arm_names.index(side)) & (cm.cluster_link == last))
+    centres = cm.cluster_center[clusters] @ R.T + t
+    radii = cm.cluster_radius[clusters].copy()
+    members = cm.cluster_members[clusters]
+    valid = members >= 0
+    m = np.where(valid, members, 0)
+    return HandSpheres(centres, radii, cm.sphere_center[m] @ R.T + t, cm.sphere_radius[m], valid,
+                       float(np.max(np.linalg.norm(centres, axis=1) + radii)))
+
+
+class SupportReach:
+    """The supportive arm of a planning world, asked whether it can take grasps on the table.
+
+    Args:
+        world: the planning world (its collision model and the supportive arm's kinematics).
+        T_world_functional: (4, 4) the functional grasp at the object's pose, or None. Given, a grasp is also
+            reachable only where the two hands at their grasps (the functional one in its preshape) do not
+            overlap (:meth:`hands_apart`): they keep that relative pose at every handover, so such a grasp
+            can never be handed over (a mug's body next to its handle).
+        ik: IK budget of :meth:`reachable`.
+        tolerance: hand spheres may reach this far into the static world in :meth:`hand_clear` (m): the
+            distance fields are interpolated on a voxel grid and the spheres over-cover the hand's geoms by a few
+            millimetres, which the collision model's exact stage resolves later (twice that between the hands).
+    """
+
+    def __init__(self, world: PlanningWorld, *, T_world_functional: object | None = None, ik: IkConfig = REACH_IK,
+                 tolerance: float = 0.005) -> None:
+        self.world = world
+        self.ik = ik
+        self.tolerance = float(tolerance)
+        self.T_world_functional = (None if T_world_functional is None
+                                   else check_pose("T_world_functional", T_world_functional))
+        key = id(world)
+        if key not in _HANDS or _HANDS[key][0] is not world:
+            _HANDS[key] = (world, hand_spheres(world, world.support_side), hand_spheres(world, world.functional_side))
+        _, self.support_hand, self.functional_hand = _HANDS[key]
+        h = self.support_hand
+        self._cluster_centres, self._cluster_radii = h.cluster_centres, h.cluster_radii
+        self._member_centres, self._member_radii, self._member_valid = h.member_centres, h.member_radii, h.member_valid
+        # A bounding ball of the hand about the grasp origin: the fields are only queried cluster by cluster
+        # for grasps whose ball comes near the static world.
+        self._ball = h.ball
+
+    def hands_apart(self, T_world_grasp: object) -> np.ndarray:
+        """Return (N,) whether the supportive hand at T_world_grasp (N, 4, 4) keeps clear of the functional hand.
+
+        The functional hand is at ``T_world_functional`` in its preshape (all True without one).
+        """
+        T = check_array("T_world_grasp", T_world_grasp, ("N", 4, 4))
+        ok = np.ones(len(T), dtype=bool)
+        if self.T_world_functional is None or not len(T):
+            return ok
+        F, s, f = self.T_world_functional, self.support_hand, self.functional_hand
+        tol = 2.0 * self.tolerance
+        near = np.flatnonzero(np.linalg.norm(T[:, :3, 3] - F[:3, 3], axis=1) < s.ball + f.ball + tol)
+        if not len(near):
+            return ok
+        R, t = T[near, :3, :3], T[near, :3, 3]
+        cf = f.cluster_centres @ F[:3, :3].T + F[:3, 3]  # (Gf, 3)
+        mf = f.member_centres @ F[:3, :3].T + F[:3, 3]  # (Gf, Mf, 3)
+        cs = np.einsum("nij,gj->ngi", R, s.cluster_centres) + t[:, None]  # (n, Gs, 3)
+        bound = (np.linalg.norm(cs[:, :, None] - cf[None, None], axis=3) - s.cluster_radii[None, :, None]
+                 - f.cluster_radii[None, None, :]).reshape(len(near), -1)
+        n_f = len(f.cluster_radii)
+        # Cluster pairs deepest first, grasp by grasp (as in hand_clear).
+        rank = np.argsort(bound, axis=1)
+        open_ = np.arange(len(near))
+        for k in range(rank.shape[1]):
+            flat = rank[open_, k]
+            still = bound[open_, flat] < -tol
+            open_, flat = open_[still], flat[still]
+            if not len(open_):
+                break
+            gs, gf = flat // n_f, flat % n_f
+            ps = np.einsum("kij,kmj->kmi", R[open_], s.member_centres[gs]) + t[open_, None]  # (k, Ms, 3)
+            d = (np.linalg.norm(ps[:, :, None] - mf[gf][:, None], axis=3) - s.member_radii[gs][:, :, None]
+                 - f.member_radii[gf][:, None, :])
+            valid = s.member_valid[gs][:, :, None] & f.member_valid[gf][:, None, :]
+            deep = np.where(valid, d, np.inf).reshape(len(open_), -1).min(axis=1) < -tol
+            ok[near[open_[deep]]] = False
+            open_ = open_[~deep]
+        return ok
+
+    def hand_clear(self, T_world_grasp: object) -> np.ndarray:
+        """Return (N,) whether the supportive hand at grasp poses T_world_grasp (N, 4, 4) is clear of the static world.
+
+        The hand is in the planning posture (:func:`regrasp.planning.feasibility.hand_posture`); its
+        contact with the object is the grasp's and is not checked.
+        """
+        T = check_array("T_world_grasp", T_world_grasp, ("N", 4, 4))
+        world = self.world
+        Tb = world.T_base_world @ T
+        ok = np.ones(len(T), dtype=bool)
+        tol = self.tolerance
+        for fld in world.collision.fields:
+            near = np.flatnonzero(ok & (fld.distance(Tb[:, :3, 3]) < self._ball))
+            if not len(near):
+                continue
+            R, t = Tb[near, :3, :3], Tb[near, :3, 3]
+            c = np.einsum("nij,gj->ngi", R, self._cluster_centres) + t[:, None]
+            bound = fld.distance(c.reshape(-1, 3)).reshape(len(near), -1) - self._cluster_radii
+            # Clusters deepest first, grasp by grasp: a colliding grasp is usually found by its first
+            # cluster, a clear one once its next cluster's bound clears the tolerance.
+            rank = np.argsort(bound, axis=1)
+            open_ = np.arange(len(near))
+            for k in range(rank.shape[1]):
+                g = rank[open_, k]
+                open_, g = open_[bound[open_, g] < -tol], g[bound[open_, g] < -tol]
+                if not len(open_):
+                    break
+                p = np.einsum("kij,kmj->kmi", R[open_], self._member_centres[g]) + t[open_, None]
+                d = fld.distance(p.reshape(-1, 3)).reshape(len(open_), -1) - self._member_radii[g]
+                deep = np.where(self._member_valid[g], d, np.inf).min(axis=1) < -tol
+                ok[near[open_[deep]]] = False
+                open_ = open_[~deep]
+        return ok
+
+    def reachable(self, T_world_grasp: object, *, rng: np.random.Generator) -> np.ndarray:
+        """Return (N,) whether the supportive arm reaches grasp poses T_world_grasp (N, 4, 4) clear of the world.
+
+        True: the hand is clear (:meth:`hand_clear`) and apart from the functional one (:meth:`hands_apart`),
+        the IK found a solution within the joint limits and that arm is clear of the table, the robot's body
+        and the functional arm at home. False may be a solution the small IK budget missed.
+        """
+        T = check_array("T_world_grasp", T_world_grasp, ("N", 4, 4))
+        world = self.world
+        ok = self.hand_clear(T)
+        ok[ok] = self.hands_apart(T[ok])
+        idx = np.flatnonzero(ok)
+        if len(idx):
+            ik = world.solve(world.support_side, T[idx], rng=rng, config=self.ik)
+            ok[idx] = ik.success
+            solved = idx[ik.success]
+            if len(solved):
+                home = np.repeat(world.home[world.functional_side][None], len(solved), axis=0)
+                ok[solved] = world.arm_clearance(ik.q[ik.success], home, floor=0.0) >= 0.0
+        return ok
