@@ -93,3 +93,73 @@ def test_a_failed_handover_search_is_run_once_more_with_more_transforms(monkeypa
     with pytest.raises(NoFeasibleHandoverError):
         pipeline._handover(np.eye(4), [], perceived, rng=np.random.default_rng(0))  # type: ignore[arg-type]
     assert len(seen) == 1
+
+
+class _NoIK:
+    """A planning world whose IK never succeeds (the grasp frame is the identity for any joints)."""
+
+    support_side, functional_side = "left", "right"
+    limits = {s: np.tile([-3.0, 3.0], (7, 1)) for s in ("left", "right")}
+
+    def __init__(self) -> None:
+        self.solves = 0
+
+    def grasp_poses(self, side: str, q: np.ndarray) -> np.ndarray:
+        T = np.tile(np.eye(4), (len(q), 1, 1))
+        T[:, 0, 3] = q[:, 0]  # the first joint moves the grasp along x: pregrasp and grasp differ
+        return T
+
+    def solve(self, side, T, *, rng, seeds):
+        self.solves += 1
+        return SimpleNamespace(success=np.array([False]), pos_err=np.array([0.009]), rot_err=np.array([0.0]),
+                               q=seeds)
+
+
+class _Recorder(_Arms):
+    def __init__(self) -> None:
+        super().__init__()
+        self.commands: list[str] = []
+
+    def hand_width(self, side: str, width: float) -> None:
+        self.commands.append("hand_width")
+
+    def hand(self, side: str, command) -> None:
+        self.commands.append("hand")
+
+
+def test_an_unapproachable_supportive_grasp_is_refused_before_the_arm_moves() -> None:
+    world = _NoIK()
+    agent = RegraspAgent(SimpleNamespace(world=world), AgentConfig())  # type: ignore[arg-type]
+    pre, grasp = np.zeros(7), np.zeros(7)
+    grasp[0] = 0.1
+    initial = SimpleNamespace(handover=SimpleNamespace(q_support_initial_pregrasp=pre, q_support_initial_grasp=grasp))
+    io = _Recorder()
+    with pytest.raises(agent_module._Untaken, match="supportive approach: no IK solution \\(9 mm off\\)"):
+        agent._take(io, AgentRun(), SimpleNamespace(), initial, np.random.default_rng(0))  # type: ignore[arg-type]
+    assert world.solves == 1 and io.moved == [] and io.commands == []
+
+
+def test_the_next_supportive_grasp_is_planned_after_an_unapproachable_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    agent = _agent(AgentConfig(support_retries=2))
+    excluded: list[tuple] = []
+    grasps = iter(range(10))
+
+    def perceive_and_plan(io, run, rng, exclude):
+        excluded.append(exclude)
+        i = next(grasps)
+        T = np.eye(4)
+        T[0, 3] = i
+        return SimpleNamespace(), SimpleNamespace(handover=SimpleNamespace(grasp_index=i,
+                                                                           grasp=SimpleNamespace(T_obj_grasp=T)))
+
+    def take(io, run, perceived, initial, rng):
+        raise agent_module._Untaken("supportive approach: no IK solution (9 mm off)")
+    monkeypatch.setattr(agent, "_perceive_and_plan", perceive_and_plan)
+    monkeypatch.setattr(agent, "_take", take)
+    run = AgentRun()
+    with pytest.raises(AgentFailure, match="no IK solution") as exc:
+        agent.regrasp(_Arms(), rng=np.random.default_rng(0), run=run)  # type: ignore[arg-type]
+    # Three grasps planned (two retries), each excluding the ones before; then a motion failure.
+    assert exc.value.reason == "motion" and run.retries == 2 and len(excluded) == 3
+    assert [len(e) for e in excluded] == [0, 1, 2] and excluded[2][1][0, 3] == 1
+    assert all("supportive grasp" in line and "next candidate" in line for line in run.retry_log)

@@ -87,6 +87,13 @@ class AgentFailure(RegraspError):
         self.detail = detail
 
 
+class _Untaken(AgentFailure):
+    """The planned supportive grasp cannot be approached; found before the arm moved (the next one is tried)."""
+
+    def __init__(self, detail: str) -> None:
+        super().__init__("motion", detail)
+
+
 @dataclass
 class AgentRun:
     """What the agent saw, planned and did (for pictures and reports).
@@ -99,6 +106,7 @@ class AgentRun:
         initial: the last initial plan; correction: the last in-hand correction.
         events: (stage, message) in order.
         T_grasp_obj_functional: (4, 4) where the agent believes the object is in the functional grasp frame.
+        functional_closure: the functional hand's closure (0 open .. 1 closed on nothing) once it closed.
     """
 
     timer: StageTimer = field(default_factory=StageTimer)
@@ -111,6 +119,7 @@ class AgentRun:
     correction: InHandCorrection | None = None
     events: list[tuple[str, str]] = field(default_factory=list)
     T_grasp_obj_functional: Pose | None = None
+    functional_closure: float | None = None
 
     def log(self, stage: str, message: str) -> None:
         self.events.append((stage, message))
@@ -141,7 +150,8 @@ class RegraspAgent:
         with run.timer("motion_planning"):
             try:
                 plan = plan_motion(self.world, start, full, held=held, obstacles_obj=obstacle, rng=rng,
-                                   endpoint_contact=endpoint_contact, config=self.config.motion)
+                                   endpoint_contact=endpoint_contact, arms_from_start=True,
+                                   config=self.config.motion)
             except NoPathError as exc:
                 if "RRT-Connect" not in str(exc) or self.config.planner_retry_factor <= 1.0:
                     raise AgentFailure("motion", f"{what}: {exc}") from None  # start or goal invalid: no retry
@@ -150,7 +160,8 @@ class RegraspAgent:
                                              * self.config.planner_retry_factor)
                 try:
                     plan = plan_motion(self.world, start, full, held=held, obstacles_obj=obstacle, rng=rng,
-                                       endpoint_contact=endpoint_contact, config=longer)
+                                       endpoint_contact=endpoint_contact, arms_from_start=True,
+                                       config=longer)
                 except NoPathError as exc2:
                     raise AgentFailure("motion", f"{what}: {exc2}") from None
                 run.log("motion", f"{what}: RRT-Connect found a path only with {longer.planner_time:.1f} s")
@@ -311,6 +322,12 @@ class RegraspAgent:
               rng: np.random.Generator) -> tuple[Pose, FloatArray]:
         """Supportive pregrasp, grasp, close, lift; return (T_grasp_obj planned, q after the lift)."""
         plan = initial.handover
+        T_grasp_goal = self._grasp_pose(self.sup, plan.q_support_initial_grasp)
+        try:  # before anything moves: a grasp whose straight approach has no IK path is skipped, not tried
+            self._cartesian(self.sup, np.asarray(plan.q_support_initial_pregrasp, dtype=np.float64), T_grasp_goal,
+                            rng, "supportive approach")
+        except AgentFailure as exc:
+            raise _Untaken(exc.detail) from None
         obstacle = (perceived.spheres, perceived.T_world_obj)
         width = float(plan.grasp.width) if plan.grasp.width > 0 else 0.08
         opening = float(plan.grasp.info.get("preshape_width", width + self.config.preshape_margin))
@@ -320,9 +337,10 @@ class RegraspAgent:
         self._goto(io, run, {self.sup: plan.q_support_initial_pregrasp, self.fun: self.world.home[self.fun]},
                    rng=rng, obstacle=obstacle, endpoint_contact=True, what="supportive pregrasp")
         q_pre = io.joint_positions(self.sup)
-        approach = self._cartesian(self.sup, q_pre, self._grasp_pose(self.sup, plan.q_support_initial_grasp), rng,
-                                   "supportive approach")
-        self._straight(io, run, {self.sup: approach}, obstacle=obstacle, touching=True,
+        approach = self._cartesian(self.sup, q_pre, T_grasp_goal, rng, "supportive approach")
+        # The wrist may end as deep in the object's conservative sphere cover as the planned grasp has it
+        # (a can's body beside the wrist: "object on the table with the arms at -2 mm"), and no deeper.
+        self._straight(io, run, {self.sup: approach}, obstacle=obstacle, touching=True, endpoint_contact=True,
                        what="supportive approach")
         io.hand(self.sup, "close")
         q_grasp = io.joint_positions(self.sup)
@@ -399,7 +417,15 @@ class RegraspAgent:
         while True:
             perceived, initial = self._perceive_and_plan(io, run, rng, tuple(exclude))
             plan = initial.handover
-            T_grasp_obj, q_lift = self._take(io, run, perceived, initial, rng)
+            try:
+                T_grasp_obj, q_lift = self._take(io, run, perceived, initial, rng)
+            except _Untaken as exc:
+                if run.retries >= cfg.support_retries:
+                    raise AgentFailure("motion", exc.detail) from None
+                run.retries += 1
+                run.retry_log.append(f"supportive grasp {plan.grasp_index}: {exc.detail}: next candidate")
+                exclude.append(plan.grasp.T_obj_grasp)
+                continue
             if not self._holding(io):
                 if run.retries >= cfg.support_retries:
                     raise AgentFailure("support_slip", f"the supportive hand closed on nothing after "
@@ -484,14 +510,19 @@ class RegraspAgent:
             lo, hi = _index_range(self.world.robot, self.fun)
             close[hand.index_actuator] = lo + self.config.index_rest * (hi - lo)
         io.hand(self.fun, close)
+        run.functional_closure = io.hand_closure(self.fun)
         io.hand(self.sup, "open")
         q = io.joint_positions(self.sup)
         T_fun_obj = invert(self._grasp_pose(self.fun, io.joint_positions(self.fun))) @ (
             self._grasp_pose(self.sup, q) @ corr.T_grasp_obj)
         run.T_grasp_obj_functional = T_fun_obj
         held_f = HeldObject(perceived.spheres, T_fun_obj, side=self.fun)
-        goals = self._away_goals(self._grasp_pose(self.sup, q), self.config.retreat, up=False,
-                                 other=self._grasp_pose(self.fun, io.joint_positions(self.fun))[:3, 3])
+        # Every direction at the full retreat first, then shorter ones (an arm near its reach: "no IK solution,
+        # 7 mm off" in every direction); the motion home that follows is planned and checked as any other.
+        other = self._grasp_pose(self.fun, io.joint_positions(self.fun))[:3, 3]
+        goals = [T for fraction in (1.0, 0.6, 0.35)
+                 for T in self._away_goals(self._grasp_pose(self.sup, q), fraction * self.config.retreat, up=False,
+                                           other=other)]
         makes = [lambda T=T: {self.sup: self._cartesian(self.sup, q, T, rng, "supportive retreat",
                                                         tolerance=AWAY_TOLERANCE)} for T in goals]
         self._straight(io, run, None, held=held_f, touching=True, endpoint_contact=True, leaving=2,

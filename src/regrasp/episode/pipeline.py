@@ -29,7 +29,14 @@ import numpy as np
 import trimesh
 
 from regrasp.config import option
-from regrasp.errors import ArtifactError, NoDetectionError, PerceptionError, RegistrationError, UnknownNameError
+from regrasp.errors import (
+    ArtifactError,
+    ConfigError,
+    NoDetectionError,
+    PerceptionError,
+    RegistrationError,
+    UnknownNameError,
+)
 from regrasp.geometry.transforms import check_pose, invert
 from regrasp.grasping.grasp import Grasp
 from regrasp.grasping.gripper import SupportGripper
@@ -43,7 +50,8 @@ from regrasp.robot.model import RobotModel
 from regrasp.shape.registration import ShapeFit
 from regrasp.typing import FloatArray, Pose
 
-__all__ = ["PipelineConfig", "Perceived", "InitialPlan", "InHandCorrection", "RegraspPipeline", "StageTimer"]
+__all__ = ["PipelineConfig", "Perceived", "InitialPlan", "InHandCorrection", "RegraspPipeline", "StageTimer",
+           "trigger_aim_pose"]
 
 
 @dataclass(frozen=True)
@@ -67,8 +75,29 @@ class PipelineConfig:
     handover_retry_factor: int = option(
         4, "A handover search that finds no feasible candidate is run once more with this many times the transforms "
         "per grasp (1: no retry); it costs time only where the first search failed.")
+    trigger_aim: tuple[float, float, float, float, float, float] = option(
+        (0.005, 0.005, -0.003, -4.0, 0.0, 0.0),
+        "Where the functional hand aims relative to a trigger grasp carried onto the instance, in its grasp frame: "
+        "x, y, z (m), then turns about x, y, z (deg). Closing, the hand sweeps the grip about 3 cm toward the wrist, "
+        "and the index finger then hooks the trigger over a lopsided band of hand placements (on a novel "
+        "bottle: y -2..+14 mm, x -9..+20 mm, about x -10..+8 deg): the aim centres the band, measured with "
+        "regrasp.episode.reference.trigger_hook (tests/episode/test_trigger_aim.py).", cli=False)
     threads: int = option(1, "torch threads of the network (on 2 loaded cores 1 thread took 0.23 s per frame, 2 "
                           "threads 1.13 s: the other core runs the simulation or a second trial; bench perceive).")
+
+
+def trigger_aim_pose(aim: tuple[float, ...]) -> Pose:
+    """Return the (4, 4) offset T_functional_aim of :attr:`PipelineConfig.trigger_aim` (x, y, z m; x, y, z deg)."""
+    from scipy.spatial.transform import Rotation
+
+    values = np.asarray(aim, dtype=np.float64)
+    if values.shape != (6,) or not np.all(np.isfinite(values)):
+        raise ConfigError("trigger_aim", expected="six finite numbers: x, y, z (m), turns about x, y, z (deg)",
+                          got=repr(aim))
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", values[3:], degrees=True).as_matrix()
+    T[:3, 3] = values[:3]
+    return T
 
 
 _F = TypeVar("_F", bound=Callable[..., Any])
@@ -118,7 +147,8 @@ class Perceived:
         fit: the shape-space fit.
         mesh: the registered (deformed) mesh in the fitted object frame.
         T_world_obj: (4, 4) the fitted object pose on the table.
-        T_obj_functional: (4, 4) the functional grasp carried onto the instance (fitted object frame).
+        T_obj_functional: (4, 4) the functional grasp carried onto the instance (fitted object frame), with
+            the aim of a trigger grasp (:attr:`PipelineConfig.trigger_aim`) applied: where the hand goes.
         spheres: the registered mesh's sphere cover for collision checks.
         model_points: (M, 3) surface samples of the registered mesh (object frame) for the in-hand ICP.
         detector: which detector found it ("network" or "classical").
@@ -196,7 +226,8 @@ class RegraspPipeline:
         from regrasp.planning.handover import HandoverConfig, pose_pool
         from regrasp.shape.space import ShapeSpace
 
-        get_category(self.category)  # UnknownNameError with the known names
+        category = get_category(self.category)  # UnknownNameError with the known names
+        self._aim = trigger_aim_pose(self.config.trigger_aim) if category.canonical.trigger is not None else np.eye(4)
         self.world = PlanningWorld.for_robot(self.robot)
         self.handover_config = HandoverConfig(min_grasp_separation=self.config.support_separation)
         for side in (self.world.support_side, self.world.functional_side):
@@ -311,7 +342,7 @@ class RegraspPipeline:
             mesh = fit.mesh
             if not mesh.is_watertight:
                 raise RegistrationError("registered mesh", expected="a closed surface", got="holes after warping")
-            T_obj_functional = fit.transfer_functional().T_obj_functional
+            T_obj_functional = fit.transfer_functional().T_obj_functional @ self._aim
             spheres = object_spheres(mesh)
             model_points = np.asarray(trimesh.sample.sample_surface_even(mesh, 3000, seed=0)[0])
         return Perceived(det, fit, mesh, fit.T_world_obj, T_obj_functional, spheres, model_points, kind)

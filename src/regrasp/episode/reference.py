@@ -15,7 +15,7 @@ spray bottle's trigger criterion needs no such reference: its trigger is made fo
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -23,7 +23,7 @@ from regrasp.errors import UnreachableError
 from regrasp.geometry.transforms import invert
 from regrasp.typing import Pose
 
-__all__ = ["held_reference", "reference_placement"]
+__all__ = ["held_reference", "reference_placement", "TriggerHook", "trigger_hook"]
 
 #: Where the object is put in front of the functional arm for the reference grasp (world, m); positions
 #: and yaws are tried until IK reaches the grasp with the arm clear of the torso, the table and the other arm.
@@ -90,3 +90,80 @@ def held_reference(robot: Any, planning_world: Any, instance: Any, side: str, *,
         return invert(world.robot.T_world_grasp(d, side)) @ world.T_world_obj_true()
     finally:
         world.close()
+
+
+class TriggerHook(NamedTuple):
+    """What a trigger grasp placed at a given aim does (:func:`trigger_hook`).
+
+    Attributes:
+        tip_to_point: (3,) the index fingertip minus the trigger point after closing, object frame (m).
+        pulled: fraction of its range the trigger turned when the index finger then pulled (0..1).
+    """
+
+    tip_to_point: np.ndarray
+    pulled: float
+
+
+def trigger_hook(robot: Any, planning_world: Any, instance: Any, side: str, *, close: dict[str, float],
+                 T_functional_aim: Pose, approach: float = 0.1, seconds: float = 0.8,
+                 held: bool = False) -> TriggerHook:
+    """Place the open hand at the instance's trigger grasp moved by ``T_functional_aim``, close it, pull.
+
+    The hand comes in along its approach from ``approach`` (m) back with the object held still (as the
+    supportive hand holds it), the object is let go (gravity off) and the hand closes with ``close`` (the
+    index finger at its rest on the trigger), then the index finger pulls fully. This is what decides
+    whether a placement error is tolerated: closing sweeps the grip toward the wrist, and the fingertip
+    hooks the trigger only over a lopsided band of placements.
+
+    Raises:
+        UnreachableError: no placement lets the arm reach the grasp; InputError: the instance has no trigger.
+    """
+    from regrasp.errors import InputError
+    from regrasp.robot.hands import Hand
+    from regrasp.sim.world import SimWorld
+
+    if instance.trigger is None:
+        raise InputError(f"instance {instance.id}", expected="a category with a trigger", got="no trigger")
+    rng = np.random.default_rng(0)
+    T_world_obj, _ = reference_placement(planning_world, instance, side, rng=rng)
+    T_aim = T_world_obj @ instance.T_obj_functional @ np.asarray(T_functional_aim, dtype=np.float64)
+    targets = np.repeat(T_aim[None], 6, axis=0)
+    for k, u in enumerate(np.linspace(1.0, 0.0, 6)):
+        targets[k, :3, 3] -= u * approach * T_aim[:3, 2]
+    path: list[np.ndarray] = []
+    for T in targets:
+        ik = planning_world.solve(side, T[None], rng=rng, seeds=path[-1][None] if path else None)
+        if not ik.success[0]:
+            raise UnreachableError(f"aimed trigger grasp of {instance.id}", expected="IK along the approach",
+                                   got=f"{ik.pos_err[0] * 1000:.0f} mm off")
+        path.append(ik.q[0])
+    world = SimWorld.build(robot, instance, T_world_obj)
+    try:
+        import mujoco
+
+        m, d = world.model, world.data
+        m.opt.gravity[:] = 0.0
+        hand = Hand(world.robot, side)
+        world.fix_object(True)
+        world.set_arm_q(side, path[0])
+        world.robot.set_arm_ctrl(d, side, path[0])
+        hand.apply(d, "preshape")
+        mujoco.mj_forward(m, d)
+        world.step(0.3)
+        world.move({side: np.stack([world.arm_q(side), *path])})
+        if not held:
+            world.fix_object(False)
+        hand.apply(d, close)
+        world.step(seconds)
+        if held:
+            world.fix_object(False)
+            world.step(0.3)
+        names = list(hand.description.fingertip_sites)
+        tip = hand.fingertip_positions(d)[next(i for i, n in enumerate(names) if "index" in n)]
+        T = world.T_world_obj_true()
+        offset = (tip - T[:3, 3]) @ T[:3, :3] - np.asarray(instance.functional_point, dtype=np.float64)
+        world.set_index(side, 1.0)
+        return TriggerHook(offset, float(world.trigger_fraction()))
+    finally:
+        world.close()
+

@@ -58,8 +58,12 @@ class SimRobot:
             a, w = int(m.jnt_qposadr[j]), int(wm.jnt_qposadr[wj])
             self._robot_adr.append((a, w, width))
             world_adr[a: a + width] = np.arange(w, w + width)
-        # Finger flexion joints per hand: their closed-on-nothing angles from the robot's own model.
+        # Finger flexion joints per hand: their closed-on-nothing angles from the robot's own model (the
+        # functional hand's from a second of its servos closing on nothing: the planning posture has it
+        # in its preshape).
         self._fingers: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        functional = robot.arm("functional").side
+        closed_functional = _closed_on_nothing(robot, functional)
         for side in robot.arm_names:
             arm_adr = {int(a) for a in robot.arm_index(side).qpos_adr}
             adr = [int(m.jnt_qposadr[j]) for j in range(m.njnt)
@@ -68,7 +72,8 @@ class SimRobot:
                    and "scissor" not in (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or "")]
             idx = np.array(adr, dtype=np.int64)
             q0 = np.asarray(m.qpos0[idx], dtype=np.float64)
-            closed = q0 + (np.asarray(closed_posture)[idx] - q0) / closed_fraction
+            closed = (closed_functional[idx] if side == functional
+                      else q0 + (np.asarray(closed_posture)[idx] - q0) / closed_fraction)
             self._fingers[side] = (world_adr[idx], q0, closed)
 
     # -------------------------------------------------------------------------------- sensing
@@ -125,3 +130,17 @@ class SimRobot:
     def wait(self, seconds: float) -> None:
         self._world.step(seconds)
         self._monitor("wait")
+
+
+def _closed_on_nothing(robot: RobotModel, side: str) -> FloatArray:
+    """(nq,) qpos of the robot's model after ``side``'s hand closed on nothing for a second (arms at home)."""
+    import mujoco
+
+    from regrasp.robot.hands import Hand
+
+    data = robot.make_data()
+    Hand(robot, side).close(data)
+    for _ in range(int(round(1.0 / robot.model.opt.timestep))):
+        mujoco.mj_step(robot.model, data)
+    return np.array(data.qpos, dtype=np.float64)
+
