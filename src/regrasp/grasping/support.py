@@ -6,7 +6,8 @@ Pipeline (each step in its own module):
    depth and mask of the (deformed) mesh lying on the table (``top_view``). Given a reference point
    (``reference_world``: the supportive arm's shoulder, which reaches a table object only with
    approaches tilted toward its own side), tilted views are added: cameras ``view_tilts_deg`` from
-   straight down at the azimuths ``view_azimuths_deg`` about the direction from the object toward the
+   straight down (``reach_view_tilts_deg`` with a reach test) at the azimuths ``view_azimuths_deg``
+   about the direction from the object toward the
    reference, looking at the object's centre -- the paper's "multiple image pairs with different
    virtual camera poses"; their grasps approach along their viewing directions. When the views so far
    select fewer than ``extra_views_below`` grasps (a lying watering can whose spout points up leaves
@@ -106,10 +107,14 @@ class SupportSamplerConfig:
     extra_views_below: int = option(3, "Add the side views when the top view alone selects fewer grasps than this.")
     side_elevation_deg: float = option(30.0, "Elevation of the side views above the table's plane (deg).")
     view_tilts_deg: tuple[float, ...] = option(
-        (30.0,), "Tilted views: their viewing directions' angles from straight down (deg), each at every azimuth of "
-        "view_azimuths_deg; used only when the caller gives a reference point. Steeper tilts (50, 70, 85 deg) gave "
-        "4 of 170 reachable grasps on the settled scenes of all three categories, at three times the time: the "
-        "hand meets the table there.", cli=False)
+        (30.0, 50.0, 70.0, 85.0), "Tilted views: their viewing directions' angles from straight down (deg), each at "
+        "every azimuth of view_azimuths_deg; used only when the caller gives a reference point (and no reach test).",
+        cli=False)
+    reach_view_tilts_deg: tuple[float, ...] = option(
+        (30.0,), "The tilted views' tilts when the caller gives a reach test: steeper tilts (50, 70, 85 deg) gave 4 of "
+        "170 reachable grasps on the settled scenes of all three categories, at three times the time (the hand "
+        "meets the table there); without the test the selection cannot tell, and more views give it more to try.",
+        cli=False)
     view_azimuths_deg: tuple[float, ...] = option(
         (-90.0, -60.0, -30.0, 0.0, 30.0), "Tilted views: azimuths (deg, about world z) of the cameras relative to the "
         "direction from the object toward the reference point (the supportive shoulder).", cli=False)
@@ -142,9 +147,10 @@ class SupportSamplerConfig:
         if self.extra_views < 0 or not -10.0 <= self.side_elevation_deg < 90.0:
             raise ConfigError("side views", expected="extra_views >= 0, elevation in [-10, 90) deg",
                               got=f"{self.extra_views}, {self.side_elevation_deg}")
-        if not all(np.isfinite(t) and 0.0 < t < 90.0 for t in self.view_tilts_deg):
-            raise ConfigError("view_tilts_deg", expected="angles in (0, 90) deg from straight down",
-                              got=repr(self.view_tilts_deg))
+        for name in ("view_tilts_deg", "reach_view_tilts_deg"):
+            if not all(np.isfinite(t) and 0.0 < t < 90.0 for t in getattr(self, name)):
+                raise ConfigError(name, expected="angles in (0, 90) deg from straight down",
+                                  got=repr(getattr(self, name)))
         if not all(np.isfinite(a) for a in self.view_azimuths_deg):
             raise ConfigError("view_azimuths_deg", expected="finite angles (deg)", got=repr(self.view_azimuths_deg))
         if not (np.isfinite(self.pad_slide_step) and self.pad_slide_step > 0) or self.pad_slide_steps < 0:
@@ -294,7 +300,8 @@ def sample_support_grasps(
     up_obj = T_world_obj[2, :3].copy()  # the world's up axis in the object frame
     com = _centre_of_mass(caster.mesh)
     counts: dict[str, int] = {}
-    planned = _planned_views(caster, T_world_obj, cfg, reference_world)
+    planned = _planned_views(caster, T_world_obj, cfg, reference_world,
+                             cfg.view_tilts_deg if reach is None else cfg.reach_view_tilts_deg)
     n_planned = len(planned)
     scored: list[_ViewScores] = []
     views: list[TopView] = []
@@ -417,18 +424,18 @@ def _reach_test(reach: GraspReach, T_world_obj: FloatArray, T_obj: FloatArray, s
 
 
 def _planned_views(caster: MeshRayCaster, T_world_obj: FloatArray, cfg: SupportSamplerConfig,
-                   reference_world: object | None) -> list[tuple[FloatArray, int, bool]]:
+                   reference_world: object | None, tilts: tuple[float, ...]) -> list[tuple[FloatArray, int, bool]]:
     """Return the viewing directions (world), image sizes and tilted flags of the views to sample, in order."""
     planned: list[tuple[FloatArray, int, bool]] = []
     if cfg.top_view:
         planned.append((np.array([0.0, 0.0, -1.0]), cfg.image_size, False))
-    if reference_world is not None and cfg.view_tilts_deg and cfg.view_azimuths_deg:
+    if reference_world is not None and tilts and cfg.view_azimuths_deg:
         ref = check_array("reference_world", reference_world, (3,))
         verts = np.asarray(caster.mesh.vertices) @ T_world_obj[:3, :3].T + T_world_obj[:3, 3]
         toward = ref[:2] - 0.5 * (verts.min(axis=0) + verts.max(axis=0))[:2]
         azimuth = float(np.degrees(np.arctan2(toward[1], toward[0])))
         planned += [(view_direction(azimuth + offset, 90.0 - tilt), cfg.tilted_image_size, True)
-                    for tilt in cfg.view_tilts_deg for offset in cfg.view_azimuths_deg]
+                    for tilt in tilts for offset in cfg.view_azimuths_deg]
     if not planned:
         raise ConfigError("supportive grasp views", expected="the top view or a reference point for tilted views",
                           got="top_view=False and no reference_world")

@@ -29,9 +29,10 @@ from regrasp.geometry.transforms import check_pose
 from regrasp.grasping.grasp import Grasp
 from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
 from regrasp.planning.plan import ViewPose
+from regrasp.robot.ik import IkConfig
 from regrasp.typing import FloatArray
 
-__all__ = ["MIN_RANGE", "VIEW_DISTANCE", "plan_view_pose", "view_candidates"]
+__all__ = ["MIN_RANGE", "VIEW_DISTANCE", "VIEW_IK", "plan_view_pose", "view_candidates"]
 
 #: d = d_min + D: the Kinect v2's minimal range plus the paper's offset (m).
 VIEW_DISTANCE = 0.5 + 0.1
@@ -40,6 +41,10 @@ VIEW_DISTANCE = 0.5 + 0.1
 #: its 1531 pixels).
 MIN_RANGE = 0.5
 RANGE_MARGIN = 0.03
+#: IK budget per candidate: most candidates are out of reach, and the first feasible one in order wins, so
+#: a failure should cost little (SEARCH_IK's restarts tripled the time of a watering can's view pose);
+#: the nearest seed-table poses find the reachable ones.
+VIEW_IK = IkConfig(table_seeds=2, random_seeds=0, iterations_per_seed=12)
 
 
 def _axis_rotation(axis: FloatArray, angle: FloatArray) -> FloatArray:
@@ -93,7 +98,8 @@ def view_candidates(T_world_camera: object, *, toward_camera: bool = False, dist
 
 
 def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object, spheres: ObjectSpheres, *,
-                   rng: np.random.Generator, T_world_camera: object | None = None) -> ViewPose:
+                   rng: np.random.Generator, T_world_camera: object | None = None, chunk: int = 96,
+                   ik_config: IkConfig = VIEW_IK, spins: int = 12) -> ViewPose:
     """Return the feasible observation pose closest to f_o for the object held by ``grasp``.
 
     Args:
@@ -102,6 +108,11 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
         T_obj_functional: (4, 4) the functional grasp (object frame).
         spheres: the object's sphere cover, checked against the world and the arms.
         rng: IK restarts.
+        chunk: candidates solved per IK batch, in order, until one is feasible (the result does not depend
+            on it, the time does).
+        ik_config: the IK budget per candidate.
+        spins: spins about the optical axis per tilt and offset (every 30 degrees: the free spin is only
+            a tie-breaker of f_o, and 24 doubled the candidates for the same tilts).
 
     Raises:
         UnreachableError: no candidate is reachable and collision-free.
@@ -125,7 +136,7 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
         distance = VIEW_DISTANCE + extra
         tiers: list[tuple[bool, FloatArray, np.ndarray]] = []
         for toward in (False, True):
-            F, dist = view_candidates(T_cam, toward_camera=toward, distance=distance)
+            F, dist = view_candidates(T_cam, toward_camera=toward, distance=distance, spins=spins)
             tiers.append((toward, F, dist < 1.0))
         # One IK batch per pair of tiers (spins away + spins toward, then tilts/offsets away + toward): small
         # batches cost about their per-call overhead, so the pair costs what one tier would.
@@ -147,16 +158,22 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
             if not np.any(seen):
                 continue
             Fs, T_obj, batch = Fs[seen], T_obj[seen], [b for b, k in zip(batch, seen) if k]
-            ik = world.solve(sup, T_obj @ grasp.T_obj_grasp, rng=rng)
-            ok = np.flatnonzero(ik.success)
-            if len(ok):
-                home = np.repeat(world.home[fun][None], len(ok), axis=0)
-                clear = np.minimum(world.arm_clearance(ik.q[ok], home, floor=0.0),  # verdicts only
-                                   world.object_clearance(spheres, T_obj[ok], ik.q[ok], home, floor=0.0))
-                ok = ok[clear >= 0.0]
-            if len(ok):
-                j = int(ok[0])  # away before toward, each closest first
-                chosen_F, chosen_obj, q_best, toward_chosen, found = Fs[j], T_obj[j], ik.q[j], batch[j][0], True
+            # In batch order (away before toward, each closest first), a chunk at a time: the first feasible
+            # candidate of the first chunk holding one is the one checking all of them would pick.
+            for c0 in range(0, len(batch), chunk):
+                ik = world.solve(sup, T_obj[c0: c0 + chunk] @ grasp.T_obj_grasp, rng=rng, config=ik_config)
+                ok = np.flatnonzero(ik.success)
+                if len(ok):
+                    home = np.repeat(world.home[fun][None], len(ok), axis=0)
+                    clear = np.minimum(world.arm_clearance(ik.q[ok], home, floor=0.0),  # verdicts only
+                                       world.object_clearance(spheres, T_obj[c0 + ok], ik.q[ok], home, floor=0.0))
+                    ok = ok[clear >= 0.0]
+                if len(ok):
+                    j = c0 + int(ok[0])
+                    chosen_F, chosen_obj, q_best, toward_chosen, found = (Fs[j], T_obj[j], ik.q[int(ok[0])],
+                                                                          batch[j][0], True)
+                    break
+            if found:
                 break
         if found:
             break
