@@ -465,6 +465,18 @@ class RegraspAgent:
                 T_world_obj_planned = self._grasp_pose(self.sup, io.joint_positions(self.sup)) @ T_grasp_obj
                 meas, T_grasp_obj_meas = InHandResult(T_world_obj_planned, np.eye(4), float("nan"), 0), T_grasp_obj
                 run.log("in_hand", f"no correction, the grasp as planned ({exc})")
+            else:
+                if self.pipeline.config.inhand_registration:
+                    again = self.pipeline.register_in_hand(frame, perceived, meas.T_world_obj, timer=run.timer)
+                    if again is not None:  # the shape as the second view shows it, where it is in the hand now
+                        perceived = again
+                        run.perceived = perceived
+                        T_world_grasp = self._grasp_pose(self.sup, io.joint_positions(self.sup))
+                        T_grasp_obj_meas = invert(T_world_grasp) @ perceived.T_world_obj
+                        meas = dataclasses.replace(meas, T_world_obj=perceived.T_world_obj,
+                                                   T_view=perceived.T_world_obj @ invert(meas.T_world_obj)
+                                                   @ meas.T_view)
+                        run.log("in_hand", f"registered again in hand, rms {perceived.fit.rms_distance * 1000:.1f} mm")
             try:
                 grasp, handover = self.pipeline.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj_meas,
                                                                    rng=rng, timer=run.timer,

@@ -35,6 +35,7 @@ from regrasp.errors import (
     NoDetectionError,
     PerceptionError,
     RegistrationError,
+    TooFewPointsError,
     UnknownNameError,
 )
 from regrasp.geometry.transforms import check_pose, invert
@@ -71,7 +72,9 @@ class PipelineConfig:
         "the fingers' descent at that opening. Perception errors of 1-1.5 cm put a finger on top of the object "
         "with 0.02 (a third of the spray bottles' supportive grasps closed on nothing).")
     registration_candidates: int = option(
-        2, "Pose hypotheses (the most consistent turns of the detected pose) registered; the lowest cost wins.")
+        4, "Pose hypotheses (the most consistent turns of the detected pose) registered; the lowest cost wins. On 16 "
+        "watering-can trials the best two left 8 with spout and handle swapped, all four half turns 1 (and 5 of "
+        "all 90).")
     handover_retry_factor: int = option(
         4, "A handover search that finds no feasible candidate is run once more with this many times the transforms "
         "per grasp (1: no retry); it costs time only where the first search failed.")
@@ -82,6 +85,16 @@ class PipelineConfig:
         "and the index finger then hooks the trigger over a lopsided band of hand placements (on a novel "
         "bottle: y -2..+14 mm, x -9..+20 mm, about x -10..+8 deg): the aim centres the band, measured with "
         "regrasp.episode.reference.trigger_hook (tests/episode/test_trigger_aim.py).", cli=False)
+    inhand_consistency: bool = option(
+        True, "In-hand ICP from turned copies of the expected pose (12 about the standing axis, 6 about the others), "
+        "the winner by fit less free-space violations; off: the best fit of the in-hand refinement's own "
+        "hypotheses.")
+    inhand_registration: bool = option(
+        True, "After the in-hand ICP, register the shape space again to the in-hand view (a second side of the "
+        "object: a mug's handle placed 1.5 mm off instead of 13 mm by the rigid in-hand fit).")
+    inhand_registration_max_shift: float = option(
+        0.03, "The in-hand registration is kept only if it moves the functional grasp at most this far (m) from "
+        "where the in-hand ICP put it.")
     threads: int = option(1, "torch threads of the network (on 2 loaded cores 1 thread took 0.23 s per frame, 2 "
                           "threads 1.13 s: the other core runs the simulation or a second trial; bench perceive).")
 
@@ -321,7 +334,6 @@ class RegraspPipeline:
             RegistrationError, TooFewPointsError: the registration failed.
         """
         from regrasp.perception.consistency import rank_consistent_poses
-        from regrasp.planning.feasibility import object_spheres
         from regrasp.shape.registration import register
 
         det, kind = self._detect(frame, rng, timer)
@@ -338,14 +350,54 @@ class RegraspPipeline:
             fits = [register(self.space, points, T0, camera_position=frame.T_world_cam[:3, 3])
                     for T0, _, _ in ranked[: self.config.registration_candidates]]
             fit = min(fits, key=lambda f: f.cost)
-            fit = _on_table(fit, self.table_z)
-            mesh = fit.mesh
-            if not mesh.is_watertight:
-                raise RegistrationError("registered mesh", expected="a closed surface", got="holes after warping")
-            T_obj_functional = fit.transfer_functional().T_obj_functional @ self._aim
-            spheres = object_spheres(mesh)
-            model_points = np.asarray(trimesh.sample.sample_surface_even(mesh, 3000, seed=0)[0])
+            return self._perceived(det, _on_table(fit, self.table_z), kind)
+
+    def _perceived(self, det: Detection, fit: ShapeFit, kind: str) -> Perceived:
+        """The registered object of ``fit``: its mesh, aimed functional grasp, sphere cover and ICP samples."""
+        from regrasp.planning.feasibility import object_spheres
+
+        mesh = fit.mesh
+        if not mesh.is_watertight:
+            raise RegistrationError("registered mesh", expected="a closed surface", got="holes after warping")
+        T_obj_functional = fit.transfer_functional().T_obj_functional @ self._aim
+        spheres = object_spheres(mesh)
+        model_points = np.asarray(trimesh.sample.sample_surface_even(mesh, 3000, seed=0)[0])
         return Perceived(det, fit, mesh, fit.T_world_obj, T_obj_functional, spheres, model_points, kind)
+
+    @_one_blas_thread
+    def register_in_hand(self, frame: RGBDFrame, perceived: Perceived, T_world_obj: Pose, *,
+                         timer: StageTimer) -> Perceived | None:
+        """Register the shape space again to the in-hand view, from the in-hand ICP's pose ``T_world_obj``.
+
+        The in-hand ICP moves the first view's registered mesh rigidly; the second view shows the object
+        from another side, and a fit to it places what the first view saw least of (a handle turned away
+        from the head camera) better: on a mug, 1.5 mm against the rigid fit's 13 mm of functional grasp
+        error. Returns the object as registered in hand (its ``T_world_obj`` where it is in the hand now),
+        or None where the view gives too little or the fit moves the functional grasp implausibly far
+        (``inhand_registration_max_shift``) from where the ICP has it.
+        """
+        from regrasp.shape.registration import register
+
+        T = check_pose("T_world_obj", T_world_obj)
+        with timer("in_hand_pose_correction"):
+            points = frame.points_world()
+            centre = T[:3, :3] @ perceived.model_points.mean(axis=0) + T[:3, 3]
+            radius = float(np.max(np.linalg.norm(perceived.model_points - perceived.model_points.mean(axis=0),
+                                                 axis=1)))
+            keep = (np.linalg.norm(points - centre, axis=1) < radius + 0.02) & (points[:, 2] > self.table_z + 0.01)
+            points = points[keep]
+            if len(points) < 100:
+                return None
+            try:
+                fit = register(self.space, points, T, camera_position=frame.T_world_cam[:3, 3])
+            except (RegistrationError, TooFewPointsError):
+                return None
+            regrasped = self._perceived(perceived.detection, fit, perceived.detector)
+            before = T @ perceived.T_obj_functional
+            after = regrasped.T_world_obj @ regrasped.T_obj_functional
+            if float(np.linalg.norm(after[:3, 3] - before[:3, 3])) > self.config.inhand_registration_max_shift:
+                return None
+            return regrasped
 
     # --------------------------------------------------------------------------------- planning
 
@@ -413,9 +465,46 @@ class RegraspPipeline:
         with timer("in_hand_pose_correction"):
             # The self-filter already removed the hand's own pixels: the cuboid crop around it would only
             # remove object points too (all of a small mug's).
-            meas = refine_in_hand(frame, perceived.model_points, T_exp, T_hand, table_z=self.table_z,
-                                  config=InHandConfig(hand_half_extents=(1e-3, 1e-3, 1e-3)))
+            if not self.config.inhand_consistency:
+                meas = refine_in_hand(frame, perceived.model_points, T_exp, T_hand, table_z=self.table_z,
+                                      config=InHandConfig(hand_half_extents=(1e-3, 1e-3, 1e-3)))
+            else:
+                meas = self._consistent_in_hand(frame, perceived, T_exp, T_hand)
         return meas, invert(T_world_grasp) @ meas.T_world_obj
+
+    def _consistent_in_hand(self, frame: RGBDFrame, perceived: Perceived, T_exp: Pose, T_hand: Pose) -> InHandResult:
+        """The in-hand ICP from turned copies of the expected pose, ranked by fit and free space.
+
+        The best fit alone picks a wrong turn where the view shows little of what breaks the symmetry: of
+        a mug in the gripper, one turn puts the handle where the handle is, the turn by 180 degrees puts
+        it where the camera sees through to the wall behind, at nearly the same fit. The free-space
+        violation (:func:`regrasp.perception.consistency.view_consistency`) tells them apart, as it does
+        for the first view on the table.
+        """
+        from regrasp.geometry.icp import RegistrationTarget
+        from regrasp.geometry.rotations import rotations_about_axis
+        from regrasp.perception.consistency import view_consistency
+        from regrasp.perception.inhand import InHandConfig, refine_in_hand
+
+        target = RegistrationTarget(perceived.model_points, voxel=0.003)
+        c = target.centroid
+        turns = np.concatenate([rotations_about_axis(np.array([0.0, 0.0, 1.0]), 12),
+                                rotations_about_axis(np.array([1.0, 0.0, 0.0]), 4)[1:],
+                                rotations_about_axis(np.array([0.0, 1.0, 0.0]), 4)[1:]])
+        config = InHandConfig(hand_half_extents=(1e-3, 1e-3, 1e-3), flips=False, axis_turns=0)
+        best: tuple[float, InHandResult] | None = None
+        for R in turns:
+            M = np.eye(4)
+            M[:3, :3], M[:3, 3] = R, c - R @ c
+            res = refine_in_hand(frame, target, T_exp @ M, T_hand, table_z=self.table_z, config=config)
+            free = view_consistency(frame, perceived.model_points, res.T_world_obj, table_z=None).free_space
+            score = res.inlier_fraction - 2.0 * free
+            if best is None or score > best[0] + 1e-9:
+                best = (score, res)
+        assert best is not None
+        res = best[1]
+        return InHandResult(T_world_obj=res.T_world_obj, T_view=res.T_world_obj @ invert(T_exp),
+                            inlier_fraction=res.inlier_fraction, n_points=res.n_points)
 
     @_one_blas_thread
     def handover_for_grasp(self, perceived: Perceived, T_world_obj: Pose, T_grasp_obj: Pose, *,
