@@ -65,8 +65,9 @@ class PipelineConfig:
     min_icp_inliers: float = option(0.5, "A detection whose ICP inlier fraction is below this counts as failed and the "
                                     "fallback detector is tried (auto).")
     table_margin: float = option(0.006, "Observed points lower than this above the table plane are dropped (m).")
-    support_separation: float = option(0.06, "Supportive grasp centres at least this far from the functional grasp "
-                                       "(m).")
+    support_separation: float = option(0.04, "Supportive grasp centres at least this far from the functional grasp "
+                                       "(m; the handover search's min_grasp_separation: 0.06 left a lying mug no "
+                                       "grasp in 4 of 30 scenes).")
     support_preshape_margin: float = option(
         0.035, "The supportive hand opens this much wider than a grasp's width before closing; the sampler checks "
         "the fingers' descent at that opening. Perception errors of 1-1.5 cm put a finger on top of the object "
