@@ -117,3 +117,42 @@ def test_a_thin_rods_tip_is_not_slid_into_a_grasp(gripper):
     # In the rod's middle, the same grasp holds.
     T[:3, 3] = (0.0, 0.0, 0.01)
     assert pad_contact(caster, T[None], np.array([0.02]), gripper, params).ok[0]
+
+
+class _TiltedArm:
+    """A stand-in for the supportive arm's test: the hand is always clear, only approaches tilted 20+ degrees
+    from straight down are reached (a far, low object)."""
+
+    def __init__(self) -> None:
+        self.asked = 0
+
+    def hand_clear(self, T_world_grasp: np.ndarray) -> np.ndarray:
+        return np.ones(len(T_world_grasp), dtype=bool)
+
+    def reachable(self, T_world_grasp: np.ndarray, *, rng: np.random.Generator) -> np.ndarray:
+        self.asked += len(T_world_grasp)
+        return -T_world_grasp[:, 2, 2] < np.cos(np.radians(20.0))
+
+
+def test_reach_test_selects_reachable_grasps_and_tilts_the_others(gripper):
+    """With only the top view, nothing the sampler finds is reached; its best grasps tilted about their closing
+    axes are (same contacts, width and quality), and the selection takes those first."""
+    mesh, T = _lying_cylinder(0.08, 0.20)
+    cfg = SupportSamplerConfig(extra_views=0)
+    arm = _TiltedArm()
+    r = sample_support_grasps(mesh, T, rng=np.random.default_rng(0), gripper=gripper, table_z=0.0, config=cfg,
+                              reach=arm)
+    assert arm.asked > 0 and r.counts["variants"] > 0 and r.counts["reachable"] >= 1
+    first = r.grasps[0]
+    assert first.info["reachable"] == 1.0 and abs(first.info["approach_tilt_deg"]) in (25.0, 45.0)
+    z = T[:3, :3] @ first.T_obj_grasp[:3, 2]
+    assert np.degrees(np.arccos(-z[2])) == pytest.approx(abs(first.info["approach_tilt_deg"]), abs=1e-6)
+    # The contacts stay on the closing line through the centre (a turn about that line moves neither).
+    c = first.contacts_obj
+    x = first.T_obj_grasp[:3, 0]
+    assert np.linalg.norm(np.cross(c[1] - c[0], x)) < 1e-6
+    assert np.linalg.norm(np.cross(first.T_obj_grasp[:3, 3] - c[0], x)) < 1e-6
+    # Every reached grasp comes before every other one, and all are doubled.
+    flags = [max(r.grasps[i].info["reachable"], r.grasps[i + 1].info["reachable"]) for i in range(0, len(r.grasps), 2)]
+    assert flags == sorted(flags, reverse=True)
+    assert len(r.selected_view) == len(r.grasps) // 2 and np.all(r.selected_view == 0)  # from the one view

@@ -19,6 +19,7 @@ counts per check (``support_counts``).
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -120,7 +121,7 @@ def run(config: Config) -> dict[str, Any]:
             if rest_deg is not None:
                 row["rest_rotation_deg"] = rest_deg
             try:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 if config.grasps == "sampler":
                     try:
                         reach = (SupportReach(world, T_world_functional=scene.T_world_functional) if config.reach
@@ -136,13 +137,18 @@ def run(config: Config) -> dict[str, Any]:
                     grasps = body_grasps(scene, max_width=max_width)
                 if tilts:
                     grasps = approach_variants(grasps, caster, tilts_deg=tilts, gripper=gripper)
-                row.update(support_sampling_s=time.perf_counter() - t0, n_support_grasps=len(grasps))
+                row.update(support_sampling_s=time.perf_counter() - t0, support_sampling_cpu_s=time.process_time() - c0,
+                           n_support_grasps=len(grasps))
+                c0 = time.process_time()
                 plan = plan_handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=rng,
                                      config=hcfg)
-                row.update(handover_s=plan.timings["total"], cost=plan.cost, early_stopped=plan.early_stopped,
+                row.update(handover_s=plan.timings["total"], handover_cpu_s=time.process_time() - c0, cost=plan.cost,
+                           early_stopped=plan.early_stopped,
                            n_candidates=plan.n_candidates)
+                c0 = time.process_time()
                 view = plan_view_pose(world, plan.grasp, inst.T_obj_functional, spheres, rng=rng)
-                row.update(view_pose_s=view.seconds, view_tilt_deg=view.tilt_deg, feasible=True)
+                row.update(view_pose_s=view.seconds, view_pose_cpu_s=time.process_time() - c0,
+                           view_tilt_deg=view.tilt_deg, feasible=True)
             except PlanningError as exc:
                 row.update(feasible=False, failure=f"{type(exc).__name__}: {exc}")
             rows.append(row)
@@ -167,6 +173,10 @@ def run(config: Config) -> dict[str, Any]:
         "support_sampling_s_median": med("support_sampling_s"),
         "handover_s_median": med("handover_s"),
         "view_pose_s_median": med("view_pose_s"),
+        # CPU seconds of this process: on a machine loaded by other work, nearer what an idle one takes.
+        "support_sampling_cpu_s_median": med("support_sampling_cpu_s"),
+        "handover_cpu_s_median": med("handover_cpu_s"),
+        "view_pose_cpu_s_median": med("view_pose_cpu_s"),
         "cost_median": med("cost"),
         "n_support_grasps_median": med("n_support_grasps"),
         "failures": failures,
@@ -176,4 +186,5 @@ def run(config: Config) -> dict[str, Any]:
         "handover_config": {k: getattr(hcfg, k) for k in hcfg.__dataclass_fields__},
         "scenes": rows,
         "note": "timings on a shared 2-core machine with other agents' load",
+        "load_average": list(os.getloadavg()),
     }

@@ -34,6 +34,7 @@ for the top view, +x closing), with ``width`` the distance of the two mesh conta
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -47,7 +48,7 @@ from regrasp.geometry.camera import CameraIntrinsics
 from regrasp.geometry.transforms import check_pose, invert
 from regrasp.grasping.grasp import Grasp
 from regrasp.grasping.gripper import SupportGripper
-from regrasp.grasping.quality import QualityParams, robust_quality, slide_to_pads
+from regrasp.grasping.quality import QualityParams, pad_contact, robust_quality, slide_to_pads
 from regrasp.grasping.raycast import MeshRayCaster
 from regrasp.grasping.sampler import REJECTIONS as IMAGE_REJECTIONS
 from regrasp.grasping.sampler import ImageSamplerParams, sample_image_candidates
@@ -130,6 +131,12 @@ class SupportSamplerConfig:
                               "per IK batch, best first.")
     reach_wanted: int = option(16, "With a reach test: stop testing once this many candidates are reachable.")
     reach_max: int = option(96, "With a reach test: test at most this many candidates.")
+    variant_tilts_deg: tuple[float, ...] = option(
+        (25.0, -25.0, 45.0, -45.0), "With a reach test that finds fewer than reach_wanted: the best tested candidates "
+        "are tilted about their closing axes by these angles (deg; same contacts, another approach), one tilt after "
+        "the other until enough are reachable (a far, low spray bottle: none of its top-view grasps in reach).",
+        cli=False)
+    variant_bases: int = option(12, "Candidates tilted (the best tested ones the arm did not reach).")
 
     def __post_init__(self) -> None:
         if self.image_size < 16:
@@ -332,17 +339,40 @@ def sample_support_grasps(
     T_all = np.concatenate([v.T for v in scored])
     score = np.concatenate([v.score for v in scored])
     source = np.concatenate([np.full(len(v.score), i) for i, v in enumerate(scored)]).astype(np.int64)
-    local = np.concatenate([np.arange(len(v.score)) for v in scored]).astype(np.int64)
+    origin = source.copy()  # the view each candidate came from (a tilted variant: its base's)
     coords = horizontal_coordinates(T_all[:, :3, 3], up_obj)
     # Reachability of each candidate and of its turn: 1 reached, 0 tested and not reached, -1 not tested.
     reached = np.full((len(score), 2), -1, dtype=np.int64)
     if reach is not None:
         tr = time.perf_counter()
-        reached = _reach_test(reach, T_world_obj, T_all, score, coords, source if cfg.separate_views else None, cfg,
-                              rng)
+        groups = source if cfg.separate_views else None
+        reached = _reach_test(reach, T_world_obj, T_all, score, coords, groups, cfg, rng)
+        n_found = int(np.count_nonzero(reached.max(axis=1) > 0))
+        if n_found < cfg.reach_wanted and cfg.variant_tilts_deg:
+            # Too few reachable: the best tested candidates tilted about their closing axes (same contacts,
+            # width and quality, another approach), each tilt a group of its own.
+            base = np.flatnonzero((reached[:, 0] >= 0) & (reached.max(axis=1) <= 0))
+            base = base[np.argsort(-score[base], kind="stable")][: cfg.variant_bases]
+            parts = _tilted_variants(caster, grip, cfg, scored, source, origin, base)
+            counts["variants"] = sum(len(v.score) for v, _ in parts)
+            for v, b in parts:
+                n0 = len(score)
+                scored.append(v)
+                origin = np.concatenate([origin, b])
+                T_all = np.concatenate([T_all, v.T])
+                score = np.concatenate([score, v.score])
+                source = np.concatenate([source, np.full(len(v.score), len(scored) - 1)])
+                coords = np.concatenate([coords, horizontal_coordinates(v.T[:, :3, 3], up_obj)])
+                more = _reach_test(reach, T_world_obj, v.T, v.score, coords[n0:], None,
+                                   dataclasses.replace(cfg, reach_wanted=cfg.reach_wanted - n_found), rng)
+                reached = np.concatenate([reached, more])
+                n_found += int(np.count_nonzero(more.max(axis=1) > 0))
+                if n_found >= cfg.reach_wanted:
+                    break
         timings["reach"] = time.perf_counter() - tr
         counts["reach_tested"] = int(np.count_nonzero(reached[:, 0] >= 0))
         counts["reachable"] = int(np.count_nonzero(reached.max(axis=1) > 0))
+    local = np.concatenate([np.arange(len(v.score)) for v in scored]).astype(np.int64)
     priority = (reached.max(axis=1) > 0).astype(np.int64)
     chosen_idx = select_greedy(score, coords, min_separation=cfg.min_separation, min_count=cfg.min_grasps,
                                max_count=cfg.max_grasps, threshold=cfg.quality_threshold,
@@ -362,7 +392,7 @@ def sample_support_grasps(
     timings["total"] = time.perf_counter() - t0
     result = SupportGraspResult(grasps=grasps, view=views[0], views=views, candidates_uv=top.candidates_uv,
                                 candidate_quality=top.candidate_quality, candidate_reason=top.candidate_reason,
-                                edges_uv=top.edges_uv, selected_view=source[chosen_idx], counts=counts,
+                                edges_uv=top.edges_uv, selected_view=origin[chosen_idx], counts=counts,
                                 timings=timings)
     if not grasps:
         steps = ", ".join(f"{k} {v}" for k, v in counts.items())
@@ -420,6 +450,54 @@ def _reach_test(reach: GraspReach, T_world_obj: FloatArray, T_obj: FloatArray, s
         found += int(np.count_nonzero(ok[: len(idx)] | ok[len(idx):]))
         if found >= cfg.reach_wanted:
             break
+    return out
+
+
+def _tilted_variants(caster: MeshRayCaster, grip: SupportGripper, cfg: SupportSamplerConfig,
+                     scored: list[_ViewScores], source: np.ndarray, origin: np.ndarray,
+                     base: np.ndarray) -> list[tuple[_ViewScores, np.ndarray]]:
+    """Return, per tilt of ``cfg.variant_tilts_deg``, the candidates ``base`` (indices into the concatenated
+    groups of ``scored``) turned about their closing (x) axes through the grasp centre, with the view each
+    variant's base came from (``origin`` of the base, for ``selected_view``).
+
+    The turn keeps both contacts, the width and the contact normals, so an antipodal grasp stays antipodal
+    and keeps its quality; only the approach (and with it palm and arm) swings. Variants whose palm face
+    would lie inside the mesh, or whose finger pads fail the pad test (the paired fingers' row swings
+    too), are dropped.
+    """
+    if not len(base):
+        return []
+    offsets = np.cumsum([0] + [len(v.score) for v in scored])
+    group = source[base]
+    local = base - offsets[group]
+    T = np.stack([scored[g].T[i] for g, i in zip(group, local)])
+    width = np.array([scored[g].width[i] for g, i in zip(group, local)])
+    score = np.array([scored[g].score[i] for g, i in zip(group, local)])
+    contacts = np.stack([scored[g].contacts[i] for g, i in zip(group, local)])
+    keys = set.intersection(*(set(scored[g].info) for g in np.unique(group)))
+    info = {k: np.array([scored[g].info[k][i] for g, i in zip(group, local)]) for k in keys}
+    palm = np.array([[0.0, 0.0], [0.5, 0.5], [0.5, -0.5], [-0.5, 0.5], [-0.5, -0.5]]) * np.asarray(grip.palm_size)
+    empty = np.zeros(0)
+    out: list[tuple[_ViewScores, np.ndarray]] = []
+    for t in np.radians(cfg.variant_tilts_deg):
+        c, s_ = np.cos(t), np.sin(t)
+        Tv = T @ np.array([[1.0, 0.0, 0.0, 0.0], [0.0, c, -s_, 0.0], [0.0, s_, c, 0.0], [0.0, 0.0, 0.0, 1.0]])
+        x, y, z, o = Tv[:, :3, 0], Tv[:, :3, 1], Tv[:, :3, 2], Tv[:, :3, 3]
+        pts = (o - grip.palm_offset * z)[:, None] + palm[None, :, :1] * x[:, None] + palm[None, :, 1:] * y[:, None]
+        # Inside a closed mesh: the first surface a ray meets faces away from the point.
+        d = np.broadcast_to(np.array([0.2672612419124244, 0.5345224838248488, 0.8017837257372732]),
+                            (pts.shape[0] * pts.shape[1], 3))
+        hits = caster.cast(pts.reshape(-1, 3), d)
+        inside = (hits.hit & (hits.normal @ d[0] > 0.0)).reshape(len(Tv), -1).any(axis=1)
+        keep = np.flatnonzero(~inside)
+        if len(keep):
+            keep = keep[pad_contact(caster, Tv[keep], width[keep], grip, cfg.quality_params()).ok]
+        if not len(keep):
+            continue
+        vinfo = {k: v[keep] for k, v in info.items()}
+        vinfo["approach_tilt_deg"] = np.full(len(keep), float(np.degrees(t)))
+        out.append((_ViewScores(Tv[keep], width[keep], score[keep], contacts[keep], vinfo, np.zeros((0, 2, 2)), empty,
+                                np.zeros(0, dtype=np.int64), np.zeros((0, 2))), origin[base[keep]]))
     return out
 
 

@@ -3,9 +3,10 @@
 1. Supportive grasps nearer than ``min_grasp_separation`` to the functional grasp are dropped, and so are
    those whose hand overlaps the functional hand (:meth:`SupportReach.hands_apart`: the two grasp frames
    keep their relative pose at every handover, so such a grasp can never be handed over), then, grasps
-   the sampler found reachable first (``info["reachable"]``) and best quality first and ``filter_chunk`` at a time until
-   ``feasible_grasps_wanted`` are left, those whose grasp or pregrasp is out of reach or collides at the
-   object's initial pose (:func:`filter_initial_grasps`: one IK call per chunk, one collision call).
+   the sampler found reachable first (``info["reachable"]``) and best quality first, ``filter_chunk`` at a
+   time (the reachable ones in chunks of their own) until ``feasible_grasps_wanted`` are left (or
+   ``reachable_grasps_enough`` of the reachable ones), those whose grasp or pregrasp is out of reach or
+   collides at the object's initial pose (:func:`filter_initial_grasps`: one IK call per chunk, one collision call).
 2. The remaining grasps, best quality first, are taken a few at a time. For each grasp ``q_i`` and the
    functional grasp ``f`` (both at the initial pose), ``samples_per_grasp`` rigid transforms are drawn,
    each a rotation R about the midpoint m of the two grasp positions (global axes) and a translation of
@@ -64,7 +65,9 @@ class HandoverConfig:
     """Options of the handover search."""
 
     samples_per_grasp: int = option(64, "Rigid transforms T_j drawn per supportive grasp.")
-    grasps_per_batch: int = option(3, "Supportive grasps whose candidates go through one batched check.")
+    grasps_per_batch: int = option(1, "Supportive grasps whose candidates go through one batched check (with the pool "
+                                   "matching the first grasp's batch alone reached c_stop in most scenes; 3 checked "
+                                   "three times the candidates for it).")
     workspace_low: tuple[float, float, float] = option(
         (0.32, -0.12, 0.95), "Handover workspace, lower corner (m, world).", cli=False)
     workspace_high: tuple[float, float, float] = option(
@@ -78,6 +81,9 @@ class HandoverConfig:
     check_chunk: int = option(16, "Candidates collision-checked at a time, cheapest first.")
     filter_chunk: int = option(64, "Supportive grasps checked at the initial pose per batch (best quality first).")
     feasible_grasps_wanted: int = option(12, "The initial-pose check stops once this many grasps are feasible.")
+    reachable_grasps_enough: int = option(
+        3, "The initial-pose check stops after the grasps the sampler found reachable (info['reachable'] = 1) when "
+        "this many of them are feasible (the others mostly fail the IK, at its full cost).")
     min_candidates: int = option(
         192, "Candidates per search at least: with few feasible grasps each gets more transforms.")
     min_grasp_separation: float = option(
@@ -339,13 +345,17 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
     # Best first, a chunk at a time: the search needs a few feasible grasps, not every one of them.
     found: list[InitialGrasps] = []
     reasons: dict[str, int] = {}
-    for c0 in range(0, len(ranked), cfg.filter_chunk):
-        chunk = np.asarray(ranked[c0: c0 + cfg.filter_chunk])
+    n_reach = sum(1 for i in ranked if grasps[i].info.get("reachable", -1.0) > 0)  # they lead the ranking
+    bounds = sorted({0, len(ranked), *range(n_reach, len(ranked), cfg.filter_chunk)} | (
+        set(range(0, n_reach, cfg.filter_chunk))))
+    for c0, c1 in zip(bounds[:-1], bounds[1:]):
+        chunk = np.asarray(ranked[c0:c1])
         part = filter_initial_grasps(world, T_obj0, [grasps[i] for i in chunk], rng=rng)
         for key, v in part.reasons.items():
             reasons[key] = reasons.get(key, 0) + v
         found.append(part._replace(indices=chunk[part.indices]))
-        if sum(len(f.indices) for f in found) >= cfg.feasible_grasps_wanted:
+        n_found = sum(len(f.indices) for f in found)
+        if n_found >= cfg.feasible_grasps_wanted or (c1 == n_reach and n_found >= cfg.reachable_grasps_enough):
             break
     if overlap:
         reasons["hands overlap"] = overlap
