@@ -132,3 +132,48 @@ def test_bad_input_raises_typed_errors(problem):
         NonRigidCpdConfig(beta=0.0)
     with pytest.raises(ConfigError):
         cpd_rigid(Y, Y, max_iterations=0)
+
+
+def test_outlier_term_is_unit_invariant_with_its_unit(problem):
+    # w > 0 only means the same in metres and millimetres when the outlier density's unit scales along.
+    outliers = np.random.default_rng(4).uniform(-0.1, 0.3, size=(40, 3))
+    target = np.vstack([problem.target, outliers])
+    kw = dict(w=0.1, lam=5.0, landmarks=150, max_iterations=25, tolerance=0.0)
+    metres = cpd_nonrigid(problem.moving, target, config=NonRigidCpdConfig(beta=0.05, outlier_unit=0.1, **kw))
+    mm = cpd_nonrigid(problem.moving * 1000, target * 1000,
+                      config=NonRigidCpdConfig(beta=50.0, outlier_unit=100.0, **kw))
+    np.testing.assert_allclose(mm.registered / 1000, metres.registered, atol=1e-6)
+    # In raw metres the same w is a far weaker outlier term: the result differs.
+    raw = cpd_nonrigid(problem.moving, target, config=NonRigidCpdConfig(beta=0.05, **kw))
+    assert _rmse(raw.registered, metres.registered) > 1e-5
+
+
+def test_outlier_unit_enters_the_uniform_term():
+    rng = np.random.default_rng(5)
+    X, Y = rng.normal(size=(30, 3)), rng.normal(size=(20, 3))
+    sigma2, w, unit = 0.5, 0.3, 2.0
+    k = np.exp(-np.sum((X[None] - Y[:, None]) ** 2, axis=2) / (2 * sigma2))
+    c = (2 * np.pi * sigma2 / unit**2) ** 1.5 * w / (1 - w) * 20 / 30
+    post = expectation(X.astype(np.float32), Y, sigma2, w, unit=unit)
+    np.testing.assert_allclose(post.P1, (k / (k.sum(axis=0) + c)).sum(axis=1), rtol=1e-4)
+    with pytest.raises(ConfigError):
+        NonRigidCpdConfig(outlier_unit=0.0)
+
+
+def test_even_samples_keep_cpd_of_a_shape_onto_itself_near_identity():
+    # CPD moves mixture centroids to the data density: independent random samples of one surface (gaps and
+    # clumps wider than the final sigma) make it drift although the shapes are equal; even ones do not.
+    from regrasp.shape.space import _surface_sample
+    from regrasp.shape.synthetic import bottle_mesh
+
+    mesh = bottle_mesh()
+    cfg = NonRigidCpdConfig(beta=0.07, lam=10.0, landmarks=100, max_iterations=60)
+    drift = {}
+    for oversample in (1, 10):
+        rng = np.random.default_rng(6)
+        moving = _surface_sample(mesh, 300, rng, oversample=oversample)
+        target = _surface_sample(mesh, 600, rng, oversample=oversample)
+        drift[oversample] = float(np.median(np.linalg.norm(cpd_nonrigid(moving, target, config=cfg).field
+                                                           .displacement(moving), axis=1)))
+    assert drift[10] < 0.5 * drift[1], drift
+    assert drift[10] < 4e-3, drift

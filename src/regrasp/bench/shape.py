@@ -38,6 +38,7 @@ class Config:
     max_angle_deg: float = option(20.0, "Largest rotation error of the coarse pose.")
     max_shift_m: float = option(0.03, "Largest translation error of the coarse pose.")
     distance_m: float = option(0.8, "Camera to object distance.")
+    threads: int = option(1, "BLAS threads during the benchmark (1: the pipeline's setting, a fair 1-core time).")
 
 
 class View(NamedTuple):
@@ -124,6 +125,15 @@ def rigid_baseline(space: Any) -> Any:
 
 
 def run(config: Config) -> dict[str, Any]:
+    from threadpoolctl import threadpool_limits
+
+    # The registration multiplies small matrices: BLAS threads only add synchronisation, and the pipeline
+    # runs it on one thread (episode.pipeline), so the timing is measured the same way.
+    with threadpool_limits(limits=config.threads, user_api="blas"):
+        return _run(config)
+
+
+def _run(config: Config) -> dict[str, Any]:
     from regrasp.objects import get_category
     from regrasp.shape.registration import RegistrationConfig, register
     from regrasp.shape.space import ShapeSpace, model_mesh

@@ -65,6 +65,10 @@ class NonRigidCpdConfig:
         "none", "Pre-alignment fitted first and kept as the field's affine part (scale: per-axis scaling).",
         choices=("none", "rigid", "scale", "affine"),
     )
+    outlier_unit: float = option(
+        1.0, "Length (m) per which the uniform outlier density is 1/N: w then means what it means for data "
+        "of that size (1: raw coordinates, as pycpd; the object's size: Myronenko's normalised setting).",
+    )
     chunk: int = option(DEFAULT_CHUNK, "Target points per E-step chunk (memory M x chunk float32).", cli=False)
     sigma2: float | None = option(None, "Initial variance (None: CPD's default from the data).", cli=False)
 
@@ -83,6 +87,8 @@ class NonRigidCpdConfig:
             raise ConfigError("landmarks", expected=">= 1 or None", got=repr(self.landmarks))
         if self.prealign not in ("none", "rigid", "scale", "affine"):
             raise ConfigError("prealign", expected="none, rigid, scale or affine", got=repr(self.prealign))
+        if not (np.isfinite(self.outlier_unit) and self.outlier_unit > 0.0):
+            raise ConfigError("outlier_unit", expected="a positive length", got=repr(self.outlier_unit))
         if self.chunk < 1:
             raise ConfigError("chunk", expected=">= 1", got=repr(self.chunk))
         if self.sigma2 is not None and not self.sigma2 > 0.0:
@@ -157,12 +163,13 @@ def cpd_nonrigid(
     B, t = np.eye(3), np.zeros(3)
     if cfg.prealign in ("scale", "affine"):
         aff = cpd_affine(Y, X, w=cfg.w, tolerance=cfg.tolerance, max_iterations=cfg.max_iterations,
-                         diagonal=cfg.prealign == "scale", chunk=cfg.chunk)
+                         diagonal=cfg.prealign == "scale", chunk=cfg.chunk, outlier_unit=cfg.outlier_unit)
         B, t, sigma2 = aff.matrix_b, aff.translation, aff.sigma2 if cfg.sigma2 is None else sigma2
     if cfg.prealign == "rigid" or (cfg.prealign != "none" and np.linalg.det(B) <= 0.0):
         # A mirror-symmetric object can pull the affine fit into a reflection, which would turn every
         # carried pose inside out: fall back to the best proper similarity.
-        rig = cpd_rigid(Y, X, w=cfg.w, tolerance=cfg.tolerance, max_iterations=cfg.max_iterations, chunk=cfg.chunk)
+        rig = cpd_rigid(Y, X, w=cfg.w, tolerance=cfg.tolerance, max_iterations=cfg.max_iterations, chunk=cfg.chunk,
+                        outlier_unit=cfg.outlier_unit)
         B, t, sigma2 = rig.scale * rig.rotation, rig.translation, rig.sigma2 if cfg.sigma2 is None else sigma2
     base = Yc @ B.T + (t + B @ origin - origin)  # the pre-aligned moving points, centred coordinates
     radius2 = float(np.mean(np.sum((Yc - Yc.mean(axis=0)) ** 2, axis=1)))
@@ -179,7 +186,7 @@ def cpd_nonrigid(
     iterations = 0
     for it in range(1, cfg.max_iterations + 1):
         iterations = it
-        post = expectation(X32, moved, sigma2, cfg.w, chunk=cfg.chunk)
+        post = expectation(X32, moved, sigma2, cfg.w, chunk=cfg.chunk, unit=cfg.outlier_unit)
         if not post.Np > 0.0:
             raise RegistrationError(
                 "non-rigid CPD", expected="target points near the moving set", got="zero posterior mass",

@@ -57,16 +57,20 @@ def expectation(
     w: float,
     *,
     chunk: int = DEFAULT_CHUNK,
+    unit: float = 1.0,
 ) -> Posterior:
     """Return the posterior sums for target (N, D) float32 points and moved model points (M, D).
 
     ``P[m, n] = k_mn / (sum_m' k_m'n + c)`` with ``k_mn = exp(-|x_n - t_m|^2 / (2 sigma2))`` and the
-    uniform outlier term ``c = (2 pi sigma2)^(D/2) w / (1 - w) M / N``. Coordinates should be centred near
+    uniform outlier term ``c = (2 pi sigma2 / unit^2)^(D/2) w / (1 - w) M / N``. The uniform density is
+    1/N per ``unit``^D, so ``w`` means the same in any length unit only if ``unit`` scales with the data
+    (Myronenko's normalised setting: unit = the data's RMS radius); unit 1 is the raw coordinates' unit,
+    where in metres the term is hundreds of times weaker than in normalised data. Coordinates should be centred near
     the origin (the caller does it) so that the float32 expansion |x|^2 - 2 x.t + |t|^2 keeps its precision.
     """
     n, d = target32.shape
     m = moved.shape[0]
-    c = (2.0 * math.pi * sigma2) ** (d / 2.0) * w / (1.0 - w) * m / n
+    c = (2.0 * math.pi * sigma2 / (unit * unit)) ** (d / 2.0) * w / (1.0 - w) * m / n
     inv = 1.0 / sigma2
     # exponent[m, n] = t_m.x_n / s2 - |t_m|^2 / (2 s2) - |x_n|^2 / (2 s2), as one product of augmented rows.
     left = np.empty((m, d + 2), dtype=np.float32)

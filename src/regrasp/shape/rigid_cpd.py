@@ -82,9 +82,10 @@ def _check(
 
 
 def _e_step(
-    X32: npt.NDArray[np.float32], moved: npt.NDArray[np.float64], sigma2: float, w: float, chunk: int
+    X32: npt.NDArray[np.float32], moved: npt.NDArray[np.float64], sigma2: float, w: float, chunk: int,
+    unit: float = 1.0,
 ) -> Posterior:
-    post = expectation(X32, moved, sigma2, w, chunk=chunk)
+    post = expectation(X32, moved, sigma2, w, chunk=chunk, unit=unit)
     if not post.Np > 0.0:
         raise RegistrationError(
             "CPD", expected="target points near the moving set", got="zero posterior mass", hint="raise w",
@@ -101,8 +102,12 @@ def cpd_rigid(
     tolerance: float = 1e-6,
     max_iterations: int = 100,
     chunk: int = DEFAULT_CHUNK,
+    outlier_unit: float = 1.0,
 ) -> RigidCpdResult:
-    """Return the rigid (or similarity, ``scale=True``) CPD alignment of ``moving`` (M, 3) to ``target`` (N, 3)."""
+    """Return the rigid (or similarity, ``scale=True``) CPD alignment of ``moving`` (M, 3) to ``target`` (N, 3).
+
+    ``outlier_unit``: the length per which the outlier density is 1/N (:func:`regrasp.shape.em.expectation`).
+    """
     Y, X = _check(moving, target, w, max_iterations)
     origin = X.mean(axis=0)
     Xc, Yc = X - origin, Y - origin
@@ -113,7 +118,7 @@ def cpd_rigid(
     previous, converged, iterations = np.inf, False, 0
     for it in range(1, max_iterations + 1):
         iterations = it
-        post = _e_step(X32, moved, sigma2, w, chunk)
+        post = _e_step(X32, moved, sigma2, w, chunk, outlier_unit)
         mo = _moments(post, Xc, Yc)
         U, _, Vt = np.linalg.svd(mo.A)
         C = np.diag([1.0, 1.0, np.linalg.det(U @ Vt)])
@@ -144,6 +149,7 @@ def cpd_affine(
     max_iterations: int = 100,
     diagonal: bool = False,
     chunk: int = DEFAULT_CHUNK,
+    outlier_unit: float = 1.0,
 ) -> AffineCpdResult:
     """Return the affine CPD alignment of ``moving`` (M, 3) to ``target`` (N, 3).
 
@@ -161,7 +167,7 @@ def cpd_affine(
     previous, converged, iterations = np.inf, False, 0
     for it in range(1, max_iterations + 1):
         iterations = it
-        post = _e_step(X32, moved, sigma2, w, chunk)
+        post = _e_step(X32, moved, sigma2, w, chunk, outlier_unit)
         mo = _moments(post, Xc, Yc)
         yPy = mo.Yhat.T @ (post.P1[:, None] * mo.Yhat)
         if diagonal:

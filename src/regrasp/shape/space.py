@@ -4,7 +4,11 @@ Training: the canonical mesh is prepared (subdivision, then quadric decimation t
 Non-rigid CPD (pre-aligned by a per-axis scaling, kept in the field) moves an area-uniform sample of the
 canonical surface onto an area-uniform sample of every training instance: CPD fits mixture centroids to
 the data density, so the decimated vertices themselves (dense where the surface bends) would drag the fit
-out of shape. The field is dense, so it moves the prepared vertices as well as it moves the samples.
+out of shape. The samples are evenly spaced (farthest-point subsets of a dense random sample), not
+independent random draws: a random draw leaves gaps and clumps wider than CPD's final sigma, and CPD then
+spends the deformation on evening them out. On the watering can (1000 model samples, about 11 mm apart)
+CPD of the canonical model onto itself moved its functional grasp by 11 mm with random samples, 1.1 mm
+with even ones. The field is dense, so it moves the prepared vertices as well as it moves the samples.
 Every field lives on the same Nystrom landmarks (farthest-point sampling of the same sample is
 deterministic), so the fields are directly comparable. PCA runs over the fields measured by what they do,
 the displacements of the canonical vertices (metres, a meaningful explained variance), and every
@@ -34,7 +38,7 @@ import trimesh
 
 from regrasp.config import option
 from regrasp.errors import ArtifactError, ConfigError, InputError
-from regrasp.shape.cpd import NonRigidCpdConfig, cpd_nonrigid
+from regrasp.shape.cpd import NonRigidCpdConfig, cpd_nonrigid, farthest_point_indices
 from regrasp.shape.field import DeformationField
 from regrasp.typing import check_array
 
@@ -49,7 +53,7 @@ __all__ = [
 _log = logging.getLogger(__name__)
 
 #: Version of the npz layout; files of another version are refused (rebuild them).
-SHAPE_SPACE_VERSION = 1
+SHAPE_SPACE_VERSION = 2  # 2: evenly spaced CPD samples, outliers per 0.1 m (every built field changed)
 
 
 @dataclass(frozen=True)
@@ -62,7 +66,11 @@ class ShapeSpaceConfig:
     samples: int = option(2000, "Area-uniform samples of each training instance (the CPD target).")
     beta: float = option(0.07, "CPD kernel width (m).")
     lam: float = option(10.0, "CPD regularisation (dimensionless).")
-    w: float = option(0.0, "CPD outlier weight.")
+    w: float = option(
+        0.05, "CPD outlier weight (per outlier_unit): parts a training instance has and the canonical model "
+        "lacks (a top arch, a rose) are explained as outliers instead of dragging the handle onto them.",
+    )
+    outlier_unit: float = option(0.1, "Length (m) per which CPD's outlier density is 1/N (about an object's size).")
     landmarks: int = option(300, "Nystrom landmarks of the fields (kernel centres).")
     max_iterations: int = option(150, "CPD iterations at most.")
     tolerance: float = option(1e-5, "CPD relative objective change that ends the iterations.")
@@ -74,10 +82,15 @@ class ShapeSpaceConfig:
     )
     max_components: int = option(12, "Latent size cap.")
     seed: int = option(0, "Seed of the surface sampling.")
+    oversample: int = option(
+        10, "Even samples are a farthest-point subset of this many times as many random ones (1: random)."
+    )
 
     def __post_init__(self) -> None:
         if not 0.0 < self.explained_variance <= 1.0:
             raise ConfigError("explained_variance", expected="in (0, 1]", got=repr(self.explained_variance))
+        if self.oversample < 1:
+            raise ConfigError("oversample", expected=">= 1", got=repr(self.oversample))
         if self.max_components < 1 or min(self.samples, self.model_samples) < 10:
             raise ConfigError("max_components / samples / model_samples", expected=">= 1 / >= 10 / >= 10",
                               got=f"{self.max_components} / {self.samples} / {self.model_samples}")
@@ -85,7 +98,7 @@ class ShapeSpaceConfig:
     def cpd(self) -> NonRigidCpdConfig:
         """Return the CPD parameters of this config."""
         return NonRigidCpdConfig(
-            w=self.w, beta=self.beta, lam=self.lam, tolerance=self.tolerance,
+            w=self.w, outlier_unit=self.outlier_unit, beta=self.beta, lam=self.lam, tolerance=self.tolerance,
             max_iterations=self.max_iterations, landmarks=self.landmarks, prealign=self.prealign,
         )
 
@@ -217,10 +230,10 @@ class ShapeSpace:
         vertices = np.asarray(prepared.vertices, dtype=np.float64)
         faces = np.asarray(prepared.faces, dtype=np.int64)
         rng = np.random.default_rng(cfg.seed)
-        moving = _surface_sample(model_mesh(canonical), cfg.model_samples, rng)
+        moving = _surface_sample(model_mesh(canonical), cfg.model_samples, rng, oversample=cfg.oversample)
         fields = []
         for i, instance in enumerate(training):
-            target = _surface_sample(model_mesh(instance), cfg.samples, rng)
+            target = _surface_sample(model_mesh(instance), cfg.samples, rng, oversample=cfg.oversample)
             result = cpd_nonrigid(moving, target, config=cfg.cpd())
             _log.info("CPD to %s: %d iterations, sigma %.2f mm", instance.id, result.iterations,
                       1000 * np.sqrt(result.sigma2))
@@ -379,6 +392,12 @@ class ShapeSpace:
         return space
 
 
-def _surface_sample(mesh: trimesh.Trimesh, count: int, rng: np.random.Generator) -> npt.NDArray[np.float64]:
-    points, _ = trimesh.sample.sample_surface(mesh, count, seed=int(rng.integers(2**31)))
-    return np.asarray(points, dtype=np.float64)
+def _surface_sample(
+    mesh: trimesh.Trimesh, count: int, rng: np.random.Generator, *, oversample: int = 1
+) -> npt.NDArray[np.float64]:
+    """Return ``count`` area-uniform surface points (count, 3), evenly spaced when ``oversample`` > 1."""
+    points, _ = trimesh.sample.sample_surface(mesh, count * oversample, seed=int(rng.integers(2**31)))
+    points = np.asarray(points, dtype=np.float64)
+    if oversample == 1:
+        return points
+    return points[farthest_point_indices(points, count)]
