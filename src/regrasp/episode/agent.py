@@ -65,6 +65,12 @@ class AgentConfig:
                                   "holds nothing.")
     index_rest: float = option(0.55, "Index finger target (fraction of its range) while gripping a trigger object: "
                                "curled onto the trigger without pulling it (at 0.2 the fingertip stays 8 cm off).")
+    handle_hand: str = option(
+        "open", "Functional hand's shape on the approach to a handle: open, fingers straight (with the object held "
+        "still, 23 of 23 approaches to mug and watering-can handles, on target or 1 cm off, touched nothing before "
+        "closing and held), or preshape (fingers half way: 18 of 23 touched first, which pushes a held mug round "
+        "in the supportive gripper, and 2 of 9 can approaches did not hold). A trigger's approach is always preshaped "
+        "(the trigger aim is measured with it).", choices=("open", "preshape"))
     tilt_deg: float = option(70.0, "Pouring tilt of a can or mug in use (deg).")
     uncorrected_fallback: bool = option(True, "When the in-hand view shows too little of the object to measure it, go "
                                         "on with the grasp as planned instead of failing the trial ('inhand').")
@@ -505,7 +511,7 @@ class RegraspAgent:
                   rng: np.random.Generator) -> None:
         h = corr.handover
         held = HeldObject(perceived.spheres, corr.T_grasp_obj)
-        io.hand(self.fun, "preshape")
+        io.hand(self.fun, "preshape" if self._has_trigger() else self.config.handle_hand)
         self._goto(io, run, {self.sup: h.q_support, self.fun: h.q_functional_pregrasp}, rng=rng, held=held,
                    endpoint_contact=True, what="handover configuration")
         # The supportive arm holds the object a few millimetres lower than planned (it sags under the load,
