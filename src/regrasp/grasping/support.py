@@ -104,7 +104,8 @@ class SupportSamplerConfig:
     min_grasps: int = option(10, "Select at least this many grasps (before doubling).")
     max_grasps: int = option(30, "Select at most this many grasps (before doubling).")
     quality_threshold: float = option(0.5, "After min_grasps, stop at the first grasp below this quality.")
-    extra_views: int = option(2, "Side views around the object, added when the top view gives few grasps.")
+    extra_views: int = option(2, "Side views around the object, added when the top view gives few grasps (not with a "
+                              "reach test: the supportive hand rarely takes a table object from the side).")
     extra_views_below: int = option(3, "Add the side views when the top view alone selects fewer grasps than this.")
     side_elevation_deg: float = option(30.0, "Elevation of the side views above the table's plane (deg).")
     view_tilts_deg: tuple[float, ...] = option(
@@ -114,7 +115,8 @@ class SupportSamplerConfig:
     reach_view_tilts_deg: tuple[float, ...] = option(
         (30.0,), "The tilted views' tilts when the caller gives a reach test: steeper tilts (50, 70, 85 deg) gave 4 of "
         "170 reachable grasps on the settled scenes of all three categories, at three times the time (the hand "
-        "meets the table there); without the test the selection cannot tell, and more views give it more to try.",
+        "meets the table there); the others of view_tilts_deg are added, one view at a time, only while fewer than "
+        "reach_wanted candidates are reached. Without the test the selection cannot tell, and all views are used.",
         cli=False)
     view_azimuths_deg: tuple[float, ...] = option(
         (-90.0, -60.0, -30.0, 0.0, 30.0), "Tilted views: azimuths (deg, about world z) of the cameras relative to the "
@@ -129,7 +131,11 @@ class SupportSamplerConfig:
     tilted_max_edge_points: int = option(200, "Edge pixels paired in each tilted view (all pairs of a random subset).")
     reach_batch: int = option(24, "With a reach test: scored candidates (both turns) whose arm reachability is tested "
                               "per IK batch, best first.")
-    reach_wanted: int = option(16, "With a reach test: stop testing once this many candidates are reachable.")
+    reach_wanted: int = option(8, "With a reach test: stop testing (and adding tilted variants) once this many "
+                               "candidates are reachable.")
+    reach_views_below: int = option(5, "With a reach test: the steeper views are added (one at a time) while fewer "
+                                    "than this many candidates are reachable (a view costs what testing ~50 "
+                                    "candidates does).")
     reach_max: int = option(96, "With a reach test: test at most this many candidates.")
     variant_tilts_deg: tuple[float, ...] = option(
         (25.0, -25.0, 45.0, -45.0), "With a reach test that finds fewer than reach_wanted: the best tested candidates "
@@ -168,7 +174,7 @@ class SupportSamplerConfig:
         if self.tilted_image_size < 16:
             raise ConfigError("tilted_image_size", expected=">= 16 pixels", got=repr(self.tilted_image_size))
         for name in ("max_edge_points", "max_candidates", "tilted_max_candidates", "tilted_max_edge_points",
-                     "n_noise_samples", "max_grasps", "reach_batch", "reach_wanted", "reach_max"):
+                     "n_noise_samples", "max_grasps", "reach_batch", "reach_wanted", "reach_max", "reach_views_below"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, expected=">= 1", got=repr(getattr(self, name)))
         if not 0 <= self.min_grasps <= self.max_grasps:
@@ -322,7 +328,7 @@ def sample_support_grasps(
         views.append(view)
         scored.append(_score_view(view, caster, grip, cfg, rng, up_obj=up_obj, centre_of_mass=com,
                                   counts=counts, timings=timings, tilted=tilted, reach=reach))
-        if k == n_planned - 1 and cfg.extra_views > 0:
+        if k == n_planned - 1 and cfg.extra_views > 0 and reach is None:
             # The fallback side views only when the planned views yield too few separated grasps: each
             # costs as much as a planned view.
             so_far = np.concatenate([v.score for v in scored])
@@ -348,25 +354,48 @@ def sample_support_grasps(
         groups = source if cfg.separate_views else None
         reached = _reach_test(reach, T_world_obj, T_all, score, coords, groups, cfg, rng)
         n_found = int(np.count_nonzero(reached.max(axis=1) > 0))
+
+        def add_group(v: _ViewScores, from_view: np.ndarray) -> int:
+            """Append a group of candidates, test it and return how many of it were reached."""
+            nonlocal T_all, score, source, origin, coords, reached
+            n0 = len(score)
+            scored.append(v)
+            origin = np.concatenate([origin, from_view])
+            T_all = np.concatenate([T_all, v.T])
+            score = np.concatenate([score, v.score])
+            source = np.concatenate([source, np.full(len(v.score), len(scored) - 1)])
+            coords = np.concatenate([coords, horizontal_coordinates(v.T[:, :3, 3], up_obj)])
+            more = _reach_test(reach, T_world_obj, v.T, v.score, coords[n0:], None,
+                               dataclasses.replace(cfg, reach_wanted=max(1, cfg.reach_wanted - n_found)), rng)
+            reached = np.concatenate([reached, more])
+            return int(np.count_nonzero(more.max(axis=1) > 0))
+
+        steeper = tuple(t for t in cfg.view_tilts_deg if t not in cfg.reach_view_tilts_deg)
+        if n_found < cfg.reach_views_below and steeper and reference_world is not None:
+            # Too few reachable: the steeper tilted views too (a watering can lying as the protocol puts it,
+            # its spout up, is reached from the side), one view at a time until enough are reached.
+            for direction, size, tilted in _planned_views(caster, T_world_obj, dataclasses.replace(cfg, top_view=False),
+                                                          reference_world, steeper):
+                tv = time.perf_counter()
+                view = render_view(caster, T_world_obj, table_z=float(table_z), direction=direction, image_size=size,
+                                   camera_height=cfg.camera_height, fov_margin=cfg.fov_margin)
+                _add_time(timings, "render", time.perf_counter() - tv)
+                views.append(view)
+                v = _score_view(view, caster, grip, cfg, rng, up_obj=up_obj, centre_of_mass=com, counts=counts,
+                                timings=timings, tilted=tilted, reach=reach)
+                n_found += add_group(v, np.full(len(v.score), len(views) - 1))
+                if n_found >= cfg.reach_views_below:
+                    break
+            counts["views"] = len(views)
         if n_found < cfg.reach_wanted and cfg.variant_tilts_deg:
-            # Too few reachable: the best tested candidates tilted about their closing axes (same contacts,
+            # Still too few: the best tested candidates tilted about their closing axes (same contacts,
             # width and quality, another approach), each tilt a group of its own.
             base = np.flatnonzero((reached[:, 0] >= 0) & (reached.max(axis=1) <= 0))
             base = base[np.argsort(-score[base], kind="stable")][: cfg.variant_bases]
             parts = _tilted_variants(caster, grip, cfg, scored, source, origin, base)
             counts["variants"] = sum(len(v.score) for v, _ in parts)
             for v, b in parts:
-                n0 = len(score)
-                scored.append(v)
-                origin = np.concatenate([origin, b])
-                T_all = np.concatenate([T_all, v.T])
-                score = np.concatenate([score, v.score])
-                source = np.concatenate([source, np.full(len(v.score), len(scored) - 1)])
-                coords = np.concatenate([coords, horizontal_coordinates(v.T[:, :3, 3], up_obj)])
-                more = _reach_test(reach, T_world_obj, v.T, v.score, coords[n0:], None,
-                                   dataclasses.replace(cfg, reach_wanted=cfg.reach_wanted - n_found), rng)
-                reached = np.concatenate([reached, more])
-                n_found += int(np.count_nonzero(more.max(axis=1) > 0))
+                n_found += add_group(v, b)
                 if n_found >= cfg.reach_wanted:
                     break
         timings["reach"] = time.perf_counter() - tr
