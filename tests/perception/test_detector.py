@@ -150,3 +150,26 @@ def test_in_hand_refinement_leaves_out_the_table_when_its_height_is_known(bottle
     assert err.rot_deg < 1.5 and err.trans_m < 0.003
     with pytest.raises(ConfigError):
         refine_in_hand(frame, pts, T_expected, T_hand, table_z=float("nan"))
+
+
+def test_mask_is_the_segment_and_points_are_the_depth_readings(weights, bottle):
+    T_world_cam = DEFAULT_HEAD_CAMERA.T_world_cam()
+    T_world_obj = _lying(0.55, 0.05, 30, bottle.mesh)
+    out, frame = _render([RenderMesh(m, T_world_obj) for m in bottle.meshes()], T_world_cam)
+    seg = out.segmentation >= 1
+    inst = np.where(seg, 0, -1)
+    T_obj_centre = np.eye(4)
+    T_obj_centre[:3, 3] = centre_offset(bottle.mesh)
+    truth = dense_targets(inst, np.array([1]), (np.linalg.inv(T_world_cam) @ T_world_obj @ T_obj_centre)[None], K)
+    # A time-of-flight camera loses depth at grazing incidence: drop every other row of the object's depth.
+    depth = frame.depth.copy()
+    dropped = seg & (np.arange(K.height)[:, None] % 2 == 0)
+    depth[dropped] = 0.0
+    holey = RGBDFrame(frame.rgb, depth, K, T_world_cam)
+    own = {"spray_bottle": CanonicalModel.from_mesh("spray_bottle", bottle.mesh)}
+    det = _Oracle(weights, truth, canonical=own).detect_one(holey, "spray_bottle")
+    iou = (det.mask & seg).sum() / (det.mask | seg).sum()
+    assert iou > 0.8  # as with full depth: the segment keeps the pixels without a reading
+    assert np.count_nonzero(det.mask & dropped) > 0.8 * np.count_nonzero(dropped)
+    assert len(det.points_world) == np.count_nonzero(det.mask & (depth > 0))
+    assert pose_error(det.T_world_obj, T_world_obj).trans_m < 0.003

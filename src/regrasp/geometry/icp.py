@@ -440,6 +440,9 @@ def register_multi(
     coarse_distance: float | None = None,
     recentre: bool = True,
     top_k: int = 5,
+    coarse_keep: int | None = None,
+    medium_points: int = 600,
+    fine_points: int | None = None,
     max_iterations: int = 30,
     viewpoint: object | None = None,
     num_threads: int = 1,
@@ -468,6 +471,11 @@ def register_multi(
             ``max_correspondence_distance`` and half the target's RMS radius (a hypothesis is up to
             ~45 degrees off, which moves a large object's far points by a good part of its size).
         top_k: hypotheses refined in full.
+        coarse_keep: hypotheses that get the rest of the ranking schedule after its first stage (None:
+            the larger of ``3 * top_k`` and a third of them).
+        medium_points: at most this many source points in the first fine stages (of ``top_k`` hypotheses).
+        fine_points: at most this many source points in the last stages and the final score (None: all
+            of the ``voxel`` copy).
         recentre: with a ``viewpoint`` and a target prepared with normals, also shift each
             hypothesis so that the view's centroid lands on the centroid of the target surfaces
             facing the camera: a partial view's centroid sits on its visible side, not at the
@@ -496,7 +504,8 @@ def register_multi(
     cvox = _positive("coarse_voxel", coarse_voxel)
     vp = None if viewpoint is None else check_array("viewpoint", viewpoint, (3,))
 
-    fine = _prepare_source(src, vox, num_threads)
+    fine = _prepare_source(src, vox, num_threads, max_points=None if fine_points is None else max(int(fine_points),
+                                                                                                  MIN_POINTS))
     try:
         coarse = _prepare_source(
             src, cvox, num_threads, name="source (coarse copy)", max_points=max(int(coarse_points), MIN_POINTS)
@@ -543,7 +552,7 @@ def register_multi(
     # Successive halving: one stage for every hypothesis, the rest of the schedule for the best
     # third (hypotheses far from the truth already fit badly after the first stage).
     ranked = rank(starts, coarse_dist[:1], cull_from=1)
-    keep = max(3 * int(top_k), len(ranked) // 3)
+    keep = max(3 * int(top_k), len(ranked) // 3) if coarse_keep is None else max(int(coarse_keep), int(top_k))
     ranked = rank(ranked[:keep], coarse_dist[1:], cull_from=0) + ranked[keep:]
 
     # Refinement: the fine schedule's first stages on a medium-resolution copy from the best distinct
@@ -551,7 +560,8 @@ def register_multi(
     # resolution for the best two.
     medium_inl = max(inl, vox)
     try:
-        medium = _prepare_source(src, 2.0 * vox, num_threads, name="source (medium copy)", max_points=600)
+        medium = _prepare_source(src, 2.0 * vox, num_threads, name="source (medium copy)",
+                                 max_points=max(int(medium_points), MIN_POINTS))
     except TooFewPointsError:
         medium = fine
     fine_dist = _schedule(dmax / 2.0, final, robust=True)

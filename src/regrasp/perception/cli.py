@@ -64,7 +64,7 @@ def register(sub: Any) -> None:
     s.set_defaults(func=_show)
 
 
-def _synth_worker(job: tuple[int, int, str, tuple[str, ...], Any]) -> str:
+def _synth_worker(job: tuple[int, int, str, tuple[str, ...], Any, int]) -> str:
     index, seed, out_dir, categories, config, extra = job
     import numpy as np
 

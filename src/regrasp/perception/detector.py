@@ -46,6 +46,11 @@ class DetectorConfig:
     icp_max_distance: float = option(0.04, "First correspondence distance of the robust ICP, metres.")
     icp_final_distance: float = option(0.006, "Last correspondence distance of the robust ICP, metres.")
     multi_hypothesis: bool = option(True, "Try the 24 axis flips of the coarse pose and keep the best fit.")
+    # The three below: 0.10 -> 0.058 s of ICP per detection (CPU time, 147 held-out detections) with the same
+    # errors up to the turn ambiguity (median / p75 / p90 8.8 / 37 / 82 deg -> 8.5 / 36 / 79 deg).
+    icp_medium_points: int = option(250, "Most observed points in the first fine ICP stages of the best hypotheses.")
+    icp_fine_points: int = option(400, "Most observed points in the last ICP stages and the final fit score.")
+    icp_iterations: int = option(15, "ICP iterations per fine stage.")
     max_depth_m: float = option(2.5, "Points farther from the camera are ignored.")
     threads: int = option(2, "torch threads for the network.")
     channels_last: bool = option(True, "Run the network on channels-last (NHWC) tensors: oneDNN's convolutions are "
@@ -147,7 +152,9 @@ class DetectorBase:
     ) -> tuple[np.ndarray, float]:
         cfg = self.config
         kwargs = dict(T_init=invert(T_world_obj), max_correspondence_distance=cfg.icp_max_distance,
-                      final_distance=cfg.icp_final_distance, voxel=cfg.icp_voxel, inlier_distance=0.006)
+                      final_distance=cfg.icp_final_distance, voxel=cfg.icp_voxel, inlier_distance=0.006,
+                      medium_points=cfg.icp_medium_points, fine_points=cfg.icp_fine_points,
+                      max_iterations=cfg.icp_iterations)
         hyp = cube_rotations() if cfg.multi_hypothesis else np.eye(3)[None]
         result = register_multi(points_world, model.target, hypotheses=hyp, **kwargs)  # type: ignore[arg-type]
         return invert(result.T_target_source), result.inlier_fraction
