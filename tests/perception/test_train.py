@@ -72,3 +72,38 @@ def test_training_continues_from_given_weights(scenes, tmp_path):
     b, meta = load_weights(cont.weights)
     assert a.config == b.config and meta["steps_done"] == "2"
     assert any(not np.allclose(x.detach().numpy(), y.detach().numpy()) for x, y in zip(a.parameters(), b.parameters()))
+
+
+def test_foreground_weight_is_checked_and_used(scenes):
+    import torch
+
+    from regrasp.perception.losses import DenseTargets, perception_loss
+    from regrasp.perception.network import NetOutput
+
+    with pytest.raises(ConfigError):
+        TrainConfig(foreground_weight=0.0)
+    # Half the pixels object, half background, the network sure of the background everywhere: a larger
+    # object weight makes the misses on the objects count more in the weighted mean.
+    labels = torch.zeros((1, 2, 2), dtype=torch.int64)
+    labels[0, 0] = 1
+    logits = torch.zeros((1, 3, 2, 2))
+    logits[:, 0] = 3.0
+    out = NetOutput(logits, torch.zeros((1, 2, 2, 2)), torch.zeros((1, 1, 2, 2)), torch.zeros((1, 4, 2, 2)))
+    target = DenseTargets(labels, torch.zeros((1, 2, 2, 2)), torch.zeros((1, 1, 2, 2)), torch.zeros((1, 4, 2, 2)))
+    low = perception_loss(out, target, foreground_weight=1.0).segmentation
+    high = perception_loss(out, target, foreground_weight=4.0).segmentation
+    miss, hit = -torch.log_softmax(logits[0, :, 0, 0], 0)[1], -torch.log_softmax(logits[0, :, 0, 0], 0)[0]
+    assert torch.isclose(low, (miss + hit) / 2) and torch.isclose(high, (4 * miss + hit) / 5)
+
+
+def test_extra_training_instances_lie_in_the_training_seed_range():
+    from regrasp.objects.category import TRAINING_SEED_BASE, get_category
+    from regrasp.perception.cli import _instances
+
+    base = _instances(("mug",))
+    more = _instances(("mug",), 2)
+    assert len(base) == len(get_category("mug").training) and len(more) == len(base) + 2
+    extra = more[len(base):]
+    assert all(inst.seed >= TRAINING_SEED_BASE for inst in extra)
+    assert {inst.seed for inst in extra}.isdisjoint({inst.seed for inst in base})
+    assert not np.allclose(extra[0].mesh.extents, extra[1].mesh.extents)
