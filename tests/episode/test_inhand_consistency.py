@@ -86,3 +86,28 @@ def test_registering_again_in_hand_places_a_novel_mug_handle_better_than_the_rig
 
     assert error_mm(after) < min(10.0, error_mm(before))
     assert after.fit.rms_distance < 0.003 and after.mesh.is_watertight
+
+
+
+def test_turns_whose_icp_finds_no_point_near_the_model_are_skipped(
+        mug_view: tuple[RGBDFrame, np.ndarray, np.ndarray], monkeypatch: pytest.MonkeyPatch) -> None:
+    import regrasp.perception.inhand as inhand
+    from regrasp.errors import RegistrationError, TooFewPointsError
+
+    frame, T_true, points = mug_view
+    real, calls = inhand.refine_in_hand, []
+
+    def every_other_fails(*args, **kwargs):
+        calls.append(1)
+        if len(calls) % 2 == 0:  # as a turn of a partly seen object that leaves no observed point near it
+            raise RegistrationError("register", expected="source points near the target", got="none")
+        return real(*args, **kwargs)
+    monkeypatch.setattr(inhand, "refine_in_hand", every_other_fails)
+    out = _pipeline()._consistent_in_hand(frame, SimpleNamespace(model_points=points), T_true, np.eye(4))  # type: ignore[arg-type]
+    assert len(calls) == 18 and _angle_deg(out.T_world_obj, T_true) < 5.0
+
+    def always_fails(*args, **kwargs):
+        raise RegistrationError("register", expected="source points near the target", got="none")
+    monkeypatch.setattr(inhand, "refine_in_hand", always_fails)
+    with pytest.raises(TooFewPointsError, match="object points in hand"):
+        _pipeline()._consistent_in_hand(frame, SimpleNamespace(model_points=points), T_true, np.eye(4))  # type: ignore[arg-type]

@@ -497,12 +497,18 @@ class RegraspPipeline:
         for R in turns:
             M = np.eye(4)
             M[:3, :3], M[:3, 3] = R, c - R @ c
-            res = refine_in_hand(frame, target, T_exp @ M, T_hand, table_z=self.table_z, config=config)
+            try:
+                res = refine_in_hand(frame, target, T_exp @ M, T_hand, table_z=self.table_z, config=config)
+            except RegistrationError:  # this turn leaves no observed point near the model: not a candidate
+                continue
             free = view_consistency(frame, perceived.model_points, res.T_world_obj, table_z=None).free_space
             score = res.inlier_fraction - 2.0 * free
             if best is None or score > best[0] + 1e-9:
                 best = (score, res)
-        assert best is not None
+        if best is None:
+            raise TooFewPointsError("object points in hand", expected="some within reach of the model at one of "
+                                    f"{len(turns)} turns of the expected pose", got="none",
+                                    hint="is the object in view at the observation pose?")
         res = best[1]
         return InHandResult(T_world_obj=res.T_world_obj, T_view=res.T_world_obj @ invert(T_exp),
                             inlier_fraction=res.inlier_fraction, n_points=res.n_points)
