@@ -91,8 +91,10 @@ class PipelineConfig:
         "the winner by fit less free-space violations; off: the best fit of the in-hand refinement's own "
         "hypotheses.")
     inhand_registration: bool = option(
-        True, "After the in-hand ICP, register the shape space again to the in-hand view (a second side of the "
-        "object: a mug's handle placed 1.5 mm off instead of 13 mm by the rigid in-hand fit).")
+        False, "After the in-hand ICP, register the shape space again to the in-hand view. Off: on 12 can and mug "
+        "trials it helped where the in-hand ICP was poor (a mug handle 12 -> 1 mm, a can 39 -> 23 mm of functional "
+        "grasp error) and hurt where it was good (a can 2 -> 11 mm and 14 -> 41 mm, a mug 4 -> 18 mm): 3 better, "
+        "5 worse.")
     inhand_registration_max_shift: float = option(
         0.03, "The in-hand registration is kept only if it moves the functional grasp at most this far (m) from "
         "where the in-hand ICP put it.")
