@@ -89,7 +89,8 @@ class PipelineConfig:
     inhand_consistency: bool = option(
         True, "In-hand ICP from turned copies of the expected pose (12 about the standing axis, 6 about the others), "
         "the winner by fit less free-space violations; off: the best fit of the in-hand refinement's own "
-        "hypotheses.")
+        "hypotheses. On 12 can and mug trials it chose better twice (mugs 61 -> 4 mm, 175 -> 11 deg), worse once "
+        "(a can 17 -> 206 mm) and the same 9 times.")
     inhand_registration: bool = option(
         False, "After the in-hand ICP, register the shape space again to the in-hand view. Off: on 12 can and mug "
         "trials it helped where the in-hand ICP was poor (a mug handle 12 -> 1 mm, a can 39 -> 23 mm of functional "
