@@ -173,3 +173,18 @@ def test_mask_is_the_segment_and_points_are_the_depth_readings(weights, bottle):
     assert np.count_nonzero(det.mask & dropped) > 0.8 * np.count_nonzero(dropped)
     assert len(det.points_world) == np.count_nonzero(det.mask & (depth > 0))
     assert pose_error(det.T_world_obj, T_world_obj).trans_m < 0.003
+
+
+def test_background_scale_comes_from_the_config_or_the_weights(weights, tmp_path):
+    from regrasp.perception.detector import DetectorConfig
+    from regrasp.perception.network import load_weights
+
+    prob = np.zeros((4, 1, 3), dtype=np.float32)
+    prob[:, 0, 0] = (0.6, 0.4, 0.0, 0.0)  # background wins unless scaled below 2/3
+    prob[:, 0, 1] = (0.8, 0.2, 0.0, 0.0)  # background wins at 0.5 too
+    prob[:, 0, 2] = (0.1, 0.0, 0.0, 0.9)
+    assert Detector(weights).labels(prob).tolist() == [[0, 0, 3]]  # no record: plain argmax
+    assert Detector(weights, config=DetectorConfig(background_scale=0.5)).labels(prob).tolist() == [[1, 0, 3]]
+    model, _ = load_weights(weights)
+    recorded = save_weights(model, tmp_path / "scaled.safetensors", metadata={"background_scale": "0.5"})
+    assert Detector(recorded).labels(prob).tolist() == [[1, 0, 3]]

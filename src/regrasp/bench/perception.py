@@ -7,7 +7,9 @@ are matched to it by mask IoU >= 0.5.
 
 Definitions:
 
-- ``miou``: semantic mean IoU over the categories (network argmax against the ground-truth class map),
+- ``miou``: semantic mean IoU over the categories (the network's class per cell, as the detector takes it:
+  argmax with the background's probability scaled by the weights' ``background_scale``, against the
+  ground-truth class map),
   accumulated over all scenes; for the classical baseline, which cannot tell categories apart, the
   IoU of its object masks against all objects; ``miou_detections``: the same of the detector's
   final segmentation (the union of its detections' masks, labelled with their category);
@@ -191,7 +193,7 @@ def _evaluate(detector: Any, scenes: Iterable[Any], *, min_px: int, use_network:
                 row["pos_mm"], row["rot_deg"] = _pose_errors(T_est, T_true, centre_true, model.T_centre_obj)
         if use_network and hasattr(detector, "predict"):
             # Semantic IoU of the network itself (argmax, upsampled), independent of voting.
-            labels = np.argmax(detector.predict(frame)["prob"], axis=0)
+            labels = detector.labels(detector.predict(frame)["prob"])
             full = np.repeat(np.repeat(labels, 4, axis=0), 4, axis=1)[: gt_class.shape[0], : gt_class.shape[1]]
             for ci in range(1, len(CATEGORIES) + 1):
                 inter[ci - 1] += np.logical_and(full == ci, gt_class == ci).sum()

@@ -41,6 +41,10 @@ class DetectorConfig:
     """Parameters of detection and rigid refinement."""
 
     min_pixels: int = option(12, "Fewest output-grid cells (1/4 resolution) an instance needs.")
+    background_scale: float = option(0.0, "A cell's class is the argmax of the class probabilities with the "
+                                     "background's scaled by this (< 1: more object pixels; the operating point of "
+                                     "a network trained with a lower foreground weight moved back); 0: the weights' "
+                                     "recorded 'background_scale' (1 when they record none).")
     icp: bool = option(True, "Refine each pose by ICP against the canonical mesh.")
     icp_voxel: float = option(0.005, "Voxel of the observed points for ICP, metres.")
     icp_max_distance: float = option(0.04, "First correspondence distance of the robust ICP, metres.")
@@ -186,6 +190,7 @@ class Detector(DetectorBase):
         if self.config.channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.class_names = self.model.config.class_names
+        self.background_scale = self.config.background_scale or float(self.metadata.get("background_scale", 1.0))
         self._canonical = dict(canonical or {})
         self._torch = torch
         torch.set_num_threads(self.config.threads)
@@ -215,6 +220,14 @@ class Detector(DetectorBase):
                 "quaternion": np.ascontiguousarray(out.quaternion[0, :, :h, :w].numpy()),
             }
 
+    def labels(self, prob: np.ndarray) -> np.ndarray:
+        """Return the (h, w) class index per output cell from the (C, h, w) probabilities of :meth:`predict`."""
+        if self.background_scale == 1.0:
+            return np.argmax(prob, axis=0)
+        scaled = prob.copy()
+        scaled[0] *= self.background_scale
+        return np.argmax(scaled, axis=0)
+
     def detect(self, frame: RGBDFrame, category: str, *, rng: np.random.Generator | None = None,
                limit: int | None = None) -> list[Detection]:
         """Return the detected instances of ``category``, best first (the ``limit`` best when given).
@@ -231,7 +244,7 @@ class Detector(DetectorBase):
         dense = self.predict(frame)
         t_net = time.perf_counter() - t0
         cls = self.class_names.index(category)
-        labels = np.argmax(dense["prob"], axis=0)
+        labels = self.labels(dense["prob"])
         class_cells = labels == cls
         direction = np.moveaxis(dense["direction"], 0, -1)
         t1 = time.perf_counter()
