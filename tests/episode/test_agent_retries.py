@@ -136,7 +136,7 @@ def test_an_unapproachable_supportive_grasp_is_refused_before_the_arm_moves() ->
     io = _Recorder()
     with pytest.raises(agent_module._Untaken, match="supportive approach: no IK solution \\(9 mm off\\)"):
         agent._take(io, AgentRun(), SimpleNamespace(), initial, np.random.default_rng(0))  # type: ignore[arg-type]
-    assert world.solves == 1 and io.moved == [] and io.commands == []
+    assert world.solves == 2 and io.moved == [] and io.commands == []  # forward, then back from the grasp
 
 
 def test_the_next_supportive_grasp_is_planned_after_an_unapproachable_one(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -328,12 +328,22 @@ class RegraspAgent:
               rng: np.random.Generator) -> tuple[Pose, FloatArray]:
         """Supportive pregrasp, grasp, close, lift; return (T_grasp_obj planned, q after the lift)."""
         plan = initial.handover
-        T_grasp_goal = self._grasp_pose(self.sup, plan.q_support_initial_grasp)
-        try:  # before anything moves: a grasp whose straight approach has no IK path is skipped, not tried
-            self._cartesian(self.sup, np.asarray(plan.q_support_initial_pregrasp, dtype=np.float64), T_grasp_goal,
-                            rng, "supportive approach")
+        q_pre_plan = np.asarray(plan.q_support_initial_pregrasp, dtype=np.float64)
+        q_grasp_plan = np.asarray(plan.q_support_initial_grasp, dtype=np.float64)
+        T_grasp_goal = self._grasp_pose(self.sup, q_grasp_plan)
+        # Before anything moves: a grasp whose straight approach has no IK path either way is skipped. The
+        # chain seeded from the grasp back to the pregrasp (reversed) stands in where the forward one, seeded
+        # from the pregrasp, drifts off (IK is local: "6 mm off" on a can whose approach the arm can take).
+        backward: FloatArray | None = None
+        try:
+            self._cartesian(self.sup, q_pre_plan, T_grasp_goal, rng, "supportive approach")
         except AgentFailure as exc:
-            raise _Untaken(exc.detail) from None
+            try:
+                rows = self._cartesian(self.sup, q_grasp_plan, self._grasp_pose(self.sup, q_pre_plan), rng,
+                                       "supportive approach")
+            except AgentFailure:
+                raise _Untaken(exc.detail) from None
+            backward = np.concatenate([rows[::-1][1:], q_grasp_plan[None]])
         obstacle = (perceived.spheres, perceived.T_world_obj)
         width = float(plan.grasp.width) if plan.grasp.width > 0 else 0.08
         opening = float(plan.grasp.info.get("preshape_width", width + self.config.preshape_margin))
@@ -343,7 +353,12 @@ class RegraspAgent:
         self._goto(io, run, {self.sup: plan.q_support_initial_pregrasp, self.fun: self.world.home[self.fun]},
                    rng=rng, obstacle=obstacle, endpoint_contact=True, what="supportive pregrasp")
         q_pre = io.joint_positions(self.sup)
-        approach = self._cartesian(self.sup, q_pre, T_grasp_goal, rng, "supportive approach")
+        try:
+            approach = self._cartesian(self.sup, q_pre, T_grasp_goal, rng, "supportive approach")
+        except AgentFailure:
+            if backward is None:
+                raise
+            approach = backward
         # The wrist may end as deep in the object's conservative sphere cover as the planned grasp has it
         # (a can's body beside the wrist: "object on the table with the arms at -2 mm"), and no deeper.
         self._straight(io, run, {self.sup: approach}, obstacle=obstacle, touching=True, endpoint_contact=True,
