@@ -54,3 +54,32 @@ def test_halving_the_starts_recovers_the_instance_like_running_them_all(toy_cate
 def test_negative_keep_is_refused():
     with pytest.raises(ConfigError):
         RegistrationConfig(init_keep=-1)
+
+
+def test_focus_weights_give_the_grasp_region_its_share(toy_space):
+    from regrasp.shape.registration import _FOCUS_MAX, _focus_weights, _State
+
+    cfg = RegistrationConfig(focus_share=0.5, focus_radius=0.02)
+    model = _model(toy_space, cfg)
+    z = np.linspace(-0.5, 0.5, toy_space.latent_size)
+    # The focus is the warped functional origin, in the world.
+    T = _pose([0.2, -0.1, 0.3], [0.5, 0.1, 0.7])
+    state = _State(T[:3, :3], T[:3, 3], 0.1, z)
+    origin = toy_space.field(z).apply(toy_space.T_obj_functional[None, :3, 3])[0]
+    focus = np.exp(0.1) * T[:3, :3] @ origin + T[:3, 3]
+    rng = np.random.default_rng(0)
+    obs = focus + rng.normal(0.0, 0.05, size=(400, 3))
+    g = np.exp(-0.5 * np.sum((obs - focus) ** 2, axis=1) / cfg.focus_radius**2)
+    w = _focus_weights(obs, model, state, cfg)
+    assert w is not None
+    near = g > 1e-3
+    alpha = (w[near] - 1.0) / g[near]
+    np.testing.assert_allclose(alpha, alpha[0], rtol=1e-6)  # one factor, applied by nearness
+    assert alpha[0] < _FOCUS_MAX
+    assert (1.0 + alpha[0]) * g.sum() / w.sum() == pytest.approx(0.5, rel=1e-6)
+    # Points that already hold the share are left alone; far points get the capped weight only.
+    assert _focus_weights(np.repeat(focus[None], 50, axis=0), model, state, cfg) is None
+    far = _focus_weights(np.vstack([focus + 0.05, obs + 1.0]), model, state, cfg)
+    assert far is None or far.max() <= 1.0 + _FOCUS_MAX + 1e-12
+    with pytest.raises(ConfigError):
+        RegistrationConfig(focus_share=1.0)

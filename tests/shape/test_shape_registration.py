@@ -48,6 +48,30 @@ def test_cost_gradient_matches_central_differences(free_shape):
     np.testing.assert_allclose(grad, numeric, rtol=1e-5, atol=1e-7)
 
 
+def test_point_weights_enter_cost_and_gradient():
+    rng = np.random.default_rng(2)
+    n, k = 30, 2
+    normals = rng.normal(size=(n, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    state = _State(Rotation.from_rotvec([0.1, 0.4, -0.2]).as_matrix(), rng.normal(size=3) * 0.1, -0.03,
+                   rng.normal(size=k))
+    args = (rng.normal(size=(n, 3)) * 0.05, rng.normal(size=(n, 3)) * 0.05, rng.normal(size=(n, 3, k)) * 0.01,
+            normals, state, rng.normal(size=3) * 0.05, RegistrationConfig(huber=0.03))
+    weights = rng.uniform(0.5, 5.0, n)
+    weighted = _Problem(*args, free_shape=True, weights=weights)
+    x = rng.normal(size=weighted.x0().shape) * 0.5
+    _, grad = weighted.cost_and_grad(x)
+    h = 1e-6
+    numeric = np.array([(weighted.cost_and_grad(x + h * e)[0] - weighted.cost_and_grad(x - h * e)[0]) / (2 * h)
+                        for e in np.eye(x.size)])
+    np.testing.assert_allclose(grad, numeric, rtol=1e-5, atol=1e-7)
+    # Equal weights of any size are no weights (they are normalised to mean 1).
+    plain = _Problem(*args, free_shape=True)
+    equal = _Problem(*args, free_shape=True, weights=np.full(n, 7.0))
+    assert equal.cost_and_grad(x)[0] == pytest.approx(plain.cost_and_grad(x)[0], rel=1e-12)
+    assert weighted.cost_and_grad(x)[0] != pytest.approx(plain.cost_and_grad(x)[0], rel=1e-3)
+
+
 @pytest.fixture(scope="module")
 def view(toy_category):
     instance = toy_category.training[3]

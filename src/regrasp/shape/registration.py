@@ -4,13 +4,17 @@ The model is a fixed set of area-uniform samples of the canonical surface; under
 ``offset + jac @ z`` (exact: the field is linear in z, :meth:`ShapeSpace.linear_map`). In the world they are
 ``m = s R p(z) + t``. The cost for observed points o_j (partial, noisy, single view) is
 
-    (1 / N) sum_j huber_delta(d_j) / noise^2 + (weight / N) (|z|^2 + (log s / scale_prior)^2),
+    (1 / N) sum_j w_j huber_delta(d_j) / noise^2 + (weight / N) (|z|^2 + (log s / scale_prior)^2),
     d_j^2 = r_j^T (n n^T + a (I - n n^T)) r_j,  r_j = m_c(j) - o_j,
 
 where c(j) is the closest model point and n its (warped) normal: a point-to-plane distance with a small
 point-to-point part ``a`` so that the fit neither slides freely along flat patches nor needs exact normals.
-The latent prior is the PCA's unit Gaussian. Each outer iteration re-estimates the correspondences with a
-KD-tree on the current model, then L-BFGS minimises the cost with analytic gradients over
+The latent prior is the PCA's unit Gaussian. The point weights w_j (mean 1) give the points near the
+warped functional grasp a share ``focus_share`` of the data term when the shape is free: the grasp's
+part may be a thin handle, a few percent of the view, whose fit the body would otherwise decide (on the
+rendered can views most of the functional error lay along the handle bar). Each outer iteration
+re-estimates the correspondences with a KD-tree on the current model, then L-BFGS minimises the cost
+with analytic gradients over
 (rotation increment omega about the matched points' centroid, translation increment, log scale, z).
 Several rotated starts absorb a coarse pose off by tens of degrees; the best after a short rigid fit is
 refined in full.
@@ -47,6 +51,8 @@ MIN_OBSERVED_POINTS = 20
 _OMEGA_UNIT = 0.1  # rad
 _SHIFT_UNIT = 0.01  # m
 _LOGS_UNIT = 0.05
+#: Largest extra weight of a point near the functional grasp (on the can views a cap of 20 cost 0.5 mm median).
+_FOCUS_MAX = 200.0
 
 
 @dataclass(frozen=True)
@@ -70,14 +76,29 @@ class RegistrationConfig:
                             "on 36 rendered trial frames 5 kept the functional grasp's errors and took 0.6x the "
                             "time).")
     max_init_distance: float = option(0.1, "Refuse clouds whose median distance to the initial model exceeds this (m).")
-    max_observed: int = option(600, "Observed points used at most (a seeded random subset beyond).")
+    max_observed: int = option(1000, "Observed points used at most (a seeded random subset beyond); the thin "
+                               "handle of a can is only a few percent of a view, 600 left too few of them.")
     init_points: int = option(300, "Observed points used to rank the rotated starts.")
+    focus_share: float = option(
+        0.6, "Share of the data term given to the observed points near the warped functional grasp, where "
+        "their own share is smaller (0: no focus): a can's thin handle, a few percent of the view, would "
+        "otherwise be outweighed by the body, and the grasp sits on it (bench shape, watering can: functional "
+        "error 13.1 -> 9.8 mm median; 0.7 gave 9.0 mm but a spray bottle p90 of 9.2 mm instead of 7.3).",
+    )
+    focus_radius: float = option(0.04, "Gaussian radius (m) of the region around the functional grasp.")
+    focus_rigid: bool = option(
+        False, "Focus the rigid starts' ranking as well (on a toy bottle 30 deg off it then chose a wrong start: "
+        "the focus follows the misplaced grasp).",
+    )
     tolerance: float = option(2e-4, "Converged when an outer step moves the model less than this (m) ...")
     cost_tolerance: float = option(1e-3, "... or changes the cost by less than this fraction.")
     seed: int = option(0, "Seed of the model surface sampling.")
 
     def __post_init__(self) -> None:
-        for name in ("huber", "noise", "scale_prior", "max_init_distance", "tolerance", "cost_tolerance"):
+        if not 0.0 <= self.focus_share < 1.0:
+            raise ConfigError("focus_share", expected="in [0, 1)", got=repr(self.focus_share))
+        for name in ("huber", "noise", "scale_prior", "focus_radius", "max_init_distance", "tolerance",
+                     "cost_tolerance"):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(name, expected="a positive number", got=repr(getattr(self, name)))
         if min(self.outer_iterations, self.inner_iterations, self.init_outer_iterations, self.refine_starts) < 1:
@@ -165,6 +186,8 @@ class _Model(NamedTuple):
     normals: npt.NDArray[np.float64]  # (P, 3) canonical normals
     field_jac: npt.NDArray[np.float64]  # (P, 3, 3, K + 1) dD/dx at the samples: mean, then per code unit
     mean_normals: npt.NDArray[np.float64]  # (P, 3) unit normals under the mean shape (code 0: every rigid start)
+    focus_offset: npt.NDArray[np.float64]  # (3,) the functional grasp origin under the mean shape
+    focus_jac: npt.NDArray[np.float64]  # (3, K) its motion per unit of latent code
 
 
 class _State(NamedTuple):
@@ -203,9 +226,11 @@ class _Problem:
     def __init__(
         self, obs: npt.NDArray[np.float64], p0: npt.NDArray[np.float64], E: npt.NDArray[np.float64],
         n_world: npt.NDArray[np.float64], state: _State, pivot: npt.NDArray[np.float64],
-        cfg: RegistrationConfig, *, free_shape: bool,
+        cfg: RegistrationConfig, *, free_shape: bool, weights: npt.NDArray[np.float64] | None = None,
     ) -> None:
         self.obs, self.p0, self.E, self.state, self.pivot, self.cfg = obs, p0, E, state, pivot, cfg
+        # Per-point weights of mean 1 (the data term's scale against the prior stays that of N points).
+        self.weights = None if weights is None else weights * (weights.shape[0] / float(np.sum(weights)))
         self.free_shape = free_shape
         a = cfg.tangent_weight
         self.normals = n_world
@@ -247,6 +272,9 @@ class _Problem:
         inlier = d <= delta
         rho = np.where(inlier, 0.5 * d * d, delta * d - 0.5 * delta * delta)
         weight = np.where(inlier, 1.0, delta / np.maximum(d, 1e-300))
+        if self.weights is not None:
+            rho = rho * self.weights
+            weight = weight * self.weights
         norm = 1.0 / (n * cfg.noise**2)
         G = (weight * norm)[:, None] * Mr  # d cost / d m_j
         logs = self.state.logs + (x[6] * _LOGS_UNIT if self.free_shape and cfg.estimate_scale else 0.0)
@@ -297,7 +325,9 @@ def _model(space: ShapeSpace, cfg: RegistrationConfig) -> _Model:
         axis=3,
     )
     normals = np.asarray(mesh.face_normals[faces], dtype=np.float64)
-    model = _Model(offset, jac, normals, field_jac, _warped_normals(normals, field_jac, np.zeros(len(space.basis))))
+    f_offset, f_jac = space.linear_map(space.T_obj_functional[None, :3, 3])
+    model = _Model(offset, jac, normals, field_jac, _warped_normals(normals, field_jac, np.zeros(len(space.basis))),
+                   f_offset[0], f_jac[0])
     cached[key] = model
     return model
 
@@ -345,8 +375,12 @@ def _fit(
         _, nearest = cKDTree(world[keep]).query(obs)
         idx = keep[nearest]
         pivot = world[idx].mean(axis=0)
+        weights = None
+        if cfg.focus_share > 0.0 and (free_shape or cfg.focus_rigid):
+            weights = _focus_weights(obs, model, state, cfg)
         problem = _Problem(
-            obs, model.offset[idx], model.jac[idx], n_world[idx], state, pivot, cfg, free_shape=free_shape
+            obs, model.offset[idx], model.jac[idx], n_world[idx], state, pivot, cfg, free_shape=free_shape,
+            weights=weights,
         )
         res = scipy.optimize.minimize(
             problem.cost_and_grad, problem.x0(), jac=True, method="L-BFGS-B",
@@ -363,6 +397,24 @@ def _fit(
             converged = True
             break
     return state, cost, converged, it, rms
+
+
+def _focus_weights(
+    obs: npt.NDArray[np.float64], model: _Model, state: _State, cfg: RegistrationConfig
+) -> npt.NDArray[np.float64] | None:
+    """Return weights 1 + alpha g (N,) of the observed points, g their Gaussian nearness to the warped grasp.
+
+    With G = sum g, the points near the grasp hold the share (1 + alpha) G / (N + alpha G) of the weight;
+    alpha makes it ``focus_share`` where it is smaller (None: it is not), up to ``_FOCUS_MAX``: where the
+    grasp's part was hardly seen, a handful of points must not carry the fit.
+    """
+    focus = math.exp(state.logs) * state.R @ (model.focus_offset + model.focus_jac @ state.z) + state.t
+    g = np.exp(-0.5 * np.sum((obs - focus) ** 2, axis=1) / cfg.focus_radius**2)
+    near, share = float(g.sum()), cfg.focus_share
+    if not near > 1e-9 or near >= share * obs.shape[0]:
+        return None
+    alpha = min((share * obs.shape[0] - near) / (near * (1.0 - share)), _FOCUS_MAX)
+    return 1.0 + alpha * g
 
 
 def _starts(angle_deg: float, centre_obj: npt.NDArray[np.float64]) -> list[npt.NDArray[np.float64]]:
