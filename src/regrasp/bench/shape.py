@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -113,6 +114,8 @@ def _summary(rows: list[dict[str, float]]) -> dict[str, float]:
         "func_pos_err_mm_p90": percentile(col["pos_mm"], 90),
         "func_rot_err_deg_median": float(np.median(col["rot_deg"])),
         "register_s_median": float(np.median(col["seconds"])),
+        # CPU time of this process: on a shared machine the wall time also counts the other processes' turns.
+        "register_cpu_s_median": float(np.median(col["cpu_seconds"])),
         "converged_fraction": float(np.mean(col["converged"])),
     }
 
@@ -164,9 +167,9 @@ def _run(config: Config) -> dict[str, Any]:
         true_world = mesh.copy().apply_transform(view.T_world_obj)
         entry: dict[str, Any] = {"id": inst.id, "n_points": int(view.points_world.shape[0])}
         for name, (sp, cfg) in methods.items():
-            t = time.perf_counter()
+            t, cpu = time.perf_counter(), time.process_time()
             fit = register(sp, view.points_world, T_init, config=cfg, camera_position=view.T_world_cam[:3, 3])
-            seconds = time.perf_counter() - t
+            seconds, cpu_seconds = time.perf_counter() - t, time.process_time() - cpu
             transfer = fit.transfer_functional()
             fitted = fit.mesh.apply_transform(fit.T_world_obj)
             row = {
@@ -174,13 +177,15 @@ def _run(config: Config) -> dict[str, Any]:
                 "pos_mm": 1000.0 * float(np.linalg.norm(transfer.T_world_functional[:3, 3] - truth[:3, 3])),
                 "rot_deg": _angle_deg(transfer.T_world_functional[:3, :3].T @ truth[:3, :3]),
                 "seconds": seconds,
+                "cpu_seconds": cpu_seconds,
                 "converged": float(fit.converged),
             }
             rows[name].append(row)
             entry[name] = row
         per_instance.append(entry)
     out: dict[str, Any] = {"category": config.category, "n_instances": len(instances),
-                           "shape_space_build_s": build_s, "latent_size": space.latent_size}
+                           "shape_space_build_s": build_s, "latent_size": space.latent_size,
+                           "blas_threads": config.threads, "load_average": list(os.getloadavg())}
     out.update(_summary(rows["shape_space"]))
     out["baseline_rigid"] = _summary(rows["baseline_rigid"])
     out["parameters"] = dataclasses.asdict(config)
