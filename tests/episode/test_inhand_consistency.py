@@ -104,7 +104,7 @@ def test_turns_whose_icp_finds_no_point_near_the_model_are_skipped(
         return real(*args, **kwargs)
     monkeypatch.setattr(inhand, "refine_in_hand", every_other_fails)
     out = _pipeline()._consistent_in_hand(frame, SimpleNamespace(model_points=points), T_true, np.eye(4))  # type: ignore[arg-type]
-    assert len(calls) == 18 and _angle_deg(out.T_world_obj, T_true) < 5.0
+    assert len(calls) == 18 + 3 and _angle_deg(out.T_world_obj, T_true) < 5.0  # every turn, then the best three
 
     def always_fails(*args, **kwargs):
         raise RegistrationError("register", expected="source points near the target", got="none")

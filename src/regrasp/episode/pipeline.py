@@ -18,6 +18,7 @@ the robot description). Ground truth never enters.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from collections.abc import Callable, Iterator
@@ -495,19 +496,31 @@ class RegraspPipeline:
         turns = np.concatenate([rotations_about_axis(np.array([0.0, 0.0, 1.0]), 12),
                                 rotations_about_axis(np.array([1.0, 0.0, 0.0]), 4)[1:],
                                 rotations_about_axis(np.array([0.0, 1.0, 0.0]), 4)[1:]])
-        config = InHandConfig(hand_half_extents=(1e-3, 1e-3, 1e-3), flips=False, axis_turns=0)
-        best: tuple[float, InHandResult] | None = None
+        fine = InHandConfig(hand_half_extents=(1e-3, 1e-3, 1e-3), flips=False, axis_turns=0)
+        # Every turn on a coarse copy (twice the voxel, stopping at twice the distance), the best three refined.
+        coarse = dataclasses.replace(fine, voxel=2.0 * fine.voxel, final_distance=2.0 * fine.final_distance)
+
+        def scored(T0: Pose, config: Any) -> tuple[float, InHandResult] | None:
+            try:
+                res = refine_in_hand(frame, target, T0, T_hand, table_z=self.table_z, config=config)
+            except RegistrationError:  # this turn leaves no observed point near the model: not a candidate
+                return None
+            free = view_consistency(frame, perceived.model_points, res.T_world_obj, table_z=None).free_space
+            return res.inlier_fraction - 2.0 * free, res
+
+        ranked: list[tuple[float, InHandResult]] = []
         for R in turns:
             M = np.eye(4)
             M[:3, :3], M[:3, 3] = R, c - R @ c
-            try:
-                res = refine_in_hand(frame, target, T_exp @ M, T_hand, table_z=self.table_z, config=config)
-            except RegistrationError:  # this turn leaves no observed point near the model: not a candidate
-                continue
-            free = view_consistency(frame, perceived.model_points, res.T_world_obj, table_z=None).free_space
-            score = res.inlier_fraction - 2.0 * free
-            if best is None or score > best[0] + 1e-9:
-                best = (score, res)
+            out = scored(T_exp @ M, coarse)
+            if out is not None:
+                ranked.append(out)
+        ranked.sort(key=lambda e: -e[0])
+        best: tuple[float, InHandResult] | None = None
+        for _, res in ranked[:3]:
+            out = scored(res.T_world_obj, fine)
+            if out is not None and (best is None or out[0] > best[0] + 1e-9):
+                best = out
         if best is None:
             raise TooFewPointsError("object points in hand", expected="some within reach of the model at one of "
                                     f"{len(turns)} turns of the expected pose", got="none",
