@@ -131,11 +131,12 @@ class SupportSamplerConfig:
     tilted_max_edge_points: int = option(200, "Edge pixels paired in each tilted view (all pairs of a random subset).")
     reach_batch: int = option(24, "With a reach test: scored candidates (both turns) whose arm reachability is tested "
                               "per IK batch, best first.")
-    reach_wanted: int = option(8, "With a reach test: stop testing (and adding tilted variants) once this many "
-                               "candidates are reachable.")
-    reach_views_below: int = option(5, "With a reach test: the steeper views are added (one at a time) while fewer "
+    reach_wanted: int = option(16, "With a reach test: stop testing (and adding tilted variants) once this many "
+                               "candidates are reachable (8 left a watering can's handover search too few grasps).")
+    reach_views_below: int = option(12, "With a reach test: the steeper views are added (one at a time) while fewer "
                                     "than this many candidates are reachable (a view costs what testing ~50 "
-                                    "candidates does).")
+                                    "candidates does). 5 kept the sampler at 0.17 s CPU but gave a watering can at the "
+                                    "protocol's pose 0.83 feasible, 12 gives 0.91 (all views: 0.97 at 0.45 s CPU).")
     reach_max: int = option(96, "With a reach test: test at most this many candidates.")
     variant_tilts_deg: tuple[float, ...] = option(
         (25.0, -25.0, 45.0, -45.0), "With a reach test that finds fewer than reach_wanted: the best tested candidates "
