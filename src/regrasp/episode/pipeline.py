@@ -418,11 +418,16 @@ class RegraspPipeline:
             NoSupportGraspError, NoFeasibleHandoverError, UnreachableError: a stage found nothing.
         """
         from regrasp.grasping.support import sample_support_grasps
+        from regrasp.planning.support_reach import SupportReach
         from regrasp.planning.view_pose import plan_view_pose
 
         with timer("supportive_grasp_sampling"):
+            # The supportive arm is asked which candidates it can take (hand clear of the table and of the
+            # functional hand at its grasp, IK): reachable grasps are selected first.
+            reach = SupportReach(self.world, T_world_functional=perceived.T_world_obj @ perceived.T_obj_functional)
             support = sample_support_grasps(perceived.mesh, perceived.T_world_obj, rng=rng, table_z=self.table_z,
-                                            gripper=self.gripper, reference_world=self.world.support_shoulder)
+                                            gripper=self.gripper, reference_world=self.world.support_shoulder,
+                                            reach=reach)
         grasps = [g for g in support.grasps
                   if all(np.linalg.norm(g.T_obj_grasp[:3, 3] - T[:3, 3]) > exclude_radius for T in exclude)]
         with timer("handover_pose_computation"):

@@ -153,7 +153,7 @@ class _Monitor:
             self.snap("use", close_up=True)
 
 
-def _place_stably(world: SimWorld, T_world_obj: Pose, *, tries: int = 3, tolerance: float = 0.02) -> Pose:
+def _place_stably(world: SimWorld, T_world_obj: Pose, *, tries: int = 6, tolerance: float = 0.02) -> Pose:
     """Let the object come to rest; where it rolled away from its place, put it back there as it lay and again.
 
     The protocol's pose (on its side, functional approach up) is not a resting pose of every object: a
@@ -161,13 +161,23 @@ def _place_stably(world: SimWorld, T_world_obj: Pose, *, tries: int = 3, toleran
     edge. Rolled and moved back to the protocol's position (same orientation, the resting one), the
     object rests where the protocol placed it; that resting pose is the trial's ground truth.
     """
+    from scipy.spatial.transform import Rotation
+
     table_z = float(world.robot.description.table_height)
     verts = np.asarray(world.instance.mesh.vertices)
+    centre = verts.mean(axis=0)
     world.settle_object()
-    for _ in range(tries):
+    for k in range(tries):
         T = world.T_world_obj_true()
         if float(np.linalg.norm(T_world_obj[:2, 3] - T[:2, 3])) <= tolerance and world.on_table():
             break
+        if float((verts @ T[:3, :3].T + T[:3, 3])[:, 2].min()) < table_z - 0.01:
+            # It rolled off the table and tumbled: its pose there is no resting pose on the table. The
+            # protocol's pose rolled about the object's own axis instead (a can then rests on its handle).
+            R = Rotation.from_rotvec([0.0, 0.0, (k + 1) * math.pi / 3.0]).as_matrix()
+            M = np.eye(4)
+            M[:3, :3], M[:3, 3] = R, centre - R @ centre
+            T = T_world_obj @ M
         T[:2, 3] = T_world_obj[:2, 3]
         # Lowest point a hair above the table, so that it settles rather than starts in contact.
         T[2, 3] += table_z + 0.002 - float((verts @ T[:3, :3].T + T[:3, 3])[:, 2].min())

@@ -185,7 +185,7 @@ class _SeedTable:
 
         The search is approximate (within 1.5 times the true k-th distance); a seed only needs to be close.
         """
-        _, index = self.tree.query(self._features(T), k=k, eps=0.5, workers=-1)
+        _, index = self.tree.query(self._features(T), k=k, eps=0.5, workers=1)  # no thread start-up per IK call
         return self.q[np.asarray(index).reshape(len(T), k)]
 
 
