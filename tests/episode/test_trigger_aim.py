@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from regrasp.episode.pipeline import PipelineConfig, trigger_aim_pose
+from regrasp.episode.pipeline import trigger_aim_pose
 from regrasp.episode.reference import trigger_hook
 from regrasp.errors import ConfigError
 from regrasp.objects import get_category
@@ -13,12 +13,15 @@ from regrasp.planning.feasibility import PlanningWorld
 from regrasp.robot import RobotModel
 from regrasp.robot.hands import Hand
 
+#: The aim that centres the hook band (measured with trigger_hook; see PipelineConfig.trigger_aim).
+CENTRED_AIM = (0.005, 0.005, -0.003, -4.0, 0.0, 0.0)
+
 
 def _shift(x: float = 0.0, y: float = 0.0, rz_deg: float = 0.0) -> np.ndarray:
     return trigger_aim_pose((x, y, 0.0, 0.0, 0.0, rz_deg))
 
 
-def test_the_default_aim_hooks_the_trigger_under_placement_errors_where_the_annotation_does_not() -> None:
+def test_the_centred_aim_hooks_the_trigger_under_placement_errors_where_the_annotation_does_not() -> None:
     robot = RobotModel.default()
     world = PlanningWorld.for_robot(robot)
     inst = get_category("spray_bottle").generate(2)
@@ -26,7 +29,7 @@ def test_the_default_aim_hooks_the_trigger_under_placement_errors_where_the_anno
     lo, hi = Hand(robot, "right").index_range()
     close = dict(hand.close)
     close[hand.index_actuator] = lo + 0.55 * (hi - lo)  # the agent's index rest (AgentConfig.index_rest)
-    aim = trigger_aim_pose(PipelineConfig().trigger_aim)
+    aim = trigger_aim_pose(CENTRED_AIM)
 
     def pulled(T: np.ndarray) -> float:
         return trigger_hook(robot, world, inst, "right", close=close, T_functional_aim=T).pulled

@@ -81,12 +81,15 @@ class PipelineConfig:
         4, "A handover search that finds no feasible candidate is run once more with this many times the transforms "
         "per grasp (1: no retry); it costs time only where the first search failed.")
     trigger_aim: tuple[float, float, float, float, float, float] = option(
-        (0.005, 0.005, -0.003, -4.0, 0.0, 0.0),
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
         "Where the functional hand aims relative to a trigger grasp carried onto the instance, in its grasp frame: "
         "x, y, z (m), then turns about x, y, z (deg). Closing, the hand sweeps the grip about 3 cm toward the wrist, "
-        "and the index finger then hooks the trigger over a lopsided band of hand placements (on a novel "
-        "bottle: y -2..+14 mm, x -9..+20 mm, about x -10..+8 deg): the aim centres the band, measured with "
-        "regrasp.episode.reference.trigger_hook (tests/episode/test_trigger_aim.py).", cli=False)
+        "and the index finger then hooks the trigger over a lopsided band of hand placements (on a novel bottle, "
+        "object free: y -2..+14 mm, x -9..+20 mm, about x -10..+8 deg; regrasp.episode.reference.trigger_hook). "
+        "(0.005, 0.005, -0.003, -4, 0, 0) centres that band and, with the earlier supportive grasps, turned 6 of 9 "
+        "unpulled triggers into pulled ones; with the reach-tested supportive grasps it made the handed-over bottle "
+        "drop (29 trials: 16 functional successes against 24 with no aim), so the default is the annotation.",
+        cli=False)
     inhand_consistency: bool = option(
         True, "In-hand ICP from turned copies of the expected pose (12 about the standing axis, 6 about the others), "
         "the winner by fit less free-space violations; off: the best fit of the in-hand refinement's own "
