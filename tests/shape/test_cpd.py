@@ -177,3 +177,21 @@ def test_even_samples_keep_cpd_of_a_shape_onto_itself_near_identity():
                                                            .displacement(moving), axis=1)))
     assert drift[10] < 0.5 * drift[1], drift
     assert drift[10] < 4e-3, drift
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 60), count=st.integers(1, 70), dim=st.integers(1, 4))
+def test_farthest_point_sampling_follows_its_definition(seed, n, count, dim):
+    # Greedy farthest-point sampling: start at the point farthest from the centroid, then repeatedly take the
+    # point whose distance to the chosen set is largest (the first such on ties, as argmax).
+    from regrasp.shape.cpd import farthest_point_indices
+
+    pts = np.random.default_rng(seed).normal(size=(n, dim))
+    got = farthest_point_indices(pts, count)
+    assert got.shape == (min(count, n),)
+    expected = [int(np.argmax(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1)))]
+    while len(expected) < min(count, n):
+        d = np.min(np.sum((pts[:, None, :] - pts[None, expected, :]) ** 2, axis=2), axis=1)
+        expected.append(int(np.argmax(d)))
+    np.testing.assert_array_equal(got, expected)
+    assert len(set(got.tolist())) == got.size or np.unique(pts, axis=0).shape[0] < got.size

@@ -127,3 +127,22 @@ def test_config_rejects_bad_values():
         ShapeSpaceConfig(explained_variance=0.0)
     with pytest.raises(ConfigError):
         ShapeSpaceConfig(samples=3)
+
+
+def test_build_runs_cpd_on_one_blas_thread(monkeypatch):
+    # Multi-threaded BLAS on CPD's thin products made a build 5x slower on a loaded two-core machine.
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    import regrasp.shape.space as space_module
+
+    seen: list[int] = []
+
+    def recording_cpd(moving, target, *, config):
+        seen.extend(pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas")
+        return cpd_nonrigid(moving, target, config=config)
+
+    monkeypatch.setattr(space_module, "cpd_nonrigid", recording_cpd)
+    small = make_category(n=3)
+    with threadpool_limits(limits=2, user_api="blas"):
+        ShapeSpace.build(small, config=TOY_CONFIG)
+    assert seen and set(seen) == {1}

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import trimesh
+from threadpoolctl import threadpool_limits
 
 from regrasp.config import option
 from regrasp.errors import ArtifactError, ConfigError, InputError
@@ -232,14 +233,18 @@ class ShapeSpace:
         rng = np.random.default_rng(cfg.seed)
         moving = _surface_sample(model_mesh(canonical), cfg.model_samples, rng, oversample=cfg.oversample)
         fields = []
-        for i, instance in enumerate(training):
-            target = _surface_sample(model_mesh(instance), cfg.samples, rng, oversample=cfg.oversample)
-            result = cpd_nonrigid(moving, target, config=cfg.cpd())
-            _log.info("CPD to %s: %d iterations, sigma %.2f mm", instance.id, result.iterations,
-                      1000 * np.sqrt(result.sigma2))
-            fields.append(result.field)
-            if progress is not None:
-                progress(i + 1, len(training))
+        # CPD's products are thin ((1000, 5) by (5, 512) chunks, (300, 300) solves): BLAS threads only wait
+        # on each other, and on a loaded machine far worse (one CPD on 2 threads at load 4: 16.6 s wall,
+        # 10.4 s CPU; on one thread 1.0 s, 0.65 s CPU; the same result).
+        with threadpool_limits(limits=1, user_api="blas"):
+            for i, instance in enumerate(training):
+                target = _surface_sample(model_mesh(instance), cfg.samples, rng, oversample=cfg.oversample)
+                result = cpd_nonrigid(moving, target, config=cfg.cpd())
+                _log.info("CPD to %s: %d iterations, sigma %.2f mm", instance.id, result.iterations,
+                          1000 * np.sqrt(result.sigma2))
+                fields.append(result.field)
+                if progress is not None:
+                    progress(i + 1, len(training))
         return cls.from_fields(
             category.name, vertices, faces, fields, ids=[inst.id for inst in training],
             T_obj_functional=canonical.T_obj_functional, functional_point=canonical.functional_point,
