@@ -111,3 +111,38 @@ def test_averaged_jacobian_pose_warp():
     np.testing.assert_allclose(ident.warp_pose(T, radius=0.05), T, atol=1e-15)
     with pytest.raises(ConfigError):
         f.warp_pose(T, radius=-1.0)
+
+
+@settings(max_examples=20, deadline=None)
+@given(rotvec=st.tuples(*[st.floats(-1.5, 1.5)] * 3), shift=st.tuples(*[st.floats(-0.2, 0.2)] * 3),
+       seed=st.integers(0, 1000))
+def test_local_rotation_of_a_rigid_field_is_its_rotation(rotvec, shift, seed):
+    # D(x) = (R - I) x + t moves every point rigidly: the best rigid fit is (R, t) whatever the weights.
+    R = Rotation.from_rotvec(rotvec).as_matrix()
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(-0.1, 0.1, (5, 3))
+    field = DeformationField(centres, np.zeros((5, 3)), 0.05, linear=R - np.eye(3), offset=np.array(shift))
+    pts = rng.uniform(-0.1, 0.1, (40, 3))
+    np.testing.assert_allclose(field.local_rotation(pts, rng.uniform(0.1, 1.0, 40)), R, atol=1e-9)
+
+
+def test_local_rotation_ignores_stretch_and_follows_a_turned_patch():
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(-0.05, 0.05, (60, 3))
+    centres = rng.uniform(-0.1, 0.1, (4, 3))
+    # A per-axis stretch of a patch spread along the same axes (S C symmetric positive definite for the
+    # diagonal stretch S and the patch's diagonal covariance C) turns nothing.
+    steps = np.linspace(-0.05, 0.05, 4)
+    lattice = np.stack(np.meshgrid(steps, 0.5 * steps, 2.0 * steps, indexing="ij"), axis=-1).reshape(-1, 3)
+    stretch = DeformationField(centres, np.zeros((4, 3)), 0.05, linear=np.diag([0.3, -0.2, 0.1]))
+    np.testing.assert_allclose(stretch.local_rotation(lattice, np.ones(len(lattice))), np.eye(3), atol=1e-9)
+    # Weights select the patch: points near +x turned by 20 deg about z, the rest left alone; all the
+    # weight on the turned patch gives its rotation.
+    R = Rotation.from_rotvec([0.0, 0.0, np.radians(20.0)]).as_matrix()
+    field = DeformationField(centres, np.zeros((4, 3)), 0.05, linear=R - np.eye(3))
+    w = (pts[:, 0] > 0).astype(float)
+    np.testing.assert_allclose(field.local_rotation(pts, w), R, atol=1e-9)
+    with pytest.raises(ShapeError):
+        field.local_rotation(pts, np.zeros(60))
+    with pytest.raises(ShapeError):
+        field.local_rotation(pts, -np.ones(60))

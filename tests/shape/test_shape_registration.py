@@ -126,3 +126,33 @@ def test_bad_input_raises_typed_errors(toy_space, view):
     skewed[:3, :3] *= 1.5
     with pytest.raises(InvalidPoseError):
         register(toy_space, observed, skewed)
+
+
+def test_functional_transfer_rotation_follows_a_rigidly_turned_space(toy_space):
+    # A space whose every code means the same rigid motion (R, t) of the canonical model: the carried
+    # grasp is that motion of the canonical grasp, by either rotation rule, and the point moves with it.
+    import dataclasses
+
+    from regrasp.errors import ConfigError
+    from regrasp.shape.field import DeformationField
+    from regrasp.shape.registration import ShapeFit
+
+    R = Rotation.from_rotvec([0.2, -0.1, 0.3]).as_matrix()
+    t = np.array([0.01, -0.02, 0.005])
+    rigid = DeformationField(toy_space.centres, np.zeros_like(toy_space.centres), toy_space.beta,
+                             linear=R - np.eye(3), offset=t)
+    space = dataclasses.replace(toy_space, mean=rigid.parameters(), basis=np.zeros((1, rigid.parameters().size)),
+                                explained=np.ones(1), training_codes=np.zeros((toy_space.training_codes.shape[0], 1)))
+    fit = ShapeFit(space, np.zeros(1), 1.0, T_WORLD_OBJ, 0.0, True, 1, 0.0)
+    expected = np.eye(4)
+    expected[:3, :3], expected[:3, 3] = R, t
+    expected = expected @ space.T_obj_functional
+    for rotation in ("surface", "jacobian"):
+        transfer = fit.transfer_functional(rotation=rotation)
+        np.testing.assert_allclose(transfer.T_obj_functional, expected, atol=1e-9)
+        np.testing.assert_allclose(transfer.T_world_functional, T_WORLD_OBJ @ expected, atol=1e-9)
+        np.testing.assert_allclose(transfer.functional_point_obj, R @ space.functional_point + t, atol=1e-12)
+    with pytest.raises(ConfigError):
+        fit.transfer_functional(rotation="twist")
+    with pytest.raises(ConfigError):
+        fit.transfer_functional(radius=0.0)

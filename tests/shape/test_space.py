@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from shape_toys import TOY_CONFIG, make_category
 
-from regrasp.errors import ArtifactError, InputError
+from regrasp.errors import ArtifactError, ConfigError, InputError
 from regrasp.shape.cpd import cpd_nonrigid
 from regrasp.shape.field import DeformationField
 from regrasp.shape.space import SHAPE_SPACE_VERSION, ShapeSpace, ShapeSpaceConfig, cache_dir
@@ -146,3 +146,25 @@ def test_build_runs_cpd_on_one_blas_thread(monkeypatch):
     with threadpool_limits(limits=2, user_api="blas"):
         ShapeSpace.build(small, config=TOY_CONFIG)
     assert seen and set(seen) == {1}
+
+
+def test_training_set_extension_draws_the_categorys_next_training_instances():
+    from regrasp.objects import get_category
+    from regrasp.objects.category import TRAINING_SEED_BASE, TRAINING_SIZES, generate_instance
+    from regrasp.shape.space import model_mesh, training_instances
+
+    mug = get_category("mug")
+    n = TRAINING_SIZES["mug"]
+    assert training_instances(mug, n - 1) == list(mug.training)  # never shortened
+    extended = training_instances(mug, n + 2)
+    assert extended[:n] == list(mug.training)
+    assert [inst.id for inst in extended[n:]] == [f"mug_train_{i:02d}" for i in (n, n + 1)]
+    assert [inst.seed for inst in extended[n:]] == [TRAINING_SEED_BASE + n, TRAINING_SEED_BASE + n + 1]
+    # New shapes, none of them a test instance (test seeds lie below TRAINING_SEED_BASE).
+    assert not np.array_equal(model_mesh(extended[n]).vertices, model_mesh(extended[n + 1]).vertices)
+    assert not np.array_equal(model_mesh(extended[n]).vertices, model_mesh(generate_instance("mug", 0)).vertices)
+    # A category without a generator keeps its own training set.
+    toy = make_category(n=3)
+    assert training_instances(toy, 10) == toy.training
+    with pytest.raises(ConfigError):
+        ShapeSpaceConfig(training_size=1)

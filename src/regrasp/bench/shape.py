@@ -185,6 +185,7 @@ def _run(config: Config) -> dict[str, Any]:
         per_instance.append(entry)
     out: dict[str, Any] = {"category": config.category, "n_instances": len(instances),
                            "shape_space_build_s": build_s, "latent_size": space.latent_size,
+                           "training_instances": len(space.training_ids),
                            "blas_threads": config.threads, "load_average": list(os.getloadavg())}
     out.update(_summary(rows["shape_space"]))
     out["baseline_rigid"] = _summary(rows["baseline_rigid"])

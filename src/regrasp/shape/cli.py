@@ -47,7 +47,7 @@ def register(sub: Any) -> None:
 def _build(args: argparse.Namespace) -> int:
     from regrasp.objects import get_category
     from regrasp.progress import track
-    from regrasp.shape.space import ShapeSpace, ShapeSpaceConfig
+    from regrasp.shape.space import ShapeSpace, ShapeSpaceConfig, training_instances
 
     config = config_from_namespace(ShapeSpaceConfig, args)
     t0 = time.perf_counter()
@@ -55,7 +55,8 @@ def _build(args: argparse.Namespace) -> int:
         space = ShapeSpace.for_category(args.category, config=config, rebuild=True)
     else:
         category = get_category(args.category)
-        bar = iter(track(range(len(category.training)), f"CPD to {len(category.training)} instances"))
+        count = len(training_instances(category, config.training_size))
+        bar = iter(track(range(count), f"CPD to {count} instances"))
         next(bar, None)
 
         def step(done: int, total: int) -> None:

@@ -121,6 +121,29 @@ class DeformationField:
             out[s : s + _BLOCK] = -(disp[:, :, None] * x[:, None, :] - (g @ cross).reshape(-1, 3, 3))
         return out / (self.beta * self.beta) + self.linear
 
+    def local_rotation(
+        self, points: npt.NDArray[np.float64], weights: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.float64]:
+        """Return the rotation (3, 3) of the weighted best rigid fit of ``points`` (N, 3) to their warped positions.
+
+        The Kabsch / Umeyama solution: with centred points a, warped centred points b and weights w (N,),
+        R = argmax tr(R^T sum_n w_n b_n a_n^T) over proper rotations (the rotation a patch of surface
+        turns by under the field, however it stretches). A field that is a rigid motion gives its rotation.
+
+        Raises:
+            ShapeError: weights not (N,) non-negative with a positive sum.
+        """
+        p = check_points("points", points)
+        w = check_array("weights", weights, (p.shape[0],))
+        if np.any(w < 0.0) or not float(w.sum()) > 0.0:
+            raise ShapeError("weights", expected="non-negative weights with a positive sum")
+        q = self.apply(p)
+        w = w / float(w.sum())
+        a, b = p - w @ p, q - w @ q
+        u, _, vt = np.linalg.svd((b * w[:, None]).T @ a)  # sum_n w_n b_n a_n^T = U S V^T
+        d = np.sign(np.linalg.det(u @ vt)) or 1.0
+        return np.asarray(u @ np.diag([1.0, 1.0, d]) @ vt, dtype=np.float64)
+
     def warp_pose(self, T_src_x: npt.NDArray[np.float64], *, radius: float = 0.0) -> npt.NDArray[np.float64]:
         """Return the pose (4, 4) carried by the field: origin warped, rotation through polar(I + dD/dx) R.
 

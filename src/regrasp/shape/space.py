@@ -2,7 +2,9 @@
 
 Training: the canonical mesh is prepared (subdivision, then quadric decimation to a few hundred vertices).
 Non-rigid CPD (pre-aligned by a per-axis scaling, kept in the field) moves an area-uniform sample of the
-canonical surface onto an area-uniform sample of every training instance: CPD fits mixture centroids to
+canonical surface onto an area-uniform sample of every training instance (the category's training set,
+extended to ``training_size`` by the next instances of its training seed range: 8 instances left the
+watering can's space too narrow for novel cans, see TRAINING_SIZE): CPD fits mixture centroids to
 the data density, so the decimated vertices themselves (dense where the surface bends) would drag the fit
 out of shape. The samples are evenly spaced (farthest-point subsets of a dense random sample), not
 independent random draws: a random draw leaves gaps and clumps wider than CPD's final sigma, and CPD then
@@ -22,7 +24,9 @@ grasp poses).
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import importlib
 import json
 import logging
 import os
@@ -39,6 +43,8 @@ from threadpoolctl import threadpool_limits
 
 from regrasp.config import option
 from regrasp.errors import ArtifactError, ConfigError, InputError
+from regrasp.objects.category import CATEGORY_NAMES, TRAINING_SEED_BASE, build_instance
+from regrasp.objects.params import sample_params
 from regrasp.shape.cpd import NonRigidCpdConfig, cpd_nonrigid, farthest_point_indices
 from regrasp.shape.field import DeformationField
 from regrasp.typing import check_array
@@ -52,6 +58,14 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
+
+#: Default number of instances a built-in category's space is built from (see ShapeSpaceConfig.training_size).
+#: The spray bottle has 16 training instances, the can and the mug 8. With 8 the can's space lay 4.3 mm
+#: (median chamfer) from 12 held-out cans at its best (each one's own CPD field projected onto it; the
+#: field itself 2.4 mm), with 16 3.3 mm. On the rendered views of bench shape, 16 against 8: can 5.1 ->
+#: 4.5 mm chamfer, 9.8 -> 8.6 mm functional error; on 12 other held-out cans (seeds 200-211) 6.0 -> 5.4 mm and
+#: 10.4 -> 8.8 mm; mug 5.1 -> 3.0 mm functional error, chamfer 1.40 -> 1.44 mm. 24 and 32 were not better.
+TRAINING_SIZE = 16
 
 #: Version of the npz layout; files of another version are refused (rebuild them).
 SHAPE_SPACE_VERSION = 2  # 2: evenly spaced CPD samples, outliers per 0.1 m (every built field changed)
@@ -82,6 +96,10 @@ class ShapeSpaceConfig:
         0.999, "Keep the fewest components explaining this variance fraction (size alone explains ~98 %)."
     )
     max_components: int = option(12, "Latent size cap.")
+    training_size: int = option(
+        TRAINING_SIZE, "Instances the space is built from at least: a built-in category's training set is extended "
+        "with the next instances of its training seed range (never a test seed) where it has fewer.",
+    )
     seed: int = option(0, "Seed of the surface sampling.")
     oversample: int = option(
         10, "Even samples are a farthest-point subset of this many times as many random ones (1: random)."
@@ -92,6 +110,8 @@ class ShapeSpaceConfig:
             raise ConfigError("explained_variance", expected="in (0, 1]", got=repr(self.explained_variance))
         if self.oversample < 1:
             raise ConfigError("oversample", expected=">= 1", got=repr(self.oversample))
+        if self.training_size < 2:
+            raise ConfigError("training_size", expected=">= 2", got=repr(self.training_size))
         if self.max_components < 1 or min(self.samples, self.model_samples) < 10:
             raise ConfigError("max_components / samples / model_samples", expected=">= 1 / >= 10 / >= 10",
                               got=f"{self.max_components} / {self.samples} / {self.model_samples}")
@@ -113,6 +133,31 @@ def model_mesh(instance: Any) -> trimesh.Trimesh:
     if not isinstance(out, trimesh.Trimesh):
         raise InputError(f"instance {instance.id!r}", expected="meshes that concatenate to one mesh")
     return out
+
+
+def training_instances(category: Any, size: int) -> list[Any]:
+    """Return ``category``'s training instances, extended to ``size`` for a built-in generated category.
+
+    Instance i of the extension is the one the category itself would draw as training instance i (seed
+    ``TRAINING_SEED_BASE + i``, id ``<name>_train_<i>``): the training set as if it were that large, and
+    disjoint from every test seed. User categories (no generator) keep their own training set.
+    """
+    training = list(category.training)
+    name = getattr(category, "name", None)
+    if len(training) >= size or getattr(category, "generator", None) is None or name not in CATEGORY_NAMES:
+        return training
+    return training + list(_extension(str(name), len(training), size))
+
+
+@functools.lru_cache(maxsize=8)
+def _extension(name: str, start: int, stop: int) -> tuple[Any, ...]:
+    module = importlib.import_module(f"regrasp.objects.{name}")
+    out = []
+    for i in range(start, stop):
+        seed = TRAINING_SEED_BASE + i
+        params = sample_params(module.PARAMS, np.random.default_rng(seed))
+        out.append(build_instance(name, params, id=f"{name}_train_{i:02d}", seed=seed))
+    return tuple(out)
 
 
 def cache_dir() -> Path:
@@ -221,7 +266,7 @@ class ShapeSpace:
         from regrasp.objects.prepare import prepare_mesh
 
         cfg = config or ShapeSpaceConfig()
-        training = list(category.training)
+        training = training_instances(category, cfg.training_size)
         if len(training) < 2:
             raise InputError(
                 f"training set of {category.name!r}", expected="at least 2 instances", got=str(len(training))
@@ -384,7 +429,7 @@ class ShapeSpace:
         category = get_category(name)
         digest = hashlib.sha256(json.dumps(asdict(cfg), sort_keys=True).encode())
         digest.update(str(SHAPE_SPACE_VERSION).encode())
-        for inst in category.training:
+        for inst in training_instances(category, cfg.training_size):
             digest.update(np.ascontiguousarray(model_mesh(inst).vertices, dtype=np.float64).tobytes())
         path = (cache or cache_dir() / "shape") / f"{name}-{digest.hexdigest()[:16]}.npz"
         if path.exists() and not rebuild:
