@@ -257,6 +257,8 @@ class _Problem:
         cfg: RegistrationConfig, *, free_shape: bool, weights: npt.NDArray[np.float64] | None = None,
     ) -> None:
         self.obs, self.p0, self.E, self.state, self.pivot, self.cfg = obs, p0, E, state, pivot, cfg
+        # (3N, K) view for matrix-vector products (a batched (N, 3, K) @ (K,) is several times slower).
+        self.E2 = np.ascontiguousarray(E).reshape(-1, E.shape[2])
         # Per-point weights of mean 1 (the data term's scale against the prior stays that of N points).
         self.weights = None if weights is None else weights * (weights.shape[0] / float(np.sum(weights)))
         self.free_shape = free_shape
@@ -282,7 +284,7 @@ class _Problem:
         omega, shift, dlogs, z = self.unpack(x)
         Rw = _exp_so3(omega)
         s = math.exp(self.state.logs + dlogs)
-        p = self.p0 + self.E @ z  # (N, 3) object frame
+        p = self.p0 + (self.E2 @ z).reshape(-1, 3)  # (N, 3) object frame
         sp_world = s * p @ self.state.R.T  # s R p
         a = (sp_world + self.state.t - self.pivot) @ Rw.T
         r = a + self.pivot + shift - self.obs
@@ -320,7 +322,7 @@ class _Problem:
                 grad[6] = (float(np.sum(G * (sp_world @ Rw.T))) + prior * 2.0 * logs / cfg.scale_prior**2) * _LOGS_UNIT
             # d m / d z = Rw s R E: pull G back into the object frame once, then contract with E.
             back = s * (G @ Rw) @ self.state.R  # (N, 3)
-            grad[7:] = np.einsum("na,nak->k", back, self.E) + prior * 2.0 * z
+            grad[7:] = back.reshape(-1) @ self.E2 + prior * 2.0 * z
         return cost, grad
 
     def apply(self, x: npt.NDArray[np.float64]) -> _State:
@@ -360,15 +362,17 @@ def _model(space: ShapeSpace, cfg: RegistrationConfig) -> _Model:
     return model
 
 
-def _positions(model: _Model, state: _State, idx: Any) -> npt.NDArray[np.float64]:
-    p_obj = model.offset[idx] + model.jac[idx] @ state.z
+def _positions(model: _Model, state: _State) -> npt.NDArray[np.float64]:
+    """Return the world positions (P, 3) of all model samples under ``state``."""
+    jac = model.jac.reshape(-1, model.jac.shape[2])  # (3P, K) view: one matrix-vector product
+    p_obj = model.offset + (jac @ state.z).reshape(-1, 3)
     return math.exp(state.logs) * p_obj @ state.R.T + state.t
 
 
 def _warped_normals(normals: npt.NDArray[np.float64], field_jac: npt.NDArray[np.float64],
                     z: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     # Normals move with the field: n' ~ (I + dD/dx)^-T n.
-    J = np.eye(3) + field_jac @ np.concatenate([[1.0], z])
+    J = np.eye(3) + (field_jac.reshape(-1, field_jac.shape[3]) @ np.concatenate([[1.0], z])).reshape(-1, 3, 3)
     out = np.linalg.solve(np.transpose(J, (0, 2, 1)), normals[:, :, None])[:, :, 0]
     return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
 
@@ -392,7 +396,7 @@ def _fit(
         if normals_code is None or not np.array_equal(normals_code, state.z):
             normals_obj, normals_code = _normals(model, state.z), state.z.copy()
         assert normals_obj is not None  # set on the first step (internal invariant, not user input)
-        world = _positions(model, state, slice(None))
+        world = _positions(model, state)
         n_world = normals_obj @ state.R.T
         keep = np.arange(world.shape[0])
         if camera is not None:
@@ -417,7 +421,7 @@ def _fit(
         new_state = problem.apply(res.x)
         cost = float(res.fun)
         rms = float(np.sqrt(np.mean(problem.residuals(res.x)[-1] ** 2)))
-        motion = _positions(model, new_state, idx) - world[idx]
+        motion = _positions(model, new_state)[idx] - world[idx]
         state = new_state
         settled = abs(previous - cost) <= cfg.cost_tolerance * abs(cost)
         previous = cost
