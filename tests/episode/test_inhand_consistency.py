@@ -111,3 +111,28 @@ def test_turns_whose_icp_finds_no_point_near_the_model_are_skipped(
     monkeypatch.setattr(inhand, "refine_in_hand", always_fails)
     with pytest.raises(TooFewPointsError, match="object points in hand"):
         _pipeline()._consistent_in_hand(frame, SimpleNamespace(model_points=points), T_true, np.eye(4))  # type: ignore[arg-type]
+
+
+def test_the_in_hand_turns_on_two_threads_give_what_one_thread_gives(
+        mug_view: tuple[RGBDFrame, np.ndarray, np.ndarray]) -> None:
+    import dataclasses
+
+    frame, T_true, points = mug_view
+    c = points.mean(axis=0)
+    M = np.eye(4)
+    M[:3, :3] = Rotation.from_euler("z", 150.0, degrees=True).as_matrix()
+    M[:3, 3] = c - M[:3, :3] @ c
+    out = []
+    for workers in (1, 2):
+        pipeline = _pipeline()
+        pipeline.config = dataclasses.replace(pipeline.config, workers=workers)
+        out.append(pipeline._consistent_in_hand(frame, SimpleNamespace(model_points=points), T_true @ M, np.eye(4)))  # type: ignore[arg-type]
+    np.testing.assert_array_equal(out[0].T_world_obj, out[1].T_world_obj)
+    assert out[0].inlier_fraction == out[1].inlier_fraction and _angle_deg(out[1].T_world_obj, T_true) < 5.0
+
+
+def test_a_pipeline_with_no_worker_thread_is_refused() -> None:
+    from regrasp.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="workers"):
+        RegraspPipeline(RobotModel.default(), "spray_bottle", PipelineConfig(workers=0))

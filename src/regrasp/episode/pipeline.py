@@ -90,6 +90,13 @@ class PipelineConfig:
         "unpulled triggers into pulled ones; with the reach-tested supportive grasps it made the handed-over bottle "
         "drop (29 trials: 16 functional successes against 24 with no aim), so the default is the annotation.",
         cli=False)
+    handle_aim: tuple[float, float, float, float, float, float] = option(
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        "Where the functional hand aims relative to a handle grasp (a category without a trigger) carried onto the "
+        "instance, in its grasp frame: x, y, z (m), then turns about x, y, z (deg); z is the approach, toward the "
+        "bar. Closing on a bar deeper than the finger's wrap centre, the fingertips push it away (a can turned in "
+        "the supportive gripper and fell); 8 mm deeper on 30 watering cans at yaw 0 gave 8 grasps / 3 functional "
+        "against 8 / 4 without, so the default is the annotation.", cli=False)
     inhand_consistency: bool = option(
         True, "In-hand ICP from turned copies of the expected pose (12 about the standing axis, 6 about the others), "
         "the winner by fit less free-space violations; off: the best fit of the in-hand refinement's own "
@@ -103,6 +110,11 @@ class PipelineConfig:
     inhand_registration_max_shift: float = option(
         0.03, "The in-hand registration is kept only if it moves the functional grasp at most this far (m) from "
         "where the in-hand ICP put it.")
+    workers: int = option(
+        2, "Threads that register the pose candidates and run the in-hand ICP turns side by side (1: one after "
+        "the other; the results are the same). The solvers release the GIL in their numerical kernels: four spray "
+        "bottle registrations took 2.3-4.6 s one after the other and 1.1-2.6 s on two threads (loaded machine, "
+        "same CPU seconds).")
     threads: int = option(1, "torch threads of the network (on 2 loaded cores 1 thread took 0.23 s per frame, 2 "
                           "threads 1.13 s: the other core runs the simulation or a second trial; bench perceive).")
 
@@ -122,6 +134,7 @@ def trigger_aim_pose(aim: tuple[float, ...]) -> Pose:
 
 
 _F = TypeVar("_F", bound=Callable[..., Any])
+_T = TypeVar("_T")
 
 
 def _one_blas_thread(func: _F) -> _F:
@@ -248,7 +261,10 @@ class RegraspPipeline:
         from regrasp.shape.space import ShapeSpace
 
         category = get_category(self.category)  # UnknownNameError with the known names
-        self._aim = trigger_aim_pose(self.config.trigger_aim) if category.canonical.trigger is not None else np.eye(4)
+        if self.config.workers < 1:
+            raise ConfigError("workers", expected="at least 1 thread", got=str(self.config.workers))
+        self._aim = trigger_aim_pose(self.config.trigger_aim if category.canonical.trigger is not None
+                                     else self.config.handle_aim)
         self.world = PlanningWorld.for_robot(self.robot)
         self.handover_config = HandoverConfig(min_grasp_separation=self.config.support_separation)
         for side in (self.world.support_side, self.world.functional_side):
@@ -355,10 +371,20 @@ class RegraspPipeline:
             # ... and the shape-space fit decides between the best two: on rendered views of novel spray
             # bottles the right turn had the clearly lower registration cost every time (0.24-0.41 against
             # 0.54-0.99), where the rigid canonical model's scores were a toss-up.
-            fits = [register(self.space, points, T0, camera_position=frame.T_world_cam[:3, 3])
-                    for T0, _, _ in ranked[: self.config.registration_candidates]]
+            camera = frame.T_world_cam[:3, 3]
+            fits = self._map(lambda T0: register(self.space, points, T0, camera_position=camera),
+                             [T0 for T0, _, _ in ranked[: self.config.registration_candidates]])
             fit = min(fits, key=lambda f: f.cost)
             return self._perceived(det, _on_table(fit, self.table_z), kind)
+
+    def _map(self, func: Callable[[Any], _T], items: list[Any]) -> list[_T]:
+        """``[func(x) for x in items]``, on :attr:`PipelineConfig.workers` threads (BLAS single-threaded in each)."""
+        if self.config.workers <= 1 or len(items) <= 1:
+            return [func(x) for x in items]
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(self.config.workers, len(items))) as pool:
+            return list(pool.map(func, items))
 
     def _perceived(self, det: Detection, fit: ShapeFit, kind: str) -> Perceived:
         """The registered object of ``fit``: its mesh, aimed functional grasp, sphere cover and ICP samples."""
@@ -516,17 +542,15 @@ class RegraspPipeline:
             free = view_consistency(frame, perceived.model_points, res.T_world_obj, table_z=None).free_space
             return res.inlier_fraction - 2.0 * free, res
 
-        ranked: list[tuple[float, InHandResult]] = []
+        starts = []
         for R in turns:
             M = np.eye(4)
             M[:3, :3], M[:3, 3] = R, c - R @ c
-            out = scored(T_exp @ M, coarse)
-            if out is not None:
-                ranked.append(out)
+            starts.append(T_exp @ M)
+        ranked = [out for out in self._map(lambda T0: scored(T0, coarse), starts) if out is not None]
         ranked.sort(key=lambda e: -e[0])
         best: tuple[float, InHandResult] | None = None
-        for _, res in ranked[:3]:
-            out = scored(res.T_world_obj, fine)
+        for out in self._map(lambda T0: scored(T0, fine), [res.T_world_obj for _, res in ranked[:3]]):
             if out is not None and (best is None or out[0] > best[0] + 1e-9):
                 best = out
         if best is None:
