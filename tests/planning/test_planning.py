@@ -338,3 +338,25 @@ def test_handover_for_a_grasp_already_held_skips_the_initial_pose_filter(world, 
     # The handover holds the object by that grasp and puts the functional grasp where the plan says.
     T_sup = world.grasp_poses(world.support_side, again.q_support[None])[0]
     np.testing.assert_allclose(T_sup, again.T_world_obj @ plan.grasp.T_obj_grasp, atol=3e-3)
+
+
+def test_view_pose_tilts_the_approach_across_the_axis_before_giving_up_the_range(world, bottle, monkeypatch):
+    """Where no tilt up to 45 degrees can be held (here: IK refused for them), a steeper one in range is taken."""
+    from regrasp.planning.view_pose import MIN_RANGE, plan_view_pose
+
+    _, _, plan = _plan(world, bottle)
+    spheres = object_spheres(bottle.mesh)
+    T_cam = world.robot.T_world_camera(world.model_data())
+    real = world.solve
+
+    def steep_only(side, T_world_grasp, **kwargs):
+        ik = real(side, T_world_grasp, **kwargs)
+        T_fun = np.asarray(T_world_grasp) @ np.linalg.inv(plan.grasp.T_obj_grasp) @ bottle.T_obj_functional
+        tilt = np.degrees(np.arccos(np.clip(np.abs(T_fun[:, :3, 2] @ T_cam[:3, 2]), -1.0, 1.0)))
+        return ik._replace(success=ik.success & (tilt > 50.0))
+
+    monkeypatch.setattr(world, "solve", steep_only)
+    view = plan_view_pose(world, plan.grasp, bottle.T_obj_functional, spheres, rng=np.random.default_rng(1))
+    assert 55.0 < view.tilt_deg <= 90.0 + 1e-6
+    T = view.T_world_obj
+    assert np.min((spheres.centers @ T[:3, :3].T + T[:3, 3] - T_cam[:3, 3]) @ T_cam[:3, 2]) >= MIN_RANGE

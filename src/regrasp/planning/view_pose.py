@@ -14,6 +14,10 @@ candidate of the first tier with one winning:
    the functional side (trigger, handle) rather than the palm side;
 3. and 4. tilts of the approach (10 to 45 degrees) and offsets of the point (5, 10 cm), away, then toward.
 
+Each at f_o's distance, then 10, 20 and 30 cm farther, every part of the object beyond the camera's
+minimal range; then tilts of 60 to 90 degrees (the approach across the optical axis: a large can seen
+from the side rather than with its body in front of the sensor); last, f_o without the range rule.
+
 Within a tier, candidates are ordered by tilt (degrees) plus offset (centimetres), then the smallest spin.
 """
 
@@ -54,9 +58,13 @@ def _axis_rotation(axis: FloatArray, angle: FloatArray) -> FloatArray:
     return np.eye(3) + s * K + (1.0 - c) * (K @ K)
 
 
+#: Tilts of the approach from the optical axis tried around f_o (degrees).
+_TILTS = (10.0, 20.0, 30.0, 45.0)
+
+
 def view_candidates(T_world_camera: object, *, toward_camera: bool = False, distance: float = VIEW_DISTANCE,
                     spins: int = 24,
-                    tilts_deg: tuple[float, ...] = (10.0, 20.0, 30.0, 45.0), offsets: tuple[float, ...] = (0.05, 0.1),
+                    tilts_deg: tuple[float, ...] = _TILTS, offsets: tuple[float, ...] = (0.05, 0.1),
                     ) -> tuple[FloatArray, FloatArray]:
     """Return (poses (N, 4, 4) of the functional grasp frame, distances (N,) to f_o), closest first.
 
@@ -130,13 +138,17 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
     q_best = np.zeros(7)
     toward_chosen, tried, found = False, 0, False
     distance = VIEW_DISTANCE
-    # Tiers of distance with the range rule; last, f_o itself without it (a large can may have no pose
-    # whose every part is in range: a view with its near side blind beats no view).
-    for extra, ranged in ((0.0, True), (0.1, True), (0.2, True), (0.3, True), (0.0, False)):
+    # Tiers of distance with the range rule; then steeper tilts of the approach (up to across the optical
+    # axis) with it; last, f_o itself without it. A large can often has no pose near f_o whose every part
+    # is in range: held at f_o unranged, 80-90% of its sphere centres lay nearer than the range and 199 of
+    # its 17053 pixels had depth, too few for the in-hand refinement; seen from the side it is in view.
+    steep = (60.0, 75.0, 90.0)
+    for extra, ranged, tilts in ((0.0, True, _TILTS), (0.1, True, _TILTS), (0.2, True, _TILTS), (0.3, True, _TILTS),
+                                 (0.0, True, steep), (0.1, True, steep), (0.0, False, _TILTS)):
         distance = VIEW_DISTANCE + extra
         tiers: list[tuple[bool, FloatArray, np.ndarray]] = []
         for toward in (False, True):
-            F, dist = view_candidates(T_cam, toward_camera=toward, distance=distance, spins=spins)
+            F, dist = view_candidates(T_cam, toward_camera=toward, distance=distance, spins=spins, tilts_deg=tilts)
             tiers.append((toward, F, dist < 1.0))
         # One IK batch per pair of tiers (spins away + spins toward, then tilts/offsets away + toward): small
         # batches cost about their per-call overhead, so the pair costs what one tier would.
