@@ -71,6 +71,14 @@ class AgentConfig:
         "closing and held), or preshape (fingers half way: 18 of 23 touched first, which pushes a held mug round "
         "in the supportive gripper, and 2 of 9 can approaches did not hold). A trigger's approach is always preshaped "
         "(the trigger aim is measured with it).", choices=("open", "preshape"))
+    functional_retries: int = option(
+        1, "Times the functional hand, closed on nothing at the handover (its closure at least functional_empty), "
+        "opens, backs off to its pregrasp and tries again after a new in-hand measurement, instead of releasing "
+        "the object to fall (0: no retry).")
+    functional_empty: float = option(
+        0.975, "A functional hand closed at least this far (fraction of its closed-on-nothing posture) holds "
+        "nothing: of 90 watering-can and 90 mug trials, every held object left it at most 0.97, and 17 of the 41 "
+        "dropped ones at 0.98 or more.")
     tilt_deg: float = option(70.0, "Pouring tilt of a can or mug in use (deg).")
     uncorrected_fallback: bool = option(True, "When the in-hand view shows too little of the object to measure it, go "
                                         "on with the grasp as planned instead of failing the trial ('inhand').")
@@ -98,6 +106,10 @@ class _Untaken(AgentFailure):
 
     def __init__(self, detail: str) -> None:
         super().__init__("motion", detail)
+
+
+class _EmptyHand(Exception):
+    """The functional hand closed on nothing at the handover and backed off; the object is still held."""
 
 
 @dataclass
@@ -456,74 +468,93 @@ class RegraspAgent:
                 exclude.append(plan.grasp.T_obj_grasp)
                 self._undo_support(io, run, rng)
                 continue
-            held = HeldObject(perceived.spheres, T_grasp_obj)
-            # The observation pose again for the grasp as taken (the arm's measured joints): the plan's
-            # pose assumed the planned grasp, and the object held a few millimetres off can touch there.
-            from regrasp.grasping.grasp import Grasp
-            from regrasp.planning.view_pose import plan_view_pose
+            replan = False
+            for attempt in range(1 + max(0, cfg.functional_retries)):
+                held = HeldObject(perceived.spheres, T_grasp_obj)
+                # The observation pose again for the grasp as taken (the arm's measured joints): the plan's
+                # pose assumed the planned grasp, and the object held a few millimetres off can touch there.
+                from regrasp.grasping.grasp import Grasp
+                from regrasp.planning.view_pose import plan_view_pose
 
-            with run.timer("observation_pose_computation"):
+                with run.timer("observation_pose_computation"):
+                    try:
+                        view = plan_view_pose(self.world, Grasp(invert(T_grasp_obj)), perceived.T_obj_functional,
+                                              perceived.spheres, rng=rng)
+                    except UnreachableError as exc:
+                        raise AgentFailure("no_view_pose", f"for the grasp as taken: {exc}") from None
+                self._goto(io, run, {self.sup: view.q_support, self.fun: self.world.home[self.fun]}, rng=rng,
+                           held=held, endpoint_contact=True, what="observation pose")
+                io.wait(0.3)  # let the object stop swinging before the picture
+                frame = self.pipeline.self_filter(io.observe(rng), io.robot_qpos(), timer=run.timer)
+                run.frames["in_hand"] = frame
                 try:
-                    view = plan_view_pose(self.world, Grasp(invert(T_grasp_obj)), perceived.T_obj_functional,
-                                          perceived.spheres, rng=rng)
-                except UnreachableError as exc:
-                    raise AgentFailure("no_view_pose", f"for the grasp as taken: {exc}") from None
-            self._goto(io, run, {self.sup: view.q_support, self.fun: self.world.home[self.fun]}, rng=rng,
-                       held=held, endpoint_contact=True, what="observation pose")
-            io.wait(0.3)  # let the object stop swinging before the picture
-            frame = self.pipeline.self_filter(io.observe(rng), io.robot_qpos(), timer=run.timer)
-            run.frames["in_hand"] = frame
-            try:
-                meas, T_grasp_obj_meas = self.pipeline.measure_in_hand(
-                    frame, perceived, io.joint_positions(self.sup), T_grasp_obj, timer=run.timer)
-            except TooFewPointsError as exc:
-                if not cfg.uncorrected_fallback:
-                    raise AgentFailure("inhand", str(exc)) from None
-                # Too little of the object in view (a large can mostly behind the gripper): go on with the
-                # grasp as planned; the handover is still re-solved from the arm's measured joints.
-                from regrasp.perception.inhand import InHandResult
+                    meas, T_grasp_obj_meas = self.pipeline.measure_in_hand(
+                        frame, perceived, io.joint_positions(self.sup), T_grasp_obj, timer=run.timer)
+                except TooFewPointsError as exc:
+                    if not cfg.uncorrected_fallback:
+                        raise AgentFailure("inhand", str(exc)) from None
+                    # Too little of the object in view (a large can mostly behind the gripper): go on with the
+                    # grasp as planned; the handover is still re-solved from the arm's measured joints.
+                    from regrasp.perception.inhand import InHandResult
 
-                T_world_obj_planned = self._grasp_pose(self.sup, io.joint_positions(self.sup)) @ T_grasp_obj
-                meas, T_grasp_obj_meas = InHandResult(T_world_obj_planned, np.eye(4), float("nan"), 0), T_grasp_obj
-                run.log("in_hand", f"no correction, the grasp as planned ({exc})")
-            else:
-                if self.pipeline.config.inhand_registration:
-                    again = self.pipeline.register_in_hand(frame, perceived, meas.T_world_obj, timer=run.timer)
-                    if again is not None:  # the shape as the second view shows it, where it is in the hand now
-                        perceived = again
-                        run.perceived = perceived
-                        T_world_grasp = self._grasp_pose(self.sup, io.joint_positions(self.sup))
-                        T_grasp_obj_meas = invert(T_world_grasp) @ perceived.T_world_obj
-                        meas = dataclasses.replace(meas, T_world_obj=perceived.T_world_obj,
-                                                   T_view=perceived.T_world_obj @ invert(meas.T_world_obj)
-                                                   @ meas.T_view)
-                        run.log("in_hand", f"registered again in hand, rms {perceived.fit.rms_distance * 1000:.1f} mm")
-            try:
-                grasp, handover = self.pipeline.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj_meas,
-                                                                   rng=rng, timer=run.timer,
-                                                                   q_support=io.joint_positions(self.sup))
-            except (NoFeasibleHandoverError, NoSupportGraspError) as exc:
-                if replans >= cfg.replans:
-                    raise AgentFailure("no_handover", f"after the in-hand correction: {exc}") from None
-                replans += 1
-                run.retries += 1
-                run.retry_log.append(f"no handover for the measured in-hand pose ({type(exc).__name__}: {exc}): "
-                                     "object put down, replanning")
-                self._put_down(io, run, q_lift, perceived, HeldObject(perceived.spheres, T_grasp_obj_meas), rng)
+                    T_world_obj_planned = self._grasp_pose(self.sup, io.joint_positions(self.sup)) @ T_grasp_obj
+                    meas, T_grasp_obj_meas = InHandResult(T_world_obj_planned, np.eye(4), float("nan"), 0), T_grasp_obj
+                    run.log("in_hand", f"no correction, the grasp as planned ({exc})")
+                else:
+                    if self.pipeline.config.inhand_registration:
+                        again = self.pipeline.register_in_hand(frame, perceived, meas.T_world_obj, timer=run.timer)
+                        if again is not None:  # the shape as the second view shows it, where it is in the hand now
+                            perceived = again
+                            run.perceived = perceived
+                            T_world_grasp = self._grasp_pose(self.sup, io.joint_positions(self.sup))
+                            T_grasp_obj_meas = invert(T_world_grasp) @ perceived.T_world_obj
+                            meas = dataclasses.replace(meas, T_world_obj=perceived.T_world_obj,
+                                                       T_view=perceived.T_world_obj @ invert(meas.T_world_obj)
+                                                       @ meas.T_view)
+                            run.log("in_hand", "registered again in hand, rms "
+                                               f"{perceived.fit.rms_distance * 1000:.1f} mm")
+                try:
+                    grasp, handover = self.pipeline.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj_meas,
+                                                                       rng=rng, timer=run.timer,
+                                                                       q_support=io.joint_positions(self.sup))
+                except (NoFeasibleHandoverError, NoSupportGraspError) as exc:
+                    if replans >= cfg.replans:
+                        raise AgentFailure("no_handover", f"after the in-hand correction: {exc}") from None
+                    replans += 1
+                    run.retries += 1
+                    run.retry_log.append(f"no handover for the measured in-hand pose ({type(exc).__name__}: {exc}): "
+                                         "object put down, replanning")
+                    self._put_down(io, run, q_lift, perceived, HeldObject(perceived.spheres, T_grasp_obj_meas), rng)
+                    replan = True
+                    break
+                corr = InHandCorrection(meas, T_grasp_obj_meas, grasp, handover)
+                run.correction = corr
+                moved = corr.T_grasp_obj[:3, :3] @ perceived.mesh.centroid + corr.T_grasp_obj[:3, 3] - (
+                    T_grasp_obj[:3, :3] @ perceived.mesh.centroid + T_grasp_obj[:3, 3])
+                turn = math.degrees(math.acos(float(np.clip((np.trace(T_grasp_obj[:3, :3].T @ corr.T_grasp_obj[:3, :3])
+                                                             - 1.0) / 2.0, -1.0, 1.0))))
+                run.log("in_hand", f"correction {np.linalg.norm(moved) * 1000:.0f} mm / {turn:.0f} deg in the hand, "
+                                   f"inliers {corr.measurement.inlier_fraction:.2f}")
+                try:
+                    self._handover(io, run, perceived, corr, rng, retry_empty=attempt < cfg.functional_retries)
+                except _EmptyHand as exc:
+                    run.retries += 1
+                    run.retry_log.append(f"{exc}: backed off, measuring the object in the hand again")
+                    T_grasp_obj = corr.T_grasp_obj  # the measured grasp, the prior of the next view
+                    continue
+                return run
+            if replan:
                 continue
-            corr = InHandCorrection(meas, T_grasp_obj_meas, grasp, handover)
-            run.correction = corr
-            moved = corr.T_grasp_obj[:3, :3] @ perceived.mesh.centroid + corr.T_grasp_obj[:3, 3] - (
-                T_grasp_obj[:3, :3] @ perceived.mesh.centroid + T_grasp_obj[:3, 3])
-            turn = math.degrees(math.acos(float(np.clip((np.trace(T_grasp_obj[:3, :3].T @ corr.T_grasp_obj[:3, :3])
-                                                         - 1.0) / 2.0, -1.0, 1.0))))
-            run.log("in_hand", f"correction {np.linalg.norm(moved) * 1000:.0f} mm / {turn:.0f} deg in the hand, "
-                               f"inliers {corr.measurement.inlier_fraction:.2f}")
-            self._handover(io, run, perceived, corr, rng)
-            return run
+            raise AssertionError("unreachable: the last functional attempt does not retry")
 
     def _handover(self, io: RobotInterface, run: AgentRun, perceived: Perceived, corr: InHandCorrection,
-                  rng: np.random.Generator) -> None:
+                  rng: np.random.Generator, *, retry_empty: bool = False) -> None:
+        """Both arms to the handover, the functional grasp, the supportive hand's release and retreat.
+
+        Raises:
+            _EmptyHand: (``retry_empty`` only) the functional hand closed on nothing; it opened and backed off
+                to its pregrasp, the supportive hand still holding the object.
+        """
         h = corr.handover
         held = HeldObject(perceived.spheres, corr.T_grasp_obj)
         io.hand(self.fun, "preshape" if self._has_trigger() else self.config.handle_hand)
@@ -544,6 +575,13 @@ class RegraspAgent:
             close[hand.index_actuator] = lo + self.config.index_rest * (hi - lo)
         io.hand(self.fun, close)
         run.functional_closure = io.hand_closure(self.fun)
+        if retry_empty and run.functional_closure >= self.config.functional_empty:
+            # Released now, the object would fall (the fingers closed beside a handle, or pushed it away):
+            # the hand opens and backs out along its approach while the supportive hand still holds it.
+            io.hand(self.fun, "preshape" if self._has_trigger() else self.config.handle_hand)
+            self._straight(io, run, {self.fun: approach[::-1]}, held=held, touching=True, leaving=2,
+                           from_contact=True, endpoint_contact=True, what="functional hand backing off")
+            raise _EmptyHand(f"the functional hand closed on nothing (closure {run.functional_closure:.2f})")
         io.hand(self.sup, "open")
         q = io.joint_positions(self.sup)
         T_fun_obj = invert(self._grasp_pose(self.fun, io.joint_positions(self.fun))) @ (

@@ -1,0 +1,80 @@
+"""A functional hand closed on nothing at the handover backs off instead of letting the object fall."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from regrasp.episode.agent import AgentConfig, AgentRun, RegraspAgent, _EmptyHand
+
+
+class _Hands:
+    """A robot interface whose functional hand closes to ``closure``; records hand commands and moves."""
+
+    def __init__(self, closure: float) -> None:
+        self.closure, self.commands, self.moved = closure, [], []
+
+    def joint_positions(self, side: str) -> np.ndarray:
+        return np.zeros(7)
+
+    def hand(self, side: str, command: object) -> None:
+        self.commands.append((side, command if isinstance(command, str) else "close"))
+
+    def hand_closure(self, side: str) -> float:
+        return self.closure
+
+
+def _agent(monkeypatch: pytest.MonkeyPatch, io: _Hands) -> tuple[RegraspAgent, list[tuple[str, np.ndarray]]]:
+    hand = SimpleNamespace(close={"right_fingers": 1.0}, index_actuator=None)
+    robot = SimpleNamespace(arm=lambda side: SimpleNamespace(hand=hand))
+    world = SimpleNamespace(support_side="left", functional_side="right", robot=robot,
+                            home={"left": np.zeros(7), "right": np.zeros(7)})
+    agent = RegraspAgent(SimpleNamespace(world=world, category="watering_can"), AgentConfig())  # type: ignore[arg-type]
+    straight: list[tuple[str, np.ndarray]] = []
+    approach = np.linspace(0.0, 1.0, 5)[:, None] * np.ones(7)  # pregrasp (zeros) -> grasp (ones)
+    monkeypatch.setattr(agent, "_has_trigger", lambda: False)
+    monkeypatch.setattr(agent, "_goto", lambda *a, **k: None)
+    monkeypatch.setattr(agent, "_grasp_pose", lambda side, q: np.eye(4))
+    monkeypatch.setattr(agent, "_cartesian", lambda side, q, T, rng, what, **k: approach)
+    monkeypatch.setattr(agent, "_away_goals", lambda *a, **k: [np.eye(4)])
+
+    def record(io_, run, goal, *, what: str, **kwargs):
+        if goal is not None:
+            straight.extend((what, goal[s]) for s in goal)
+        return goal
+    monkeypatch.setattr(agent, "_straight", record)
+    return agent, straight
+
+
+def _correction() -> tuple[object, object]:
+    plan = SimpleNamespace(q_support=np.zeros(7), q_functional_pregrasp=np.zeros(7), q_functional=np.ones(7))
+    perceived = SimpleNamespace(spheres=None)
+    return perceived, SimpleNamespace(handover=plan, T_grasp_obj=np.eye(4))
+
+
+def test_an_empty_functional_grasp_backs_off_along_its_approach_with_the_object_still_held(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    io = _Hands(closure=1.0)
+    agent, straight = _agent(monkeypatch, io)
+    perceived, corr = _correction()
+    with pytest.raises(_EmptyHand, match="closed on nothing"):
+        agent._handover(io, AgentRun(), perceived, corr, np.random.default_rng(0), retry_empty=True)  # type: ignore[arg-type]
+    assert ("left", "open") not in io.commands  # the supportive hand never let go
+    assert io.commands[-1] == ("right", "open")  # the functional hand opened again (the handle shape)
+    what, path = straight[-1]
+    assert what == "functional hand backing off"
+    np.testing.assert_array_equal(path[0], np.ones(7))  # from the grasp ...
+    np.testing.assert_array_equal(path[-1], np.zeros(7))  # ... back to the pregrasp
+
+
+@pytest.mark.parametrize("closure, retry", [(0.9, True), (1.0, False)])
+def test_a_closed_grasp_or_the_last_attempt_releases_the_supportive_hand(
+        monkeypatch: pytest.MonkeyPatch, closure: float, retry: bool) -> None:
+    io = _Hands(closure=closure)
+    agent, straight = _agent(monkeypatch, io)
+    perceived, corr = _correction()
+    agent._handover(io, AgentRun(), perceived, corr, np.random.default_rng(0), retry_empty=retry)  # type: ignore[arg-type]
+    assert ("left", "open") in io.commands
+    assert all(what != "functional hand backing off" for what, _ in straight)
