@@ -35,9 +35,12 @@ def _agent(config: AgentConfig) -> RegraspAgent:
     return RegraspAgent(SimpleNamespace(world=world), config)  # type: ignore[arg-type]
 
 
-def _timeouts(times: int, calls: list[float]):
+def _timeouts(times: int, calls: list[float], iterations: list[int] | None = None):
+    iterations = [] if iterations is None else iterations
+
     def plan(world, start, goal, *, config: MotionConfig, **kwargs) -> MotionPlan:
         calls.append(config.planner_time)
+        iterations.append(config.planner_iterations)
         if len(calls) <= times:
             raise NoPathError("joint-space path", expected="one found by RRT-Connect within 1.0 s", got="Timeout")
         path = {s: np.stack([start[s], goal[s]]) for s in start}
@@ -47,11 +50,13 @@ def _timeouts(times: int, calls: list[float]):
 
 def test_a_timed_out_rrt_connect_is_tried_once_more_with_more_time(monkeypatch: pytest.MonkeyPatch) -> None:
     calls: list[float] = []
-    monkeypatch.setattr(agent_module, "plan_motion", _timeouts(1, calls))
-    agent, io, run = _agent(AgentConfig(planner_retry_factor=3.0)), _Arms(), AgentRun()
+    iterations: list[int] = []
+    monkeypatch.setattr(agent_module, "plan_motion", _timeouts(1, calls, iterations))
+    agent, io, run = _agent(AgentConfig(planner_retry_factor=3.0, motion=MotionConfig(planner_iterations=50))), \
+        _Arms(), AgentRun()
     agent._goto(io, run, {"left": np.ones(7)}, rng=np.random.default_rng(0), what="home")  # type: ignore[arg-type]
-    assert calls == [1.0, 3.0] and len(io.moved) == 1
-    assert any("only with 3.0 s" in message for _, message in run.events)
+    assert calls == [1.0, 3.0] and iterations == [50, 150] and len(io.moved) == 1
+    assert any("only with 3 times its budget" in message for _, message in run.events)
     # Twice out of time: the failure names the motion; no third try.
     calls.clear()
     monkeypatch.setattr(agent_module, "plan_motion", _timeouts(2, calls))

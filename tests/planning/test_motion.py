@@ -305,3 +305,29 @@ def test_a_motion_may_start_where_the_arm_rests_in_a_contact_but_go_no_deeper(wo
     assert check_path(world, plan.path, arms_from_start=True).ok
     with pytest.raises(NoPathError, match="motion goal"):
         plan_motion(world, {sup: q_low, fun: home}, {sup: q_lower, fun: home}, arms_from_start=True, rng=rng)
+
+
+def test_rrt_connect_counts_iterations_so_a_slower_machine_finds_the_same_path(
+        world: PlanningWorld, monkeypatch: pytest.MonkeyPatch) -> None:
+    import time
+
+    import regrasp.planning.motion as motion
+
+    free = _free_configurations(world, 60, seed=11)
+    pairs = [(free[i], free[i + 1]) for i in range(0, len(free) - 1, 2)]
+    a, b = next((a, b) for a, b in pairs if _arm_gaps(world, _both2(world, a, b)).min() < -0.01)
+    cfg = MotionConfig(planner_time=5.0, planner_iterations=60)
+    fast = plan_motion(world, _both(world, a), _both(world, b), rng=np.random.default_rng(2), config=cfg)
+    real = motion._Checker.segment_valid
+
+    def slow(self, *args, **kwargs):  # a machine several times slower (or busy with other work)
+        time.sleep(0.02)
+        return real(self, *args, **kwargs)
+    monkeypatch.setattr(motion._Checker, "segment_valid", slow)
+    loaded = plan_motion(world, _both(world, a), _both(world, b), rng=np.random.default_rng(2), config=cfg)
+    np.testing.assert_array_equal(loaded.path[world.support_side], fast.path[world.support_side])
+    # One iteration cannot join the two trees around the obstacle: the failure names the budget.
+    monkeypatch.setattr(motion._Checker, "segment_valid", real)
+    with pytest.raises(NoPathError, match="RRT-Connect within 1 iterations"):
+        plan_motion(world, _both(world, a), _both(world, b), rng=np.random.default_rng(2),
+                    config=MotionConfig(planner_time=5.0, planner_iterations=1))

@@ -82,8 +82,9 @@ class AgentConfig:
     tilt_deg: float = option(70.0, "Pouring tilt of a can or mug in use (deg).")
     uncorrected_fallback: bool = option(True, "When the in-hand view shows too little of the object to measure it, go "
                                         "on with the grasp as planned instead of failing the trial ('inhand').")
-    planner_retry_factor: float = option(3.0, "A joint-space path RRT-Connect did not find in time is planned once "
-                                         "more with this many times the time (1: no retry).")
+    planner_retry_factor: float = option(3.0, "A joint-space path RRT-Connect did not find within its budget is "
+                                         "planned once more with this many times the budget, iterations and time "
+                                         "(1: no retry).")
     motion: MotionConfig = field(default_factory=MotionConfig, metadata={"cli": False, "help": "motion planning"})
 
 
@@ -174,15 +175,16 @@ class RegraspAgent:
                 if "RRT-Connect" not in str(exc) or self.config.planner_retry_factor <= 1.0:
                     raise AgentFailure("motion", f"{what}: {exc}") from None  # start or goal invalid: no retry
                 # RRT-Connect ran out of time (a narrow passage, or a loaded machine): once more, longer.
-                longer = dataclasses.replace(self.config.motion, planner_time=self.config.motion.planner_time
-                                             * self.config.planner_retry_factor)
+                factor = self.config.planner_retry_factor
+                longer = dataclasses.replace(self.config.motion, planner_time=self.config.motion.planner_time * factor,
+                                             planner_iterations=round(self.config.motion.planner_iterations * factor))
                 try:
                     plan = plan_motion(self.world, start, full, held=held, obstacles_obj=obstacle, rng=rng,
                                        endpoint_contact=endpoint_contact, arms_from_start=True,
                                        config=longer)
                 except NoPathError as exc2:
                     raise AgentFailure("motion", f"{what}: {exc2}") from None
-                run.log("motion", f"{what}: RRT-Connect found a path only with {longer.planner_time:.1f} s")
+                run.log("motion", f"{what}: RRT-Connect found a path only with {factor:g} times its budget")
         run.log("motion", f"{what}: {plan.planner}, {len(plan.path[self.sup])} waypoints, "
                           f"clearance {plan.min_clearance * 1000:.0f} mm")
         self._execute(io, plan.path, what)

@@ -71,7 +71,12 @@ class MotionConfig:
 
     resolution: float = option(0.02, "Largest joint step (rad) between checked configurations along a segment.")
     clearance: float = option(0.0, "Smallest gap (m) a path must keep to everything it is checked against.")
-    planner_time: float = option(1.0, "RRT-Connect's time limit (s).")
+    planner_time: float = option(1.0, "RRT-Connect's time limit (s); with planner_iterations, a ceiling ten times "
+                                 "this that only a machine many times slower than this one reaches.")
+    planner_iterations: int = option(
+        60, "RRT-Connect's budget in iterations (0: planner_time alone). Counted, not timed, it gives the same path "
+        "for the same seed at any machine load: a 1 s limit let a loaded machine (one iteration 40 ms) fail "
+        "problems an idle one solved, so trials gave other outcomes run to run.")
     simplify: bool = option(True, "Shortcut the RRT-Connect path (OMPL's PathSimplifier).")
     contact_slack: float = option(
         0.005, "With endpoint_contact: how much nearer than at its start or goal an object may come (m).")
@@ -84,9 +89,9 @@ class MotionConfig:
 
     def __post_init__(self) -> None:
         if not (self.resolution > 0 and self.planner_time > 0 and self.planner_range >= 0
-                and math.isfinite(self.clearance) and self.contact_slack >= 0):
+                and math.isfinite(self.clearance) and self.contact_slack >= 0 and self.planner_iterations >= 0):
             raise ConfigError("MotionConfig", expected="resolution > 0, planner_time > 0, planner_range >= 0, "
-                              "finite clearance, contact_slack >= 0",
+                              "finite clearance, contact_slack >= 0, planner_iterations >= 0",
                               got=f"{self.resolution}, {self.planner_time}, {self.planner_range}, {self.clearance}, "
                               f"{self.contact_slack}")
 
@@ -587,9 +592,11 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
     seed = int(rng.integers(1, 2**31 - 1))
     states, status = _rrt_connect(checker, x0, x1, lower, upper, cfg, seed)
     if states is None:
-        raise NoPathError("joint-space path", expected=f"one found by RRT-Connect within {cfg.planner_time} s",
+        budget = (f"{cfg.planner_iterations} iterations" if cfg.planner_iterations > 0 else f"{cfg.planner_time} s")
+        raise NoPathError("joint-space path", expected=f"one found by RRT-Connect within {budget}",
                           got=f"{status} (the straight segment reaches {straight:.4f} m)",
-                          hint="raise planner_time, or check that start and goal lie in one free region")
+                          hint="raise planner_iterations (or planner_time), or check that start and goal lie in "
+                          "one free region")
     states[0], states[-1] = x0, x1
     X = np.stack(states)
     path = {s: (X[:, 7 * moving.index(s): 7 * moving.index(s) + 7].copy() if s in moving
@@ -666,7 +673,17 @@ def _rrt_connect(checker: _Checker, x0: FloatArray, x1: FloatArray, lower: Float
         planner.setRange(cfg.planner_range)
     setup.setPlanner(planner)
     setup.setStartAndGoalStates(state(x0), state(x1))
-    status = setup.solve(cfg.planner_time)
+    if cfg.planner_iterations > 0:
+        # The planner checks the condition once per iteration; the clock is only a ceiling.
+        calls, ceiling = [0], ob.timedPlannerTerminationCondition(10.0 * cfg.planner_time)
+
+        def spent() -> bool:
+            calls[0] += 1
+            return calls[0] > cfg.planner_iterations or bool(ceiling())
+
+        status = setup.solve(ob.PlannerTerminationCondition(spent))
+    else:
+        status = setup.solve(cfg.planner_time)
     if not setup.haveExactSolutionPath():
         return None, status.asString()
     path = setup.getSolutionPath()
