@@ -70,7 +70,7 @@ def test_registering_again_in_hand_places_a_novel_mug_handle_better_than_the_rig
     res = MeshRenderer(K, meshes=[RenderMesh(inst.mesh, T_true, (0.8, 0.3, 0.2, 1))]).render(cam)
     frame = RGBDFrame(res.rgb, res.depth, K, cam)
     pipeline = _pipeline()
-    pipeline.space, pipeline._aim = ShapeSpace.for_category("mug"), np.eye(4)
+    pipeline.space, pipeline._aim, pipeline._trigger = ShapeSpace.for_category("mug"), np.eye(4), False
     space = pipeline.space
     T0 = T_true.copy()
     T0[:3, 3] += (0.004, -0.003, 0.002)  # where a rigid in-hand fit of the first view's shape might leave it

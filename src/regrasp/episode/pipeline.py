@@ -49,7 +49,7 @@ from regrasp.perception.inhand import InHandResult
 from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
 from regrasp.planning.plan import HandoverPlan, ViewPose
 from regrasp.robot.model import RobotModel
-from regrasp.shape.registration import ShapeFit
+from regrasp.shape.registration import FunctionalTransfer, ShapeFit
 from regrasp.typing import FloatArray, Pose
 
 __all__ = ["PipelineConfig", "Perceived", "InitialPlan", "InHandCorrection", "RegraspPipeline", "StageTimer",
@@ -97,6 +97,13 @@ class PipelineConfig:
         "bar. Closing on a bar deeper than the finger's wrap centre, the fingertips push it away (a can turned in "
         "the supportive gripper and fell); 8 mm deeper on 30 watering cans at yaw 0 gave 8 grasps / 3 functional "
         "against 8 / 4 without, so the default is the annotation.", cli=False)
+    functional_rotation: str = option(
+        "auto", "How the canonical functional grasp turns onto the instance (ShapeFit.transfer_functional): with the "
+        "surface around it, with the field's averaged Jacobian, or auto: the Jacobian for a trigger grasp, the "
+        "surface for a handle. On the same novel spray bottles the surface rule (better on bench shape: 1.5 against "
+        "1.9 deg median) left 46 of 68 trials functional against 54 with the Jacobian, and 8 of 8 surface failures "
+        "rerun with the Jacobian succeeded; on watering cans the surface rule held 14 of the 14 trials it held, the "
+        "Jacobian 7 of them.", choices=("auto", "surface", "jacobian"))
     inhand_consistency: bool = option(
         True, "In-hand ICP from turned copies of the expected pose (12 about the standing axis, 6 about the others), "
         "the winner by fit less free-space violations; off: the best fit of the in-hand refinement's own "
@@ -263,6 +270,7 @@ class RegraspPipeline:
         category = get_category(self.category)  # UnknownNameError with the known names
         if self.config.workers < 1:
             raise ConfigError("workers", expected="at least 1 thread", got=str(self.config.workers))
+        self._trigger = category.canonical.trigger is not None
         self._aim = trigger_aim_pose(self.config.trigger_aim if category.canonical.trigger is not None
                                      else self.config.handle_aim)
         self.world = PlanningWorld.for_robot(self.robot)
@@ -386,6 +394,13 @@ class RegraspPipeline:
         with ThreadPoolExecutor(max_workers=min(self.config.workers, len(items))) as pool:
             return list(pool.map(func, items))
 
+    def functional_transfer(self, fit: ShapeFit) -> FunctionalTransfer:
+        """The canonical functional grasp carried onto the fitted instance (before the aim), by the configured rule."""
+        rule = self.config.functional_rotation
+        if rule == "auto":
+            rule = "jacobian" if self._trigger else "surface"
+        return fit.transfer_functional(rotation=rule)
+
     def _perceived(self, det: Detection, fit: ShapeFit, kind: str) -> Perceived:
         """The registered object of ``fit``: its mesh, aimed functional grasp, sphere cover and ICP samples."""
         from regrasp.planning.feasibility import object_spheres
@@ -393,7 +408,7 @@ class RegraspPipeline:
         mesh = fit.mesh
         if not mesh.is_watertight:
             raise RegistrationError("registered mesh", expected="a closed surface", got="holes after warping")
-        T_obj_functional = fit.transfer_functional().T_obj_functional @ self._aim
+        T_obj_functional = self.functional_transfer(fit).T_obj_functional @ self._aim
         spheres = object_spheres(mesh)
         model_points = np.asarray(trimesh.sample.sample_surface_even(mesh, 3000, seed=0)[0])
         return Perceived(det, fit, mesh, fit.T_world_obj, T_obj_functional, spheres, model_points, kind)

@@ -295,7 +295,7 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
             out.failure_reason, out.detail = exc.reason, exc.detail
         if run.perceptions:  # how far the first perception and registration were off (failure analysis)
             first = run.perceptions[0]  # a retry sees the object where the failed attempt left it
-            T_est = first.T_world_obj @ first.fit.transfer_functional().T_obj_functional  # without the aim
+            T_est = first.T_world_obj @ pipeline.functional_transfer(first.fit).T_obj_functional  # without the aim
             T_gt = T_world_obj_rest @ instance.T_obj_functional
             out.metrics["perceived_functional_mm"] = 1000.0 * float(np.linalg.norm(T_est[:3, 3] - T_gt[:3, 3]))
             out.metrics["perceived_functional_deg"] = _angle_deg(T_est[:3, :3], T_gt[:3, :3])
