@@ -129,6 +129,9 @@ class _TiltedArm:
     def hand_clear(self, T_world_grasp: np.ndarray) -> np.ndarray:
         return np.ones(len(T_world_grasp), dtype=bool)
 
+    def hand_free(self, T_world_grasp: np.ndarray) -> np.ndarray:
+        return np.ones(len(T_world_grasp), dtype=bool)
+
     def reachable(self, T_world_grasp: np.ndarray, *, rng: np.random.Generator) -> np.ndarray:
         self.asked += len(T_world_grasp)
         return -T_world_grasp[:, 2, 2] < np.cos(np.radians(20.0))

@@ -87,6 +87,19 @@ def test_hands_apart_sees_the_functional_hand(world):
     assert reach.reachable(same, rng=np.random.default_rng(0))[0] == np.False_
 
 
+def test_hand_free_is_clear_and_apart(world):
+    """The sampler's image-stage test: clear of the table and robot, and of the functional hand."""
+    F = np.eye(4)
+    F[:3, 3] = (0.45, -0.05, TABLE_HEIGHT + 0.10)
+    reach = SupportReach(world, T_world_functional=F)
+    T = _poses(64, (0.45, -0.05, TABLE_HEIGHT + 0.08), seed=5)
+    T[::2, 1, 3] += 0.4  # half of them far from the functional hand
+    free = reach.hand_free(T)
+    assert np.array_equal(free, reach.hand_clear(T) & reach.hands_apart(T))
+    assert free.any() and not free.all()
+    assert not reach.hand_free(F[None])[0]
+
+
 def test_sampler_takes_reachable_grasps_first(world):
     """With the arm's test, the sampler's set starts with grasps the arm reaches (one turn at least)."""
     inst = get_category("mug").generate(1)

@@ -14,6 +14,10 @@ With ``--rest`` the object is first settled in MuJoCo as the trials do (``_place
 :mod:`regrasp.episode.trial`: a lying watering can rolls over its handle, 60-105 degrees away from the
 protocol's pose), and everything is planned there; each scene row also keeps the supportive sampler's
 counts per check (``support_counts``).
+With ``--retry filter`` (the default) every scene with a plan is planned once more as a trial does after
+its supportive grasp closed on nothing (40 of 90 watering can trials at 3792cb6): the grasps within 2.5 cm of
+the planned one dropped from the sampler's result; ``--retry exclude`` hands them to the sampler instead
+(``exclude_obj``). ``retry_feasible_rate``: the share of those second plans found.
 """
 
 from __future__ import annotations
@@ -51,6 +55,10 @@ class Config:
                          "(regrasp.planning.support_reach.SupportReach) and selects those first.")
     rest: bool = option(False, "Plan at the pose the object settles into in MuJoCo from the protocol's pose (as the "
                         "trials do, regrasp.episode.trial), not at the protocol's pose itself.")
+    retry: str = option("filter", "After a full plan, plan once more as a trial does when its supportive grasp closed "
+                        "on nothing, the grasps within 2.5 cm of the planned one excluded: 'filter' drops them from "
+                        "the sampler's result (regrasp.episode.pipeline's plan_initial), 'exclude' passes them to the "
+                        "sampler (exclude_obj), 'none': no retry.", choices=("none", "filter", "exclude"))
 
 
 def _resting_pose(robot: Any, instance: Any, T_world_obj: np.ndarray) -> np.ndarray:
@@ -60,6 +68,32 @@ def _resting_pose(robot: Any, instance: Any, T_world_obj: np.ndarray) -> np.ndar
 
     with SimWorld.build(robot, instance, T_world_obj, config=SimConfig(noise=False)) as world:
         return np.asarray(_place_stably(world, T_world_obj), dtype=np.float64)
+
+
+#: The pipeline's exclusion radius of failed supportive grasps (regrasp.episode.pipeline.plan_initial).
+RETRY_EXCLUDE_RADIUS = 0.025
+
+
+def _retry(mode: str, world: Any, caster: Any, scene: Any, inst: Any, spheres: Any, T_obj_failed: np.ndarray,
+           reach: Any, shoulder: np.ndarray, hcfg: Any, rng: np.random.Generator) -> dict[str, Any]:
+    """Plan again without the grasps near ``T_obj_failed`` (a grasp that closed on nothing); the row's retry keys."""
+    from regrasp.grasping.support import sample_support_grasps
+    from regrasp.planning.handover import plan_handover
+    from regrasp.robot.mjcf_builder import TABLE_HEIGHT
+
+    c0 = time.process_time()
+    try:
+        extra: dict[str, Any] = ({"exclude_obj": T_obj_failed[None], "exclude_radius": RETRY_EXCLUDE_RADIUS}
+                                 if mode == "exclude" else {})
+        support = sample_support_grasps(caster, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT,
+                                        reference_world=shoulder, reach=reach, **extra)
+        grasps = [g for g in support.grasps
+                  if np.linalg.norm(g.T_obj_grasp[:3, 3] - T_obj_failed[:3, 3]) > RETRY_EXCLUDE_RADIUS]
+        plan_handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=rng, config=hcfg)
+    except PlanningError as exc:
+        return {"retry_feasible": False, "retry_failure": f"{type(exc).__name__}: {exc}",
+                "retry_cpu_s": time.process_time() - c0}
+    return {"retry_feasible": True, "retry_cpu_s": time.process_time() - c0}
 
 
 def run(config: Config) -> dict[str, Any]:
@@ -151,6 +185,11 @@ def run(config: Config) -> dict[str, Any]:
                            view_tilt_deg=view.tilt_deg, feasible=True)
             except PlanningError as exc:
                 row.update(feasible=False, failure=f"{type(exc).__name__}: {exc}")
+            if row["feasible"] and config.retry != "none" and config.grasps == "sampler":
+                # Its own stream: the first plans draw what they drew without the retry.
+                retry_rng = np.random.default_rng([config.seed, i, int(round(yaw)) % 360, 1])
+                row.update(_retry(config.retry, world, caster, scene, inst, spheres, plan.grasp.T_obj_grasp, reach,
+                                  shoulder, hcfg, retry_rng))
             rows.append(row)
 
     def med(key: str) -> float | None:
@@ -170,6 +209,10 @@ def run(config: Config) -> dict[str, Any]:
         "n_scenes": len(rows),
         "direct_infeasible_rate": float(np.mean([not r["direct_feasible"] for r in rows])),
         "feasible_rate": float(np.mean([r["feasible"] for r in rows])),
+        # Of the scenes with a plan: a second plan with the planned supportive grasp's neighbourhood excluded.
+        "retry": config.retry,
+        "retry_feasible_rate": (float(np.mean([r["retry_feasible"] for r in rows if "retry_feasible" in r]))
+                                if any("retry_feasible" in r for r in rows) else None),
         "support_sampling_s_median": med("support_sampling_s"),
         "handover_s_median": med("handover_s"),
         "view_pose_s_median": med("view_pose_s"),

@@ -14,15 +14,19 @@ Pipeline (each step in its own module):
    the palm no way down), ``extra_views`` side views (``side_elevation_deg`` above the table's plane,
    evenly spaced in azimuth) are added as well.
 2. :mod:`.sampler` -- Dex-Net-style antipodal pairs of depth-edge pixels within the friction cone and
-   the gripper's opening, given a depth; palm, finger and table collisions rejected on the image.
-   With a ``reach`` (the supportive arm's test, :class:`regrasp.planning.support_reach.SupportReach`),
-   candidates whose hand would hit the table or the robot (in both turns) are dropped here, before the
-   random subset of the mesh stage is drawn.
+   the gripper's opening, given a depth; palm, finger and table collisions rejected on the image, and
+   candidates with a finger whose pad sees no object where it closes (``overhang_test``: past the end of
+   a short part, which the mesh's pad test would reject). With a ``reach`` (the supportive arm's test,
+   :class:`regrasp.planning.support_reach.SupportReach`), candidates whose hand would hit the table or the
+   robot (``functional_hand_test``: or overlap the functional hand at its grasp) in both turns are dropped
+   here, before the random subset of the mesh stage is drawn.
 3. :mod:`.quality` -- on the mesh: finger-pad contact area (no grasp by a thin tip), then the robust
    antipodal margin under pose noise times a gravity-torque factor (replacing GQ-CNN's prior).
 4. With a ``reach``: the best separated candidates are asked whether the arm reaches them (IK, both turns),
-   until a few pass; the selection takes those first (on the settled scenes of the trials every selected
-   grasp of 11-22 of 90 watering cans and mugs was out of the arm's reach).
+   until a few pass in a few places (``reach_regions``: a retry excludes the grasps near the failed one);
+   the selection takes those first (on the settled scenes of the trials every selected grasp of 11-22 of
+   90 watering cans and mugs was out of the arm's reach). Candidates near grasps that failed before
+   (``exclude_obj``) are neither tested nor selected.
 5. :mod:`.selection` -- greedy choice with 1 cm horizontal separation (among the grasps of one view
    with ``separate_views``), threshold stop after ten grasps, every view keeping at least
    ``min_grasps_per_view``, each grasp doubled by its 180-degree turn about the approach axis.
@@ -58,7 +62,9 @@ from regrasp.typing import FloatArray, check_array
 
 #: Why a sampled candidate was not selectable (index = ``SupportGraspResult.candidate_reason``):
 #: the image checks (:data:`regrasp.grasping.sampler.REJECTIONS`; with a ``reach``, "hand": the supportive
-#: hand would hit the table or the robot in both turns of the grasp), then the finger-pad contact test
+#: hand would hit the table or the robot (with ``functional_hand_test``: or overlap the functional hand at its
+#: grasp), in both turns of the grasp),
+#: then the finger-pad contact test
 #: (thin tips, edges) and no force closure of the nominal grasp or a width outside the gripper's range.
 REJECTIONS: tuple[str, ...] = IMAGE_REJECTIONS + ("pads", "no_closure")
 
@@ -70,6 +76,11 @@ class GraspReach(Protocol):
 
     def hand_clear(self, T_world_grasp: FloatArray) -> np.ndarray:
         """(N,) whether the hand at grasp poses (N, 4, 4) is clear of the table and the robot (no IK)."""
+        ...
+
+    def hand_free(self, T_world_grasp: FloatArray) -> np.ndarray:
+        """(N,) whether the hand at grasp poses (N, 4, 4) is clear of the table and the robot and keeps clear of
+        the functional hand at its grasp (no IK)."""
         ...
 
     def reachable(self, T_world_grasp: FloatArray, *, rng: np.random.Generator) -> np.ndarray:
@@ -138,6 +149,19 @@ class SupportSamplerConfig:
                                     "candidates does). 5 kept the sampler at 0.17 s CPU but gave a watering can at the "
                                     "protocol's pose 0.83 feasible, 12 gives 0.91 (all views: 0.97 at 0.45 s CPU).")
     reach_max: int = option(96, "With a reach test: test at most this many candidates.")
+    reach_regions: int = option(3, "With a reach test: go on testing (and tilting) until the reached candidates lie in "
+                                "at least this many places reach_region_radius apart (object frame), as well as "
+                                "reach_wanted of them: a trial whose first grasp closed on nothing plans again with "
+                                "the grasps near it excluded (2.5 cm), and a watering can's reached grasps often lay "
+                                "all in one place (25 of 90 such retries found none reachable).")
+    functional_hand_test: bool = option(
+        False, "With a reach test: the image stage's hand test also drops candidates whose hand overlaps the "
+        "functional hand at its grasp (SupportReach.hand_free; the reach test checks that anyway): it tripled a spray "
+        "bottle's sampling time (0.23 -> 0.73 s CPU median on 10 scenes) for no measured gain.")
+    overhang_test: bool = option(True, "Drop candidates with a finger that sees no object in the image where its pad "
+                                 "closes (regrasp.grasping.sampler), before the random subset of the mesh stage.")
+    reach_region_radius: float = option(0.03, "With a reach test: distance (m) between grasp centres that counts them "
+                                        "as different places (reach_regions).")
     variant_tilts_deg: tuple[float, ...] = option(
         (25.0, -25.0, 45.0, -45.0), "With a reach test that finds fewer than reach_wanted: the best tested candidates "
         "are tilted about their closing axes by these angles (deg; same contacts, another approach), one tilt after "
@@ -148,7 +172,8 @@ class SupportSamplerConfig:
     def __post_init__(self) -> None:
         if self.image_size < 16:
             raise ConfigError("image_size", expected=">= 16 pixels", got=repr(self.image_size))
-        for name in ("camera_height", "fov_margin", "friction_coef", "edge_slope", "depth_fraction", "torque_length"):
+        for name in ("camera_height", "fov_margin", "friction_coef", "edge_slope", "depth_fraction", "torque_length",
+                     "reach_region_radius"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError(name, expected="a finite value > 0", got=repr(v))
@@ -175,7 +200,8 @@ class SupportSamplerConfig:
         if self.tilted_image_size < 16:
             raise ConfigError("tilted_image_size", expected=">= 16 pixels", got=repr(self.tilted_image_size))
         for name in ("max_edge_points", "max_candidates", "tilted_max_candidates", "tilted_max_edge_points",
-                     "n_noise_samples", "max_grasps", "reach_batch", "reach_wanted", "reach_max", "reach_views_below"):
+                     "n_noise_samples", "max_grasps", "reach_batch", "reach_wanted", "reach_max", "reach_views_below",
+                     "reach_regions"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, expected=">= 1", got=repr(getattr(self, name)))
         if not 0 <= self.min_grasps <= self.max_grasps:
@@ -186,7 +212,8 @@ class SupportSamplerConfig:
         return ImageSamplerParams(friction_coef=self.friction_coef, edge_slope=self.edge_slope,
                                   max_edge_points=self.tilted_max_edge_points if tilted else self.max_edge_points,
                                   max_candidates=self.tilted_max_candidates if tilted else self.max_candidates,
-                                  depth_fraction=self.depth_fraction)
+                                  depth_fraction=self.depth_fraction, overhang_test=self.overhang_test,
+                                  pad_columns=self.quality_params().pad_columns)
 
     def quality_params(self) -> QualityParams:
         """The mesh stage's parameters."""
@@ -268,6 +295,8 @@ def sample_support_grasps(
     config: SupportSamplerConfig | None = None,
     reference_world: object | None = None,
     reach: GraspReach | None = None,
+    exclude_obj: object | None = None,
+    exclude_radius: float = 0.025,
 ) -> SupportGraspResult:
     """Return the supportive grasp set Q of ``mesh`` lying at ``T_world_obj`` (paper V-B).
 
@@ -290,6 +319,9 @@ def sample_support_grasps(
             ``reach_max``), and the selection takes the reachable ones first (the others only to make up
             ``min_grasps``). Each grasp's ``info["reachable"]`` is then 1.0 (reached), 0.0 (tested, not
             reached) or -1.0 (not tested). None: no test (the paper's sampler).
+        exclude_obj: (K, 4, 4) object-frame poses of supportive grasps that failed before (a retry): candidates
+            whose centre lies within ``exclude_radius`` (m) of one are dropped before the reach test, so that
+            the test goes on until grasps elsewhere are reached (``counts["excluded"]``). None: none.
 
     Raises:
         MeshError: the mesh is empty, not finite or not watertight.
@@ -313,7 +345,20 @@ def sample_support_grasps(
         raise ConfigError("table_z", expected="a finite height", got=repr(table_z))
     up_obj = T_world_obj[2, :3].copy()  # the world's up axis in the object frame
     com = _centre_of_mass(caster.mesh)
-    counts: dict[str, int] = {}
+    counts: dict[str, int] = {"excluded": 0}
+    excluded = (np.zeros((0, 3)) if exclude_obj is None
+                else check_array("exclude_obj", exclude_obj, ("K", 4, 4))[:, :3, 3])
+    if not (np.isfinite(exclude_radius) and exclude_radius >= 0):
+        raise ConfigError("exclude_radius", expected="a finite distance >= 0 m", got=repr(exclude_radius))
+
+    def apart(v: _ViewScores) -> _ViewScores:
+        """The group ``v`` with the candidates near an excluded grasp scored 0 (never tested nor selected)."""
+        if not len(excluded) or not len(v.score):
+            return v
+        near = (np.linalg.norm(v.centre[:, None] - excluded[None], axis=2) < exclude_radius).any(axis=1)
+        counts["excluded"] += int(np.count_nonzero(near & (v.score > 0)))
+        return dataclasses.replace(v, score=np.where(near, 0.0, v.score))
+
     planned = _planned_views(caster, T_world_obj, cfg, reference_world,
                              cfg.view_tilts_deg if reach is None else cfg.reach_view_tilts_deg)
     n_planned = len(planned)
@@ -327,8 +372,8 @@ def sample_support_grasps(
                            image_size=size, camera_height=cfg.camera_height, fov_margin=cfg.fov_margin)
         _add_time(timings, "render", time.perf_counter() - tv)
         views.append(view)
-        scored.append(_score_view(view, caster, grip, cfg, rng, up_obj=up_obj, centre_of_mass=com,
-                                  counts=counts, timings=timings, tilted=tilted, reach=reach))
+        scored.append(apart(_score_view(view, caster, grip, cfg, rng, up_obj=up_obj, centre_of_mass=com,
+                                        counts=counts, timings=timings, tilted=tilted, reach=reach)))
         if k == n_planned - 1 and cfg.extra_views > 0 and reach is None:
             # The fallback side views only when the planned views yield too few separated grasps: each
             # costs as much as a planned view.
@@ -356,9 +401,15 @@ def sample_support_grasps(
         reached = _reach_test(reach, T_world_obj, T_all, score, coords, groups, cfg, rng)
         n_found = int(np.count_nonzero(reached.max(axis=1) > 0))
 
+        def enough() -> bool:
+            """reach_wanted candidates reached, in reach_regions places."""
+            return n_found >= cfg.reach_wanted and _regions(T_all[reached.max(axis=1) > 0, :3, 3],
+                                                            cfg.reach_region_radius) >= cfg.reach_regions
+
         def add_group(v: _ViewScores, from_view: np.ndarray) -> int:
             """Append a group of candidates, test it and return how many of it were reached."""
             nonlocal T_all, score, source, origin, coords, reached
+            have = T_all[reached.max(axis=1) > 0, :3, 3]
             n0 = len(score)
             scored.append(v)
             origin = np.concatenate([origin, from_view])
@@ -366,8 +417,7 @@ def sample_support_grasps(
             score = np.concatenate([score, v.score])
             source = np.concatenate([source, np.full(len(v.score), len(scored) - 1)])
             coords = np.concatenate([coords, horizontal_coordinates(v.T[:, :3, 3], up_obj)])
-            more = _reach_test(reach, T_world_obj, v.T, v.score, coords[n0:], None,
-                               dataclasses.replace(cfg, reach_wanted=max(1, cfg.reach_wanted - n_found)), rng)
+            more = _reach_test(reach, T_world_obj, v.T, v.score, coords[n0:], None, cfg, rng, have=have)
             reached = np.concatenate([reached, more])
             return int(np.count_nonzero(more.max(axis=1) > 0))
 
@@ -382,13 +432,13 @@ def sample_support_grasps(
                                    camera_height=cfg.camera_height, fov_margin=cfg.fov_margin)
                 _add_time(timings, "render", time.perf_counter() - tv)
                 views.append(view)
-                v = _score_view(view, caster, grip, cfg, rng, up_obj=up_obj, centre_of_mass=com, counts=counts,
-                                timings=timings, tilted=tilted, reach=reach)
+                v = apart(_score_view(view, caster, grip, cfg, rng, up_obj=up_obj, centre_of_mass=com, counts=counts,
+                                      timings=timings, tilted=tilted, reach=reach))
                 n_found += add_group(v, np.full(len(v.score), len(views) - 1))
                 if n_found >= cfg.reach_views_below:
                     break
             counts["views"] = len(views)
-        if n_found < cfg.reach_wanted and cfg.variant_tilts_deg:
+        if not enough() and cfg.variant_tilts_deg:
             # Still too few: the best tested candidates tilted about their closing axes (same contacts,
             # width and quality, another approach), each tilt a group of its own.
             base = np.flatnonzero((reached[:, 0] >= 0) & (reached.max(axis=1) <= 0))
@@ -397,11 +447,12 @@ def sample_support_grasps(
             counts["variants"] = sum(len(v.score) for v, _ in parts)
             for v, b in parts:
                 n_found += add_group(v, b)
-                if n_found >= cfg.reach_wanted:
+                if enough():
                     break
         timings["reach"] = time.perf_counter() - tr
         counts["reach_tested"] = int(np.count_nonzero(reached[:, 0] >= 0))
         counts["reachable"] = int(np.count_nonzero(reached.max(axis=1) > 0))
+        counts["reach_regions"] = _regions(T_all[reached.max(axis=1) > 0, :3, 3], cfg.reach_region_radius)
     local = np.concatenate([np.arange(len(v.score)) for v in scored]).astype(np.int64)
     priority = (reached.max(axis=1) > 0).astype(np.int64)
     chosen_idx = select_greedy(score, coords, min_separation=cfg.min_separation, min_count=cfg.min_grasps,
@@ -458,27 +509,39 @@ def _at_least_per_view(chosen: np.ndarray, score: FloatArray, coords: FloatArray
     return out[np.lexsort((-score[out], -first))]
 
 
+def _regions(centres: FloatArray, radius: float) -> int:
+    """Return how many of the points ``centres`` (N, 3) lie ``radius`` or more from every one counted before them."""
+    kept: list[FloatArray] = []
+    for c in centres:
+        if all(float(np.linalg.norm(c - k)) >= radius for k in kept):
+            kept.append(c)
+    return len(kept)
+
+
 def _reach_test(reach: GraspReach, T_world_obj: FloatArray, T_obj: FloatArray, score: FloatArray,
                 coords: FloatArray, groups: np.ndarray | None, cfg: SupportSamplerConfig,
-                rng: np.random.Generator) -> np.ndarray:
+                rng: np.random.Generator, *, have: FloatArray | None = None) -> np.ndarray:
     """Return (N, 2) int: whether the arm reaches each candidate (column 0) and its turn (column 1).
 
     1 reached, 0 not, -1 not tested. The candidates the selection could take (positive score, separated
     as it separates them) are tested best first, ``reach_batch`` at a time (both turns in one IK batch),
-    until ``reach_wanted`` are reached (either turn) or ``reach_max`` were tested: the near-duplicates of a
-    tested candidate would only be skipped by the selection.
+    until ``reach_wanted`` are reached (either turn) in ``reach_regions`` places ``reach_region_radius``
+    apart, counting ``have`` ((K, 3) centres, object frame, of candidates reached before), or ``reach_max``
+    were tested: the near-duplicates of a tested candidate would only be skipped by the selection.
     """
     out = np.full((len(score), 2), -1, dtype=np.int64)
     order = select_greedy(score, coords, min_separation=cfg.min_separation, min_count=cfg.reach_max,
                           max_count=cfg.reach_max, threshold=0.0, groups=groups)
-    found = 0
+    before = np.zeros((0, 3)) if have is None else np.asarray(have, dtype=np.float64).reshape(-1, 3)
+    centres: list[FloatArray] = [before]
     for b0 in range(0, len(order), cfg.reach_batch):
         idx = order[b0: b0 + cfg.reach_batch]
         Tw = T_world_obj @ T_obj[idx]
         ok = np.asarray(reach.reachable(np.concatenate([Tw, Tw @ _TURN]), rng=rng), dtype=bool)
         out[idx, 0], out[idx, 1] = ok[: len(idx)], ok[len(idx):]
-        found += int(np.count_nonzero(ok[: len(idx)] | ok[len(idx):]))
-        if found >= cfg.reach_wanted:
+        centres.append(T_obj[idx[ok[: len(idx)] | ok[len(idx):]], :3, 3])
+        found = np.concatenate(centres)
+        if len(found) >= cfg.reach_wanted and _regions(found, cfg.reach_region_radius) >= cfg.reach_regions:
             break
     return out
 
@@ -600,10 +663,13 @@ def _score_view(
         T_cam = view.T_world_cam
 
         def hand_clear(centre_cam: FloatArray, axis_cam: FloatArray) -> np.ndarray:
-            """Either turn of the grasp clear (the set holds both): approach along the camera's z."""
+            """Either turn of the grasp free (the set holds both): approach along the camera's z."""
             Tw = _frames(centre_cam @ T_cam[:3, :3].T + T_cam[:3, 3], axis_cam @ T_cam[:3, :3].T,
                          np.broadcast_to(T_cam[:3, 2], centre_cam.shape))
-            return np.asarray(reach.hand_clear(Tw) | reach.hand_clear(Tw @ _TURN), dtype=bool)
+            # With functional_hand_test, clear of the functional hand too, before the random subset of the mesh
+            # stage is drawn: a grasp whose hand overlaps it can never be handed over (a mug's body by its handle).
+            test = reach.hand_free if cfg.functional_hand_test else reach.hand_clear
+            return np.asarray(test(Tw) | test(Tw @ _TURN), dtype=bool)
 
     cands = sample_image_candidates(view, grip, cfg.image_params(tilted=tilted), rng, caster=caster,
                                     hand_clear=hand_clear)

@@ -13,7 +13,8 @@ the sampler which grasps the arm can take, in two steps of rising cost:
   robot body): no IK, microseconds per grasp, run before the sampler's mesh stage;
 * :meth:`SupportReach.hands_apart` (given the functional grasp): the two hands at their grasps do not
   overlap; they keep that relative pose at every handover, so for a mug, whose handle (the functional
-  grasp) lies a few centimetres from its body, most body grasps could never be handed over;
+  grasp) lies a few centimetres from its body, most body grasps could never be handed over
+  (:meth:`SupportReach.hand_free`: both, the sampler's test before its mesh stage);
 * :meth:`SupportReach.reachable`: those, and an IK solution of the supportive arm's grasp frame (a small
   seed budget: a success is a real solution, a failure may be a miss) whose arm is clear of the table
   and the robot (the functional arm at home), run on the scored candidates before the selection.
@@ -150,6 +151,14 @@ class SupportReach:
             open_ = open_[~deep]
         return ok
 
+    def hand_free(self, T_world_grasp: object) -> np.ndarray:
+        """Return (N,) whether the hand at T_world_grasp (N, 4, 4) is clear of the static world (:meth:`hand_clear`)
+        and of the functional hand (:meth:`hands_apart`): the sampler's test before its mesh stage (no IK)."""
+        T = check_array("T_world_grasp", T_world_grasp, ("N", 4, 4))
+        ok = self.hand_clear(T)
+        ok[ok] = self.hands_apart(T[ok])
+        return ok
+
     def hand_clear(self, T_world_grasp: object) -> np.ndarray:
         """Return (N,) whether the supportive hand at grasp poses T_world_grasp (N, 4, 4) is clear of the static world.
 
@@ -193,8 +202,7 @@ class SupportReach:
         """
         T = check_array("T_world_grasp", T_world_grasp, ("N", 4, 4))
         world = self.world
-        ok = self.hand_clear(T)
-        ok[ok] = self.hands_apart(T[ok])
+        ok = self.hand_free(T)
         idx = np.flatnonzero(ok)
         if len(idx):
             ik = world.solve(world.support_side, T[idx], rng=rng, config=self.ik)
