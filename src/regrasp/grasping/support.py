@@ -149,16 +149,19 @@ class SupportSamplerConfig:
                                     "candidates does). 5 kept the sampler at 0.17 s CPU but gave a watering can at the "
                                     "protocol's pose 0.83 feasible, 12 gives 0.91 (all views: 0.97 at 0.45 s CPU).")
     reach_max: int = option(96, "With a reach test: test at most this many candidates.")
-    reach_regions: int = option(3, "With a reach test: go on testing (and tilting) until the reached candidates lie in "
+    reach_regions: int = option(1, "With a reach test: go on testing (and tilting) until the reached candidates lie in "
                                 "at least this many places reach_region_radius apart (object frame), as well as "
                                 "reach_wanted of them: a trial whose first grasp closed on nothing plans again with "
                                 "the grasps near it excluded (2.5 cm), and a watering can's reached grasps often lay "
-                                "all in one place (25 of 90 such retries found none reachable).")
+                                "all in one place (25 of 90 such retries found none reachable). 3 with the overhang "
+                                "test (bench plan: feasible the same, retries 0.54 -> 0.61 on mugs) left 57 of 90 "
+                                "spray-bottle trials functional against 65 without (regrasp eval, same trials), so "
+                                "both are off by default.")
     functional_hand_test: bool = option(
         False, "With a reach test: the image stage's hand test also drops candidates whose hand overlaps the "
         "functional hand at its grasp (SupportReach.hand_free; the reach test checks that anyway): it tripled a spray "
         "bottle's sampling time (0.23 -> 0.73 s CPU median on 10 scenes) for no measured gain.")
-    overhang_test: bool = option(True, "Drop candidates with a finger that sees no object in the image where its pad "
+    overhang_test: bool = option(False, "Drop candidates with a finger that sees no object in the image where its pad "
                                  "closes (regrasp.grasping.sampler), before the random subset of the mesh stage.")
     reach_region_radius: float = option(0.03, "With a reach test: distance (m) between grasp centres that counts them "
                                         "as different places (reach_regions).")
