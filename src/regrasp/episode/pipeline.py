@@ -118,10 +118,10 @@ class PipelineConfig:
         0.03, "The in-hand registration is kept only if it moves the functional grasp at most this far (m) from "
         "where the in-hand ICP put it.")
     workers: int = option(
-        2, "Threads that register the pose candidates and run the in-hand ICP turns side by side (1: one after "
-        "the other; the results are the same). The solvers release the GIL in their numerical kernels: four spray "
-        "bottle registrations took 2.3-4.6 s one after the other and 1.1-2.6 s on two threads (loaded machine, "
-        "same CPU seconds).")
+        1, "Threads that register the pose candidates and run the in-hand ICP turns side by side (1: one after "
+        "the other; the results are the same). On the idle 2-core machine two threads gained nothing (the demo "
+        "trial's registration 0.90 and 1.04 s against 0.79 and 0.77 s on one: the GIL), on a loaded one they "
+        "only took a larger share of the cores (four registrations 1.1-2.6 s against 2.3-4.6 s).")
     threads: int = option(1, "torch threads of the network (on 2 loaded cores 1 thread took 0.23 s per frame, 2 "
                           "threads 1.13 s: the other core runs the simulation or a second trial; bench perceive).")
 
