@@ -350,15 +350,26 @@ class RegraspAgent:
         # from the pregrasp, drifts off (IK is local: "6 mm off" on a can whose approach the arm can take).
         backward: FloatArray | None = None
         try:
-            self._cartesian(self.sup, q_pre_plan, T_grasp_goal, rng, "supportive approach")
+            planned = self._cartesian(self.sup, q_pre_plan, T_grasp_goal, rng, "supportive approach")
         except AgentFailure as exc:
             try:
                 rows = self._cartesian(self.sup, q_grasp_plan, self._grasp_pose(self.sup, q_pre_plan), rng,
                                        "supportive approach")
             except AgentFailure:
                 raise _Untaken(exc.detail) from None
-            backward = np.concatenate([rows[::-1][1:], q_grasp_plan[None]])
+            backward = planned = np.concatenate([rows[::-1][1:], q_grasp_plan[None]])
         obstacle = (perceived.spheres, perceived.T_world_obj)
+        # The planner checked the grasp and the pregrasp, not the line between them: a hand that sweeps
+        # through the table on the way down is found here, before the arm moves (5 of 90 spray bottles
+        # failed "supportive approach ... arms with each other and the world at -0 mm" after moving).
+        home_f = self.world.home[self.fun]
+        with run.timer("motion_planning"):
+            verdict = check_path(self.world, {self.sup: np.concatenate([q_pre_plan[None], planned]),
+                                              self.fun: np.repeat(home_f[None], len(planned) + 1, axis=0)},
+                                 obstacles_obj=obstacle, ignore_hand_object=True, endpoint_contact=True,
+                                 config=self.config.motion)
+        if not verdict.ok:
+            raise _Untaken(f"supportive approach: the planned straight segment collides: {verdict.blocking}")
         width = float(plan.grasp.width) if plan.grasp.width > 0 else 0.08
         opening = float(plan.grasp.info.get("preshape_width", width + self.config.preshape_margin))
         hand_max = float(self.world.robot.arm(self.sup).hand.max_opening)
@@ -375,8 +386,10 @@ class RegraspAgent:
             approach = backward
         # The wrist may end as deep in the object's conservative sphere cover as the planned grasp has it
         # (a can's body beside the wrist: "object on the table with the arms at -2 mm"), and no deeper.
+        # The IK chain from where the arm measurably stopped can end in another arm posture than the checked
+        # plan: the planned rows (from a millimetre-near start) are the alternative.
         self._straight(io, run, {self.sup: approach}, obstacle=obstacle, touching=True, endpoint_contact=True,
-                       what="supportive approach")
+                       what="supportive approach", alternatives=[lambda: {self.sup: planned}])
         io.hand(self.sup, "close")
         q_grasp = io.joint_positions(self.sup)
         T_world_grasp = self._grasp_pose(self.sup, q_grasp)

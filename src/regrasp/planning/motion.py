@@ -605,7 +605,8 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
                          endpoint_contact=endpoint_contact, arms_from_start=arms_from_start, config=cfg)
     if not verdict.ok:  # the planner checks exactly these segments: this would be a bug, not bad luck
         raise NoPathError("joint-space path", expected="the planned path collision-free when re-checked",
-                          got=f"row {verdict.first_bad_index} at {verdict.min_clearance:.4f} m")
+                          got=f"row {verdict.first_bad_index} of {len(X)}: {verdict.blocking} "
+                              f"(smallest gap {verdict.min_clearance:.4f} m)")
     return MotionPlan(path, "rrt_connect", time.perf_counter() - t0, verdict.min_clearance)
 
 
