@@ -81,14 +81,17 @@ class PipelineConfig:
         4, "A handover search that finds no feasible candidate is run once more with this many times the transforms "
         "per grasp (1: no retry); it costs time only where the first search failed.")
     trigger_aim: tuple[float, float, float, float, float, float] = option(
-        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        (0.0, 0.004, 0.0, 0.0, 0.0, 0.0),
         "Where the functional hand aims relative to a trigger grasp carried onto the instance, in its grasp frame: "
         "x, y, z (m), then turns about x, y, z (deg). Closing, the hand sweeps the grip about 3 cm toward the wrist, "
         "and the index finger then hooks the trigger over a lopsided band of hand placements (on a novel bottle, "
         "object free: y -2..+14 mm, x -9..+20 mm, about x -10..+8 deg; regrasp.episode.reference.trigger_hook). "
         "(0.005, 0.005, -0.003, -4, 0, 0) centres that band and, with the earlier supportive grasps, turned 6 of 9 "
         "unpulled triggers into pulled ones; with the reach-tested supportive grasps it made the handed-over bottle "
-        "drop (29 trials: 16 functional successes against 24 with no aim), so the default is the annotation.",
+        "drop (29 trials: 16 functional successes against 24 with no aim). The default moves the hand 4 mm along y "
+        "only (toward the little finger, down the grip): the annotation lies at the band's lower y edge, and of 90 "
+        "novel bottles the 8 with the trigger unpulled had the index fingertip 5-8 mm above the trigger point "
+        "(those pulled: 1-4 mm); with the 4 mm, 6 of 6 such trials and 4 of 4 pulled ones pulled.",
         cli=False)
     handle_aim: tuple[float, float, float, float, float, float] = option(
         (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),

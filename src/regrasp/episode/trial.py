@@ -232,6 +232,12 @@ def _functional_errors(world: SimWorld, instance: Any, fun: str, T_grasp_obj_hel
         index = next(i for i, n in enumerate(names) if "index" in n)
         point = T_obj[:3, :3] @ instance.functional_point + T_obj[:3, 3]
         out["index_to_trigger_mm"] = 1000.0 * float(np.linalg.norm(tips[index] - point))
+        # Where the fingertip misses, in the annotated functional grasp's frame (x toward the fingertips,
+        # y from the index toward the little finger, z the approach): the direction a miss has is the
+        # diagnosis (too high or low on the trigger, too shallow or deep).
+        offset = T_true[:3, :3].T @ (tips[index] - point)
+        for axis, value in zip("xyz", offset, strict=True):
+            out[f"index_offset_{axis}_mm"] = 1000.0 * float(value)
     return out
 
 
