@@ -58,6 +58,7 @@ class ImageSamplerParams:
     overhang_test_factor: int = 4
     pad_columns: int = 5
     overhang_steps: int = 6
+    hand_lifts: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,6 +128,10 @@ def sample_image_candidates(
     passed the image checks, before the random subset of ``max_candidates`` is drawn (so that the subset
     is drawn from candidates the hand can take); failures get the reason "hand". It sees a random subset of
     ``hand_test_factor * max_candidates`` of them at most (the others are dropped like the subset's).
+    With ``params.hand_lifts`` (m, increasing), a candidate failing it is raised toward the camera by each
+    lift in turn (its contacts stay at least ``min_contact_depth`` under the top) and kept at the first
+    height it passes: a body lying 4-6 cm high leaves the hand's planning posture, whose fingertips reach
+    3.8 cm beyond the grasp plane, in the table at the depth the fingers' own reach allows.
 
     Before it, the overhang test (:func:`_overhanging`, on a random subset of ``overhang_test_factor *
     max_candidates`` at most): every finger of the gripper, in the grasp and in its 180-degree turn, must see
@@ -266,7 +271,7 @@ def sample_image_candidates(
         drop = np.setdiff1d(passed, rng.choice(passed, cap, replace=False))
         keep = np.setdiff1d(np.arange(n), drop)
         i, j, reason = i[keep], j[keep], reason[keep]
-        axis, dist, mid, z, depth_ref = (a[keep] for a in (axis, dist, mid, z, depth_ref))
+        axis, dist, mid, z, depth_ref, z_top = (a[keep] for a in (axis, dist, mid, z, depth_ref, z_top))
         side = side[keep]
         n = len(i)
         passed = np.flatnonzero(reason == 0)
@@ -282,7 +287,7 @@ def sample_image_candidates(
             drop = np.setdiff1d(passed, rng.choice(passed, cap, replace=False))
             keep = np.setdiff1d(np.arange(n), drop)
             i, j, reason = i[keep], j[keep], reason[keep]
-            axis, dist, mid, z, depth_ref = (a[keep] for a in (axis, dist, mid, z, depth_ref))
+            axis, dist, mid, z, depth_ref, z_top = (a[keep] for a in (axis, dist, mid, z, depth_ref, z_top))
             side = side[keep]
             n = len(i)
             passed = np.flatnonzero(reason == 0)
@@ -290,6 +295,18 @@ def sample_image_candidates(
             c = np.concatenate([mid[passed] * (z[passed] / depth_ref[passed])[:, None], z[passed, None]], axis=1)
             a3 = np.concatenate([axis[passed], np.zeros((len(passed), 1))], axis=1)
             reason[passed[~np.asarray(hand_clear(c, a3), dtype=bool)]] = REJECTIONS.index("hand")
+        for lift in params.hand_lifts:
+            # Raised toward the camera (smaller z), the contacts still min_contact_depth under the top.
+            up = np.flatnonzero((reason == REJECTIONS.index("hand")) & (z - lift >= z_top + params.min_contact_depth))
+            if not len(up):
+                continue
+            zl = z[up] - lift
+            c = np.concatenate([mid[up] * (zl / depth_ref[up])[:, None], zl[:, None]], axis=1)
+            a3 = np.concatenate([axis[up], np.zeros((len(up), 1))], axis=1)
+            ok_up = np.asarray(hand_clear(c, a3), dtype=bool)
+            z[up[ok_up]] = zl[ok_up]
+            reason[up[ok_up]] = 0
+            counts["lifted"] = counts.get("lifted", 0) + int(ok_up.sum())
     for code, name in enumerate(REJECTIONS[1:], start=1):
         counts[name] = int((reason == code).sum())
     counts["image_ok"] = int((reason == 0).sum())

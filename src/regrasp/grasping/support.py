@@ -27,6 +27,9 @@ Pipeline (each step in its own module):
    the selection takes those first (on the settled scenes of the trials every selected grasp of 11-22 of
    90 watering cans and mugs was out of the arm's reach). Candidates near grasps that failed before
    (``exclude_obj``) are neither tested nor selected.
+   With fewer than ``fallback_below`` reached (apart from the functional grasp), everything once more with
+   candidates whose hand fails the image stage's hand test lifted off the table (``fallback_hand_lifts``),
+   that set taken when it reached more.
 5. :mod:`.selection` -- greedy choice with 1 cm horizontal separation (among the grasps of one view
    with ``separate_views``), threshold stop after ten grasps, every view keeping at least
    ``min_grasps_per_view``, each grasp doubled by its 180-degree turn about the approach axis.
@@ -171,12 +174,28 @@ class SupportSamplerConfig:
         "the other until enough are reachable (a far, low spray bottle: none of its top-view grasps in reach).",
         cli=False)
     variant_bases: int = option(12, "Candidates tilted (the best tested ones the arm did not reach).")
+    hand_lifts: tuple[float, ...] = option(
+        (), "Image stage: a candidate whose hand fails the reach's hand test is raised toward the camera by these "
+        "lifts (m, in turn) and kept at the first height that passes (see regrasp.grasping.sampler).", cli=False)
+    functional_separation: float = option(
+        0.04, "With a reach test whose arm has a functional grasp: the fallback (fallback_hand_lifts) counts only "
+        "reached grasps this far (m) from it (the handover search's min_grasp_separation drops nearer ones).")
+    fallback_below: int = option(
+        1, "With a reach test: the fallback (fallback_hand_lifts) runs when fewer selected grasps than this were "
+        "reached (functional_separation or more from the functional grasp), and its set is taken only when it reached "
+        "more; 0: never.", cli=False)
+    fallback_hand_lifts: tuple[float, ...] = option(
+        (0.005, 0.01, 0.015, 0.02), "The fallback's hand_lifts (m); it draws from a generator of its own (the "
+        "caller's stream is left as it was). A spray bottle or can lying on a flat side (4.4-5.6 cm high) had every "
+        "candidate's fingertip spheres in the table. Replayed plans: of 15 settled ground-truth scenes without a plan "
+        "2 planned with it, of the 12 end-to-end spray scenes without one (perceived shapes) none; 24 of 24 "
+        "end-to-end scenes with a plan unchanged.", cli=False)
 
     def __post_init__(self) -> None:
         if self.image_size < 16:
             raise ConfigError("image_size", expected=">= 16 pixels", got=repr(self.image_size))
         for name in ("camera_height", "fov_margin", "friction_coef", "edge_slope", "depth_fraction", "torque_length",
-                     "reach_region_radius"):
+                     "reach_region_radius", "functional_separation"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError(name, expected="a finite value > 0", got=repr(v))
@@ -189,6 +208,10 @@ class SupportSamplerConfig:
         if self.extra_views < 0 or not -10.0 <= self.side_elevation_deg < 90.0:
             raise ConfigError("side views", expected="extra_views >= 0, elevation in [-10, 90) deg",
                               got=f"{self.extra_views}, {self.side_elevation_deg}")
+        for name in ("hand_lifts", "fallback_hand_lifts"):
+            lifts = getattr(self, name)
+            if not all(np.isfinite(v) and v > 0 for v in lifts) or list(lifts) != sorted(lifts):
+                raise ConfigError(name, expected="increasing lifts > 0 m", got=repr(lifts))
         for name in ("view_tilts_deg", "reach_view_tilts_deg"):
             if not all(np.isfinite(t) and 0.0 < t < 90.0 for t in getattr(self, name)):
                 raise ConfigError(name, expected="angles in (0, 90) deg from straight down",
@@ -198,6 +221,8 @@ class SupportSamplerConfig:
         if not (np.isfinite(self.pad_slide_step) and self.pad_slide_step > 0) or self.pad_slide_steps < 0:
             raise ConfigError("pad sliding", expected="pad_slide_step > 0 m and pad_slide_steps >= 0",
                               got=f"{self.pad_slide_step}, {self.pad_slide_steps}")
+        if self.fallback_below < 0:
+            raise ConfigError("fallback_below", expected=">= 0", got=repr(self.fallback_below))
         if self.min_grasps_per_view < 0:
             raise ConfigError("min_grasps_per_view", expected=">= 0", got=repr(self.min_grasps_per_view))
         if self.tilted_image_size < 16:
@@ -216,7 +241,7 @@ class SupportSamplerConfig:
                                   max_edge_points=self.tilted_max_edge_points if tilted else self.max_edge_points,
                                   max_candidates=self.tilted_max_candidates if tilted else self.max_candidates,
                                   depth_fraction=self.depth_fraction, overhang_test=self.overhang_test,
-                                  pad_columns=self.quality_params().pad_columns)
+                                  pad_columns=self.quality_params().pad_columns, hand_lifts=self.hand_lifts)
 
     def quality_params(self) -> QualityParams:
         """The mesh stage's parameters."""
@@ -478,6 +503,25 @@ def sample_support_grasps(
                                 candidate_quality=top.candidate_quality, candidate_reason=top.candidate_reason,
                                 edges_uv=top.edges_uv, selected_view=origin[chosen_idx], counts=counts,
                                 timings=timings)
+    first = _useful_reached(result, reach, T_world_obj, cfg) if reach is not None else 0
+    if reach is not None and cfg.fallback_hand_lifts and not cfg.hand_lifts and first < cfg.fallback_below:
+        # (Almost) nothing reached apart from the functional grasp: once more with the hands lifted off the table
+        # (a low, flat body) and new draws, taken only when that reaches more, so that every scene reaching
+        # fallback_below candidates keeps exactly its first set.
+        try:
+            lifted: SupportGraspResult | None = sample_support_grasps(
+                caster, T_world_obj, rng=_independent(rng), table_z=table_z, gripper=grip,
+                config=dataclasses.replace(cfg, hand_lifts=cfg.fallback_hand_lifts), reference_world=reference_world,
+                reach=reach, exclude_obj=exclude_obj, exclude_radius=exclude_radius)
+        except NoSupportGraspError:
+            lifted = None
+        counts["fallback"] = 0
+        if lifted is not None and _useful_reached(lifted, reach, T_world_obj, cfg) > first:
+            lifted.counts["fallback"] = 1
+            lifted.timings["first_pass"] = timings["total"]
+            result = lifted
+        result.timings["total"] = time.perf_counter() - t0
+        grasps = result.grasps
     if not grasps:
         steps = ", ".join(f"{k} {v}" for k, v in counts.items())
         err = NoSupportGraspError("supportive grasp sampling", expected="at least one grasp in force closure",
@@ -486,6 +530,30 @@ def sample_support_grasps(
         err.result = result  # type: ignore[attr-defined]  # diagnostics for a picture of what went wrong
         raise err
     return result
+
+
+def _independent(rng: np.random.Generator) -> np.random.Generator:
+    """A generator of its own, derived from ``rng`` without drawing from it: the caller's later draws (the
+    handover search's, the next scene's) are the same whether or not the fallback ran."""
+    jumped = getattr(rng.bit_generator, "jumped", None)
+    return np.random.Generator(jumped()) if jumped is not None else rng.spawn(1)[0]
+
+
+def _useful_reached(result: SupportGraspResult, reach: GraspReach, T_world_obj: FloatArray,
+                    cfg: SupportSamplerConfig) -> int:
+    """Return how many selected grasps of ``result`` the arm reached at ``cfg.functional_separation`` or more from
+    the reach's functional grasp (``T_world_functional`` in the object frame; all reached ones without it)."""
+    T_wf = getattr(reach, "T_world_functional", None)
+    n = 0
+    for g in result.grasps:
+        if g.info.get("reachable", -1.0) <= 0:
+            continue
+        if T_wf is not None:
+            p = T_world_obj[:3, :3] @ g.T_obj_grasp[:3, 3] + T_world_obj[:3, 3]
+            if float(np.linalg.norm(p - np.asarray(T_wf)[:3, 3])) < cfg.functional_separation:
+                continue
+        n += 1
+    return n
 
 
 def _at_least_per_view(chosen: np.ndarray, score: FloatArray, coords: FloatArray, source: np.ndarray,
