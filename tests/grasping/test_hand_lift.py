@@ -131,3 +131,27 @@ def test_fallback_leaves_the_callers_random_stream_alone(gripper):
             pass
         after.append(rng.random(4))
     np.testing.assert_array_equal(after[0], after[1])
+
+
+class _SmallBudgetArm(_LowTableArm):
+    """Reaches nothing itself; its fallback() (the larger IK budget) reaches every grasp whose hand is clear."""
+
+    def __init__(self) -> None:
+        super().__init__(0.0)
+        self.asked = 0
+
+    def reachable(self, T_world_grasp: np.ndarray, *, rng: np.random.Generator) -> np.ndarray:
+        return np.zeros(len(T_world_grasp), dtype=bool)
+
+    def fallback(self) -> _LowTableArm:
+        self.asked += 1
+        return _LowTableArm(0.0)
+
+
+def test_fallback_asks_the_reach_for_its_larger_budget(gripper):
+    mesh = box_on_table((0.06, 0.2, HEIGHT))
+    arm = _SmallBudgetArm()
+    got = sample_support_grasps(mesh, np.eye(4), rng=np.random.default_rng(1), gripper=gripper, table_z=0.0,
+                                config=SupportSamplerConfig(extra_views=0, variant_tilts_deg=()), reach=arm)
+    assert arm.asked == 1 and got.counts["fallback"] == 1
+    assert any(g.info["reachable"] > 0 for g in got.grasps)

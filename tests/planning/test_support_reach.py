@@ -145,3 +145,22 @@ def test_matched_picks_pair_each_pose_with_its_nearest_partner(world):
     d_all = np.linalg.norm(f_from[:, None] - f_to[None], axis=2)
     assert np.allclose(d_all[pick, mate], d_all[pick].min(axis=1))  # each with its nearest partner
     assert d_all[pick, mate].max() <= np.sort(d_all.min(axis=1))[31] + 1e-12  # among the 4 x 8 best
+
+
+def test_fallback_reach_has_the_larger_budget_and_reaches_at_least_as_much(world):
+    """The sampler's fallback pass asks the same question with FALLBACK_REACH_IK: same hand test, the same
+    functional grasp, and every grasp the small budget reaches it reaches too (up to the IK's own misses)."""
+    from regrasp.planning.support_reach import FALLBACK_REACH_IK, REACH_IK
+
+    F = _poses(1, (0.45, -0.1, 0.9), 3)[0]
+    reach = SupportReach(world, T_world_functional=F)
+    more = reach.fallback()
+    assert reach.ik == REACH_IK and more.ik == FALLBACK_REACH_IK
+    assert more.ik.random_seeds * more.ik.iterations_per_seed > reach.ik.random_seeds * reach.ik.iterations_per_seed
+    np.testing.assert_array_equal(more.T_world_functional, F)
+    assert more.tolerance == reach.tolerance
+    T = _poses(40, (0.4, 0.15, TABLE_HEIGHT + 0.1), 4)
+    np.testing.assert_array_equal(more.hand_free(T), reach.hand_free(T))
+    rng = np.random.default_rng(0)
+    small, big = reach.reachable(T, rng=rng), more.reachable(T, rng=rng)
+    assert big.sum() >= small.sum() and not np.any(big & ~more.hand_free(T))

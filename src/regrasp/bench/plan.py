@@ -55,6 +55,8 @@ class Config:
                          "(regrasp.planning.support_reach.SupportReach) and selects those first.")
     rest: bool = option(False, "Plan at the pose the object settles into in MuJoCo from the protocol's pose (as the "
                         "trials do, regrasp.episode.trial), not at the protocol's pose itself.")
+    fallback: bool = option(True, "The supportive sampler's fallback when the arm reached none of its grasps "
+                            "(SupportSamplerConfig.fallback_below; off: 0, the sampler before it).")
     retry: str = option("filter", "After a full plan, plan once more as a trial does when its supportive grasp closed "
                         "on nothing, the grasps within 2.5 cm of the planned one excluded: 'filter' drops them from "
                         "the sampler's result (regrasp.episode.pipeline's plan_initial), 'exclude' passes them to the "
@@ -75,7 +77,7 @@ RETRY_EXCLUDE_RADIUS = 0.025
 
 
 def _retry(mode: str, world: Any, caster: Any, scene: Any, inst: Any, spheres: Any, T_obj_failed: np.ndarray,
-           reach: Any, shoulder: np.ndarray, hcfg: Any, rng: np.random.Generator) -> dict[str, Any]:
+           reach: Any, shoulder: np.ndarray, hcfg: Any, rng: np.random.Generator, scfg: Any = None) -> dict[str, Any]:
     """Plan again without the grasps near ``T_obj_failed`` (a grasp that closed on nothing); the row's retry keys."""
     from regrasp.grasping.support import sample_support_grasps
     from regrasp.planning.handover import plan_handover
@@ -86,7 +88,7 @@ def _retry(mode: str, world: Any, caster: Any, scene: Any, inst: Any, spheres: A
         extra: dict[str, Any] = ({"exclude_obj": T_obj_failed[None], "exclude_radius": RETRY_EXCLUDE_RADIUS}
                                  if mode == "exclude" else {})
         support = sample_support_grasps(caster, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT,
-                                        reference_world=shoulder, reach=reach, **extra)
+                                        reference_world=shoulder, reach=reach, config=scfg, **extra)
         grasps = [g for g in support.grasps
                   if np.linalg.norm(g.T_obj_grasp[:3, 3] - T_obj_failed[:3, 3]) > RETRY_EXCLUDE_RADIUS]
         plan_handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=rng, config=hcfg)
@@ -100,7 +102,7 @@ def run(config: Config) -> dict[str, Any]:
     """Run the benchmark and return its JSON-able result."""
     from regrasp.grasping.gripper import SupportGripper
     from regrasp.grasping.raycast import MeshRayCaster
-    from regrasp.grasping.support import sample_support_grasps
+    from regrasp.grasping.support import SupportSamplerConfig, sample_support_grasps
     from regrasp.objects import get_category
     from regrasp.planning.feasibility import PlanningWorld, object_spheres
     from regrasp.planning.handover import HandoverConfig, approach_variants, plan_handover, pose_pool
@@ -124,6 +126,7 @@ def run(config: Config) -> dict[str, Any]:
     category = get_category(config.category)
     rng = np.random.default_rng(config.seed)
     shoulder = world.support_shoulder
+    scfg = SupportSamplerConfig() if config.fallback else SupportSamplerConfig(fallback_below=0)
     rows: list[dict[str, Any]] = []
     sim_s = 0.0
     for i in range(config.instances):
@@ -161,7 +164,7 @@ def run(config: Config) -> dict[str, Any]:
                         reach = (SupportReach(world, T_world_functional=scene.T_world_functional) if config.reach
                                  else None)
                         support = sample_support_grasps(caster, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT,
-                                                        reference_world=shoulder, reach=reach)
+                                                        reference_world=shoulder, reach=reach, config=scfg)
                     except NoSupportGraspError as exc:
                         row["support_counts"] = dict(exc.result.counts)  # type: ignore[attr-defined]
                         raise
@@ -189,7 +192,7 @@ def run(config: Config) -> dict[str, Any]:
                 # Its own stream: the first plans draw what they drew without the retry.
                 retry_rng = np.random.default_rng([config.seed, i, int(round(yaw)) % 360, 1])
                 row.update(_retry(config.retry, world, caster, scene, inst, spheres, plan.grasp.T_obj_grasp, reach,
-                                  shoulder, hcfg, retry_rng))
+                                  shoulder, hcfg, retry_rng, scfg))
             rows.append(row)
 
     def med(key: str) -> float | None:
@@ -211,6 +214,8 @@ def run(config: Config) -> dict[str, Any]:
         "feasible_rate": float(np.mean([r["feasible"] for r in rows])),
         # Of the scenes with a plan: a second plan with the planned supportive grasp's neighbourhood excluded.
         "retry": config.retry,
+        "support_fallback": config.fallback,
+        "n_fallback_taken": sum(1 for r in rows if r.get("support_counts", {}).get("fallback") == 1),
         "retry_feasible_rate": (float(np.mean([r["retry_feasible"] for r in rows if "retry_feasible" in r]))
                                 if any("retry_feasible" in r for r in rows) else None),
         "support_sampling_s_median": med("support_sampling_s"),

@@ -28,8 +28,8 @@ Pipeline (each step in its own module):
    90 watering cans and mugs was out of the arm's reach). Candidates near grasps that failed before
    (``exclude_obj``) are neither tested nor selected.
    With fewer than ``fallback_below`` reached (apart from the functional grasp), everything once more with
-   candidates whose hand fails the image stage's hand test lifted off the table (``fallback_hand_lifts``),
-   that set taken when it reached more.
+   candidates whose hand fails the image stage's hand test lifted off the table (``fallback_hand_lifts``)
+   and the reach's larger IK budget (``reach.fallback()``), that set taken when it reached more.
 5. :mod:`.selection` -- greedy choice with 1 cm horizontal separation (among the grasps of one view
    with ``separate_views``), threshold stop after ten grasps, every view keeping at least
    ``min_grasps_per_view``, each grasp doubled by its 180-degree turn about the approach axis.
@@ -89,6 +89,9 @@ class GraspReach(Protocol):
     def reachable(self, T_world_grasp: FloatArray, *, rng: np.random.Generator) -> np.ndarray:
         """(N,) whether the arm reaches grasp poses (N, 4, 4) clear of the world (True is certain)."""
         ...
+
+    # Optional: ``fallback() -> GraspReach``, the same test with a larger IK budget, for the fallback pass; and
+    # ``T_world_functional`` ((4, 4) or None), the functional grasp the fallback's count keeps apart from.
 
 
 @dataclass(frozen=True)
@@ -506,13 +509,14 @@ def sample_support_grasps(
     first = _useful_reached(result, reach, T_world_obj, cfg) if reach is not None else 0
     if reach is not None and cfg.fallback_hand_lifts and not cfg.hand_lifts and first < cfg.fallback_below:
         # (Almost) nothing reached apart from the functional grasp: once more with the hands lifted off the table
-        # (a low, flat body) and new draws, taken only when that reaches more, so that every scene reaching
-        # fallback_below candidates keeps exactly its first set.
+        # (a low, flat body), the reach's larger IK budget (its fallback()) and new draws, taken only when that
+        # reaches more, so that every scene reaching fallback_below candidates keeps exactly its first set.
+        more = getattr(reach, "fallback", None)
         try:
             lifted: SupportGraspResult | None = sample_support_grasps(
                 caster, T_world_obj, rng=_independent(rng), table_z=table_z, gripper=grip,
                 config=dataclasses.replace(cfg, hand_lifts=cfg.fallback_hand_lifts), reference_world=reference_world,
-                reach=reach, exclude_obj=exclude_obj, exclude_radius=exclude_radius)
+                reach=more() if more is not None else reach, exclude_obj=exclude_obj, exclude_radius=exclude_radius)
         except NoSupportGraspError:
             lifted = None
         counts["fallback"] = 0

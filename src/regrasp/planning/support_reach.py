@@ -33,7 +33,7 @@ from regrasp.planning.feasibility import PlanningWorld
 from regrasp.robot.ik import IkConfig
 from regrasp.typing import FloatArray, check_array
 
-__all__ = ["REACH_IK", "HandSpheres", "SupportReach", "hand_spheres"]
+__all__ = ["FALLBACK_REACH_IK", "REACH_IK", "HandSpheres", "SupportReach", "hand_spheres"]
 
 _HANDS: dict[int, tuple[PlanningWorld, HandSpheres, HandSpheres]] = {}
 
@@ -42,6 +42,10 @@ _HANDS: dict[int, tuple[PlanningWorld, HandSpheres, HandSpheres]] = {}
 #: this budget misses costs little; the handover search's initial filter solves the chosen ones again with
 #: its larger budget (:data:`regrasp.planning.handover.INITIAL_IK`).
 REACH_IK = IkConfig(table_seeds=4, random_seeds=1, iterations_per_seed=20)
+
+#: IK budget of :meth:`SupportReach.fallback`, the sampler's second pass when the first reached no grasp: on a
+#: far spray bottle (14 @ +45 deg, settled) REACH_IK missed the one grasp the handover's filter then solved.
+FALLBACK_REACH_IK = IkConfig(table_seeds=6, random_seeds=20, iterations_per_seed=40)
 
 
 class HandSpheres(NamedTuple):
@@ -110,6 +114,11 @@ class SupportReach:
         # A bounding ball of the hand about the grasp origin: the fields are only queried cluster by cluster
         # for grasps whose ball comes near the static world.
         self._ball = h.ball
+
+    def fallback(self) -> SupportReach:
+        """The same test with the larger IK budget :data:`FALLBACK_REACH_IK` (the sampler's fallback pass)."""
+        return SupportReach(self.world, T_world_functional=self.T_world_functional, ik=FALLBACK_REACH_IK,
+                            tolerance=self.tolerance)
 
     def hands_apart(self, T_world_grasp: object) -> np.ndarray:
         """Return (N,) whether the supportive hand at T_world_grasp (N, 4, 4) keeps clear of the functional hand.
