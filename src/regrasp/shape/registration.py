@@ -12,7 +12,11 @@ point-to-point part ``a`` so that the fit neither slides freely along flat patch
 The latent prior is the PCA's unit Gaussian. The point weights w_j (mean 1) give the points near the
 warped functional grasp a share ``focus_share`` of the data term when the shape is free: the grasp's
 part may be a thin handle, a few percent of the view, whose fit the body would otherwise decide (on the
-rendered can views most of the functional error lay along the handle bar). Each outer iteration
+rendered can views most of the functional error lay along the handle bar). The observed-to-model
+distances alone leave a model part free where the view shows nothing (a spout or handle drawn out past
+the observed one costs nothing); for a category in CATEGORY_REVERSE_SHARE (the watering can) a share of
+the data term goes to reverse pairs, model points facing the camera matched to their closest observed
+point (left out beyond ``reverse_trim``: hidden behind another part). Each outer iteration
 re-estimates the correspondences with a KD-tree on the current model, then L-BFGS minimises the cost
 with analytic gradients over
 (rotation increment omega about the matched points' centroid, translation increment, log scale, z).
@@ -22,6 +26,7 @@ refined in full.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import weakref
@@ -41,7 +46,9 @@ from regrasp.shape.field import DeformationField, polar_rotation
 from regrasp.shape.space import ShapeSpace
 from regrasp.typing import check_array, check_points
 
-__all__ = ["RegistrationConfig", "ShapeFit", "FunctionalTransfer", "register", "MIN_OBSERVED_POINTS"]
+__all__ = [
+    "CATEGORY_REVERSE_SHARE", "RegistrationConfig", "ShapeFit", "FunctionalTransfer", "register", "MIN_OBSERVED_POINTS",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -53,6 +60,11 @@ _SHIFT_UNIT = 0.01  # m
 _LOGS_UNIT = 0.05
 #: Largest extra weight of a point near the functional grasp (on the can views a cap of 20 cost 0.5 mm median).
 _FOCUS_MAX = 200.0
+#: RegistrationConfig.reverse_share of a category when the config leaves it None (others: 0, no reverse
+#: pairs). bench shape, 24 held-out watering cans (seeds 100-111 and 200-211), 0 -> 0.35: functional error
+#: 8.6 -> 7.3 mm median (p90 19.5 -> 18.3), 3.1 -> 2.5 deg, chamfer 4.7 -> 4.5 mm, +7 % CPU. On the same 24
+#: spray bottles the functional error went 1.4 -> 1.8 mm, on mugs 3.0 -> 3.8 mm / 2.3 -> 2.5 deg: off there.
+CATEGORY_REVERSE_SHARE: dict[str, float] = {"watering_can": 0.35}
 
 
 @dataclass(frozen=True)
@@ -93,10 +105,27 @@ class RegistrationConfig:
     tolerance: float = option(2e-4, "Converged when an outer step moves the model less than this (m) ...")
     cost_tolerance: float = option(1e-3, "... or changes the cost by less than this fraction.")
     seed: int = option(0, "Seed of the model surface sampling.")
+    reverse_share: float | None = option(
+        None, "Share of the data term given to the reverse pairs: model points facing the camera, each matched "
+        "to its closest observed point, so that model parts the view does not show where it should (a spout too "
+        "long, a handle too far out) cost as well. None: the category's default (CATEGORY_REVERSE_SHARE).",
+    )
+    reverse_trim: float = option(
+        0.025, "Reverse pairs farther apart than this (m) are left out: a model point that faces the camera but "
+        "is hidden behind another part saw nothing (bench shape, watering can: without it the functional error "
+        "grew; 20 / 25 / 30 mm gave 7.3 / 7.3 / 7.5 mm).",
+    )
+    reverse_points: int = option(300, "Model points facing the camera in the reverse term at most (of a fixed "
+                                 "subset of twice as many).")
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.focus_share < 1.0:
             raise ConfigError("focus_share", expected="in [0, 1)", got=repr(self.focus_share))
+        if self.reverse_share is not None and not 0.0 <= self.reverse_share < 1.0:
+            raise ConfigError("reverse_share", expected="in [0, 1) or None", got=repr(self.reverse_share))
+        if not self.reverse_trim >= 0.0 or self.reverse_points < 1:
+            raise ConfigError("reverse_trim / reverse_points", expected=">= 0 / >= 1",
+                              got=f"{self.reverse_trim!r} / {self.reverse_points!r}")
         for name in ("huber", "noise", "scale_prior", "focus_radius", "max_init_distance", "tolerance",
                      "cost_tolerance"):
             if not getattr(self, name) > 0.0:
@@ -390,6 +419,13 @@ def _fit(
 ) -> tuple[_State, float, bool, int, float]:
     converged, cost, rms, it = False, math.inf, math.inf, 0
     normals_obj, normals_code = None, None
+    # Reverse pairs (shape free, a camera known): a fixed subset of the model, about half of which faces the
+    # camera, the same at every update; each facing one is matched to its closest observed point.
+    share = cfg.reverse_share or 0.0
+    reverse = free_shape and share > 0.0 and camera is not None
+    if reverse:
+        obs_tree = cKDTree(obs)
+        rev_pick = np.sort(np.random.default_rng(cfg.seed).permutation(model.offset.shape[0])[: 2 * cfg.reverse_points])
     previous = math.inf
     for step in range(1, outer + 1):
         it = step
@@ -410,9 +446,22 @@ def _fit(
         weights = None
         if cfg.focus_share > 0.0 and (free_shape or cfg.focus_rigid):
             weights = _focus_weights(obs, model, state, cfg)
+        pairs_obs, pairs_idx = obs, idx
+        if reverse:
+            rev_idx = np.intersect1d(keep, rev_pick, assume_unique=True)
+            rdist, onear = obs_tree.query(world[rev_idx])
+            if cfg.reverse_trim > 0.0:
+                near = rdist <= cfg.reverse_trim
+                rev_idx, onear = rev_idx[near], onear[near]
+            if rev_idx.size:
+                # The forward weights keep their mean 1; the reverse pairs together get ``share`` of the total.
+                w_fwd = np.ones(obs.shape[0]) if weights is None else weights * (obs.shape[0] / float(np.sum(weights)))
+                w_rev = np.full(rev_idx.size, share / (1.0 - share) * obs.shape[0] / rev_idx.size)
+                weights = np.concatenate([w_fwd, w_rev])
+                pairs_obs, pairs_idx = np.concatenate([obs, obs[onear]]), np.concatenate([idx, rev_idx])
         problem = _Problem(
-            obs, model.offset[idx], model.jac[idx], n_world[idx], state, pivot, cfg, free_shape=free_shape,
-            weights=weights,
+            pairs_obs, model.offset[pairs_idx], model.jac[pairs_idx], n_world[pairs_idx], state, pivot, cfg,
+            free_shape=free_shape, weights=weights,
         )
         res = scipy.optimize.minimize(
             problem.cost_and_grad, problem.x0(), jac=True, method="L-BFGS-B",
@@ -420,7 +469,7 @@ def _fit(
         )
         new_state = problem.apply(res.x)
         cost = float(res.fun)
-        rms = float(np.sqrt(np.mean(problem.residuals(res.x)[-1] ** 2)))
+        rms = float(np.sqrt(np.mean(problem.residuals(res.x)[-1][: obs.shape[0]] ** 2)))
         motion = _positions(model, new_state)[idx] - world[idx]
         state = new_state
         settled = abs(previous - cost) <= cfg.cost_tolerance * abs(cost)
@@ -489,6 +538,8 @@ def register(
         RegistrationError: the cloud is far from the model at the initial pose.
     """
     cfg = config or RegistrationConfig()
+    if cfg.reverse_share is None:
+        cfg = dataclasses.replace(cfg, reverse_share=CATEGORY_REVERSE_SHARE.get(space.category, 0.0))
     obs = check_points("observed_world", observed_world, min_points=MIN_OBSERVED_POINTS)
     T0 = check_array("T_world_obj_init", T_world_obj_init, (4, 4))
     R0 = T0[:3, :3]
