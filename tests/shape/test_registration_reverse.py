@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from regrasp.errors import ConfigError
 from regrasp.shape import registration
-from regrasp.shape.registration import CATEGORY_REVERSE_SHARE, RegistrationConfig, register
+from regrasp.shape.registration import CATEGORY_REGISTRATION, RegistrationConfig, register
 from regrasp.shape.synthetic import partial_view
 
 CAMERA = np.array([0.0, 0.0, 1.3])
@@ -106,7 +106,7 @@ def test_registration_with_reverse_pairs_recovers_a_training_instance(toy_space,
 
 def test_the_category_default_applies_when_the_config_leaves_it_open(toy_space, view, monkeypatch):
     _, observed = view
-    assert CATEGORY_REVERSE_SHARE.get(toy_space.category, 0.0) == 0.0
+    assert toy_space.category not in CATEGORY_REGISTRATION
     base = RegistrationConfig(init_angle_deg=0.0, max_observed=400)
     assert base.reverse_share is None
 
@@ -116,14 +116,25 @@ def test_the_category_default_applies_when_the_config_leaves_it_open(toy_space, 
     off, on = fit(toy_space, base), fit(toy_space, dataclasses.replace(base, reverse_share=0.35))
     assert off.cost == fit(toy_space, dataclasses.replace(base, reverse_share=0.0)).cost
     assert on.cost != off.cost
-    monkeypatch.setitem(CATEGORY_REVERSE_SHARE, toy_space.category, 0.35)
+    monkeypatch.setitem(CATEGORY_REGISTRATION, toy_space.category, {"reverse_share": 0.35})
     defaulted = fit(toy_space, base)
     assert defaulted.cost == on.cost
     np.testing.assert_array_equal(defaulted.code, on.code)
 
 
-@pytest.mark.parametrize("kwargs", [dict(reverse_share=1.0), dict(reverse_share=-0.1), dict(reverse_trim=-1.0),
-                                    dict(reverse_points=0)])
+def test_resolved_fills_only_the_fields_left_open():
+    generic = RegistrationConfig().resolved("no_such_category")
+    assert (generic.reverse_share, generic.tangent_weight) == (0.0, 0.1)
+    can = RegistrationConfig().resolved("watering_can")
+    assert (can.reverse_share, can.tangent_weight) == (CATEGORY_REGISTRATION["watering_can"]["reverse_share"],
+                                                       CATEGORY_REGISTRATION["watering_can"]["tangent_weight"])
+    explicit = RegistrationConfig(reverse_share=0.1, tangent_weight=0.2).resolved("watering_can")
+    assert (explicit.reverse_share, explicit.tangent_weight) == (0.1, 0.2)
+    assert dataclasses.replace(can, reverse_share=None, tangent_weight=None) == RegistrationConfig()
+
+
+@pytest.mark.parametrize("kwargs", [dict(reverse_share=1.0), dict(tangent_weight=-0.1), dict(reverse_share=-0.1),
+                                    dict(reverse_trim=-1.0), dict(reverse_points=0)])
 def test_bad_reverse_options_are_refused(kwargs):
     with pytest.raises(ConfigError):
         RegistrationConfig(**kwargs)

@@ -14,7 +14,7 @@ warped functional grasp a share ``focus_share`` of the data term when the shape 
 part may be a thin handle, a few percent of the view, whose fit the body would otherwise decide (on the
 rendered can views most of the functional error lay along the handle bar). The observed-to-model
 distances alone leave a model part free where the view shows nothing (a spout or handle drawn out past
-the observed one costs nothing); for a category in CATEGORY_REVERSE_SHARE (the watering can) a share of
+the observed one costs nothing); for a category in CATEGORY_REGISTRATION (the watering can) a share of
 the data term goes to reverse pairs, model points facing the camera matched to their closest observed
 point (left out beyond ``reverse_trim``: hidden behind another part). Each outer iteration
 re-estimates the correspondences with a KD-tree on the current model, then L-BFGS minimises the cost
@@ -47,7 +47,7 @@ from regrasp.shape.space import ShapeSpace
 from regrasp.typing import check_array, check_points
 
 __all__ = [
-    "CATEGORY_REVERSE_SHARE", "RegistrationConfig", "ShapeFit", "FunctionalTransfer", "register", "MIN_OBSERVED_POINTS",
+    "CATEGORY_REGISTRATION", "RegistrationConfig", "ShapeFit", "FunctionalTransfer", "register", "MIN_OBSERVED_POINTS",
 ]
 
 _log = logging.getLogger(__name__)
@@ -60,12 +60,17 @@ _SHIFT_UNIT = 0.01  # m
 _LOGS_UNIT = 0.05
 #: Largest extra weight of a point near the functional grasp (on the can views a cap of 20 cost 0.5 mm median).
 _FOCUS_MAX = 200.0
-#: RegistrationConfig.reverse_share of a category when the config leaves it None (others: 0, no reverse
-#: pairs). bench shape, 24 held-out watering cans (seeds 100-111 and 200-211), 0 -> 0.35: functional error
-#: 8.6 -> 7.3 mm median (p90 19.5 -> 18.3), 3.1 -> 2.5 deg, chamfer 4.7 -> 4.5 mm, +7 % CPU. On the same 24
-#: spray bottles the functional error went 1.4 -> 1.8 mm, on mugs 3.0 -> 3.8 mm / 2.3 -> 2.5 deg: off there.
-CATEGORY_REVERSE_SHARE: dict[str, float] = {"watering_can": 0.35}
-
+#: Settings of a category for the RegistrationConfig fields left None (:meth:`RegistrationConfig.resolved`);
+#: other categories get _GENERIC. bench shape, 24 held-out watering cans (seeds 100-111 and 200-211):
+#: reverse_share 0 -> 0.35 took the functional error 8.6 -> 7.3 mm median (p90 19.5 -> 18.3), 3.1 -> 2.5 deg,
+#: chamfer 4.7 -> 4.5 mm, +7 % CPU; then tangent_weight 0.1 -> 0.05: 7.3 -> 6.0 mm (p90 16.7), 2.5 -> 2.4
+#: deg, chamfer 4.5 -> 4.2 mm (0.03: 5.6 mm, 2.1 deg, 4.4 mm). On the same 24 spray bottles the reverse pairs
+#: took the functional error 1.4 -> 1.8 mm and tangent 0.05 1.4 -> 1.5 mm / 1.6 -> 1.7 deg, on mugs 3.0 -> 3.8
+#: mm and p90 40 -> 53 mm: the generic settings stay there.
+CATEGORY_REGISTRATION: dict[str, dict[str, float]] = {
+    "watering_can": {"reverse_share": 0.35, "tangent_weight": 0.05},
+}
+_GENERIC: dict[str, float] = {"reverse_share": 0.0, "tangent_weight": 0.1}
 
 @dataclass(frozen=True)
 class RegistrationConfig:
@@ -76,7 +81,10 @@ class RegistrationConfig:
     inner_iterations: int = option(5, "L-BFGS iterations per correspondence update.")
     huber: float = option(0.006, "Huber threshold of the point distances (m); farther points count linearly.")
     noise: float = option(0.003, "Expected residual scale (m) that weighs the data against the latent prior.")
-    tangent_weight: float = option(0.1, "Weight of the point-to-point part of the point-to-plane distance.")
+    tangent_weight: float | None = option(
+        None, "Weight of the point-to-point part of the point-to-plane distance (None: the category's setting, "
+        "CATEGORY_REGISTRATION, else 0.1).",
+    )
     latent_weight: float = option(1.0, "Weight of the latent prior |z|^2 (1: the PCA's Gaussian).")
     estimate_scale: bool = option(True, "Fit a global scale besides the latent code.")
     scale_prior: float = option(0.1, "Standard deviation of log(scale) in the prior.")
@@ -108,7 +116,7 @@ class RegistrationConfig:
     reverse_share: float | None = option(
         None, "Share of the data term given to the reverse pairs: model points facing the camera, each matched "
         "to its closest observed point, so that model parts the view does not show where it should (a spout too "
-        "long, a handle too far out) cost as well. None: the category's default (CATEGORY_REVERSE_SHARE).",
+        "long, a handle too far out) cost as well (None: the category's setting, CATEGORY_REGISTRATION, else 0).",
     )
     reverse_trim: float = option(
         0.025, "Reverse pairs farther apart than this (m) are left out: a model point that faces the camera but "
@@ -121,6 +129,8 @@ class RegistrationConfig:
     def __post_init__(self) -> None:
         if not 0.0 <= self.focus_share < 1.0:
             raise ConfigError("focus_share", expected="in [0, 1)", got=repr(self.focus_share))
+        if self.tangent_weight is not None and not 0.0 <= self.tangent_weight <= 1.0:
+            raise ConfigError("tangent_weight", expected="in [0, 1] or None", got=repr(self.tangent_weight))
         if self.reverse_share is not None and not 0.0 <= self.reverse_share < 1.0:
             raise ConfigError("reverse_share", expected="in [0, 1) or None", got=repr(self.reverse_share))
         if not self.reverse_trim >= 0.0 or self.reverse_points < 1:
@@ -136,6 +146,11 @@ class RegistrationConfig:
             raise ConfigError("init_keep", expected=">= 0", got=repr(self.init_keep))
         if self.model_points < 100:
             raise ConfigError("model_points", expected=">= 100", got=repr(self.model_points))
+
+    def resolved(self, category: str) -> RegistrationConfig:
+        """Return this config with every field left None set to ``category``'s setting or the generic one."""
+        settings: dict[str, Any] = {**_GENERIC, **CATEGORY_REGISTRATION.get(category, {})}
+        return dataclasses.replace(self, **{k: v for k, v in settings.items() if getattr(self, k) is None})
 
 
 class FunctionalTransfer(NamedTuple):
@@ -291,7 +306,7 @@ class _Problem:
         # Per-point weights of mean 1 (the data term's scale against the prior stays that of N points).
         self.weights = None if weights is None else weights * (weights.shape[0] / float(np.sum(weights)))
         self.free_shape = free_shape
-        a = cfg.tangent_weight
+        a = _GENERIC["tangent_weight"] if cfg.tangent_weight is None else cfg.tangent_weight
         self.normals = n_world
         self.tangent = a
         self.k = E.shape[2]
@@ -538,8 +553,7 @@ def register(
         RegistrationError: the cloud is far from the model at the initial pose.
     """
     cfg = config or RegistrationConfig()
-    if cfg.reverse_share is None:
-        cfg = dataclasses.replace(cfg, reverse_share=CATEGORY_REVERSE_SHARE.get(space.category, 0.0))
+    cfg = cfg.resolved(space.category)
     obs = check_points("observed_world", observed_world, min_points=MIN_OBSERVED_POINTS)
     T0 = check_array("T_world_obj_init", T_world_obj_init, (4, 4))
     R0 = T0[:3, :3]
