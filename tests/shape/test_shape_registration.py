@@ -103,9 +103,12 @@ def test_registration_of_a_training_instance_recovers_it(toy_space, view, angle_
 def test_warping_the_canonical_points_reproduces_the_fitted_mesh(toy_space, view):
     _, observed = view
     fit = register(toy_space, observed, T_WORLD_OBJ, config=RegistrationConfig(init_angle_deg=0.0))
-    np.testing.assert_allclose(fit.warp_points(toy_space.vertices), fit.mesh.vertices, atol=1e-12)
-    np.testing.assert_allclose(fit.mesh.vertices, fit.scale * toy_space.deformed_vertices(fit.code), atol=1e-12)
-    np.testing.assert_array_equal(fit.mesh.faces, toy_space.faces)
+    vertices, faces = toy_space.surface()
+    np.testing.assert_allclose(fit.warp_points(vertices), fit.mesh.vertices, atol=1e-12)
+    np.testing.assert_allclose(fit.mesh.vertices, fit.scale * toy_space.mesh(fit.code).vertices, atol=1e-12)
+    np.testing.assert_array_equal(fit.mesh.faces, faces)
+    np.testing.assert_allclose(fit.warp_points(toy_space.vertices), fit.scale * toy_space.deformed_vertices(fit.code),
+                               atol=1e-12)
     # A pose carried by the fit: position as the points, rotation a proper rotation.
     T = fit.warp_pose(toy_space.T_obj_functional)
     np.testing.assert_allclose(T[:3, 3], fit.warp_points(toy_space.T_obj_functional[None, :3, 3])[0], atol=1e-12)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
+import trimesh
 from shape_toys import TOY_CONFIG, make_category
 
 from regrasp.errors import ArtifactError, ConfigError, InputError
@@ -56,9 +59,27 @@ def test_linear_map_is_exact(toy_space):
 def test_mesh_keeps_topology(toy_space):
     z = toy_space.training_codes[2]
     mesh = toy_space.mesh(z)
-    np.testing.assert_array_equal(mesh.faces, toy_space.faces)
+    # The output mesh is the finer preparation of the canonical surface, moved by the same field.
+    vertices, faces = toy_space.surface()
+    assert vertices is toy_space.surface_vertices and faces is toy_space.surface_faces
+    assert vertices.shape[0] > toy_space.vertices.shape[0]
+    np.testing.assert_array_equal(mesh.faces, faces)
     assert mesh.is_watertight
-    np.testing.assert_allclose(mesh.vertices, toy_space.deformed_vertices(z))
+    np.testing.assert_allclose(mesh.vertices, toy_space.field(z).apply(vertices))
+    # It is the same canonical surface as the PCA's mesh (both prepared from the canonical model).
+    canonical_fine = trimesh.Trimesh(vertices, faces, process=False)
+    assert np.max(canonical_fine.nearest.on_surface(toy_space.vertices)[1]) < 1e-3
+
+
+def test_a_space_without_an_output_mesh_returns_the_pca_mesh(toy_space, tmp_path):
+    plain = dataclasses.replace(toy_space, surface_vertices=None, surface_faces=None)
+    z = toy_space.training_codes[1]
+    np.testing.assert_array_equal(plain.mesh(z).faces, toy_space.faces)
+    np.testing.assert_allclose(plain.mesh(z).vertices, toy_space.deformed_vertices(z), atol=1e-15)
+    loaded = ShapeSpace.load(plain.save(tmp_path / "plain.npz"))  # as a file written before the output mesh
+    assert loaded.surface_vertices is None and loaded.surface_faces is None
+    with pytest.raises(InputError):
+        dataclasses.replace(toy_space, surface_faces=None)
 
 
 def test_save_load_round_trip(toy_space, tmp_path):
@@ -66,6 +87,8 @@ def test_save_load_round_trip(toy_space, tmp_path):
     loaded = ShapeSpace.load(path)
     z = toy_space.training_codes[1]
     np.testing.assert_array_equal(loaded.deformed_vertices(z), toy_space.deformed_vertices(z))
+    np.testing.assert_array_equal(loaded.mesh(z).vertices, toy_space.mesh(z).vertices)
+    np.testing.assert_array_equal(loaded.surface_faces, toy_space.surface_faces)
     assert loaded.training_ids == toy_space.training_ids and loaded.category == "toy"
     np.testing.assert_array_equal(loaded.T_obj_functional, toy_space.T_obj_functional)
     with np.load(path, allow_pickle=False) as data:  # no object arrays: loads without pickle
@@ -168,3 +191,8 @@ def test_training_set_extension_draws_the_categorys_next_training_instances():
     assert training_instances(toy, 10) == toy.training
     with pytest.raises(ConfigError):
         ShapeSpaceConfig(training_size=1)
+
+
+def test_negative_output_mesh_size_is_refused():
+    with pytest.raises(ConfigError):
+        ShapeSpaceConfig(mesh_vertices=-1)

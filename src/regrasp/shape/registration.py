@@ -194,7 +194,8 @@ class ShapeFit:
     @property
     def mesh(self) -> trimesh.Trimesh:
         """The canonical mesh deformed onto the instance, in the fitted object frame (same faces)."""
-        return trimesh.Trimesh(self.warp_points(self.space.vertices), self.space.faces, process=False)
+        vertices, faces = self.space.surface()
+        return trimesh.Trimesh(self.warp_points(vertices), faces, process=False)
 
     def warp_points(self, p_obj: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Return canonical object-frame points (N, 3) carried into the fitted object frame: (N, 3)."""
