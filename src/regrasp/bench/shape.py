@@ -116,6 +116,11 @@ def _summary(rows: list[dict[str, float]]) -> dict[str, float]:
         "register_s_median": float(np.median(col["seconds"])),
         # CPU time of this process: on a shared machine the wall time also counts the other processes' turns.
         "register_cpu_s_median": float(np.median(col["cpu_seconds"])),
+        # Share of fits whose last correspondence update moved the model less than RegistrationConfig.tolerance
+        # or changed the cost less than cost_tolerance before outer_iterations ran out (ShapeFit.converged).
+        # Most watering-can fits use all 15 updates: allowed 30 / 60, 0.75 / 1.0 of them converge (after 24
+        # on average) at the same figures (chamfer 4.42 against 4.48 mm, functional 8.8 against 8.6 mm on
+        # ae5a01b): they creep, they do not stop short of a better fit.
         "converged_fraction": float(np.mean(col["converged"])),
     }
 
