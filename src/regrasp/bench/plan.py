@@ -14,6 +14,7 @@ With ``--rest`` the object is first settled in MuJoCo as the trials do (``_place
 :mod:`regrasp.episode.trial`: a lying watering can rolls over its handle, 60-105 degrees away from the
 protocol's pose), and everything is planned there; each scene row also keeps the supportive sampler's
 counts per check (``support_counts``).
+Each scene draws from streams of its own (placement, planning, retry), seeded by (seed, instance, yaw).
 With ``--retry filter`` (the default) every scene with a plan is planned once more as a trial does after
 its supportive grasp closed on nothing (40 of 90 watering can trials at 3792cb6): the grasps within 2.5 cm of
 the planned one dropped from the sampler's result; ``--retry exclude`` hands them to the sampler instead
@@ -124,7 +125,6 @@ def run(config: Config) -> dict[str, Any]:
     tilts = tuple(float(t) for t in config.approach_tilts.split(",") if t.strip())
     gripper = SupportGripper.default()
     category = get_category(config.category)
-    rng = np.random.default_rng(config.seed)
     shoulder = world.support_shoulder
     scfg = SupportSamplerConfig() if config.fallback else SupportSamplerConfig(fallback_below=0)
     rows: list[dict[str, Any]] = []
@@ -137,6 +137,9 @@ def run(config: Config) -> dict[str, Any]:
             # Each scene's placement from its own stream: the same scenes whatever the sampler and the search
             # draw (before/after comparisons of the sampler see the same objects in the same places).
             placement_rng = np.random.default_rng([config.seed, i, int(round(yaw)) % 360])
+            # The planning too (as each trial has its own): a change that alters one scene's draws (a sampler's
+            # fallback taken) leaves every other scene's plan as it was.
+            rng = np.random.default_rng([config.seed, i, int(round(yaw)) % 360, 2])
             scene = make_scene(inst.mesh, inst.T_obj_functional, yaw, placement_rng, name=inst.id)
             rest_deg = None
             if config.rest:
