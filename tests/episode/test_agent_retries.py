@@ -168,3 +168,104 @@ def test_the_next_supportive_grasp_is_planned_after_an_unapproachable_one(monkey
     assert exc.value.reason == "motion" and run.retries == 2 and len(excluded) == 3
     assert [len(e) for e in excluded] == [0, 1, 2] and excluded[2][1][0, 3] == 1
     assert all("supportive grasp" in line and "next candidate" in line for line in run.retry_log)
+
+
+class _FreeIK(_NoIK):
+    """A planning world whose IK always succeeds where it is seeded."""
+
+    home = {"left": np.zeros(7), "right": np.zeros(7)}
+
+    def solve(self, side, T, *, rng, seeds):
+        self.solves += 1
+        q = np.array(seeds, dtype=np.float64)
+        q[:, 0] = T[:, 0, 3]  # the inverse of grasp_poses
+        return SimpleNamespace(success=np.array([True]), pos_err=np.array([0.0]), rot_err=np.array([0.0]), q=q)
+
+
+def test_a_supportive_approach_through_the_table_is_refused_before_the_arm_moves(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    checked: list[dict[str, np.ndarray]] = []
+
+    def collides(world, path, **kwargs):
+        checked.append(path)
+        return SimpleNamespace(ok=False, blocking="arms with each other and the world at -1 mm")
+    monkeypatch.setattr(agent_module, "check_path", collides)
+    agent = RegraspAgent(SimpleNamespace(world=_FreeIK()), AgentConfig())  # type: ignore[arg-type]
+    pre, grasp = np.zeros(7), np.zeros(7)
+    grasp[0] = 0.1
+    initial = SimpleNamespace(handover=SimpleNamespace(q_support_initial_pregrasp=pre, q_support_initial_grasp=grasp))
+    io = _Recorder()
+    perceived = SimpleNamespace(spheres=None, T_world_obj=np.eye(4))
+    with pytest.raises(agent_module._Untaken, match="planned straight segment collides: arms .* -1 mm"):
+        agent._take(io, AgentRun(), perceived, initial, np.random.default_rng(0))  # type: ignore[arg-type]
+    # The whole planned line was checked, from the pregrasp to the grasp, the functional arm at home.
+    assert len(checked) == 1 and io.moved == [] and io.commands == []
+    line = checked[0]["left"]
+    assert np.allclose(line[0], pre) and np.allclose(line[-1], grasp) and len(line) >= 3
+    assert np.allclose(checked[0]["right"], 0.0)
+
+
+def _doubtful_agent(monkeypatch: pytest.MonkeyPatch, seen_through: float) -> tuple[RegraspAgent, list[str]]:
+    """An agent whose supportive hand closed past empty_closure and whose view sees ``seen_through`` of the model."""
+    import regrasp.planning.view_pose as view_pose_module
+
+    calls: list[str] = []
+    world = SimpleNamespace(support_side="left", functional_side="right", home={"left": np.zeros(7),
+                                                                                "right": np.zeros(7)})
+    pipeline = SimpleNamespace(world=world, self_filter=lambda frame, q, timer: frame,
+                               seen_in_hand=lambda frame, perceived, q, T: seen_through, config=PipelineConfig())
+
+    def measure(*args, **kwargs):
+        calls.append("measure")
+        raise RuntimeError("stop: measured in hand")
+    pipeline.measure_in_hand = measure
+    agent = RegraspAgent(pipeline, AgentConfig(support_retries=0))  # type: ignore[arg-type]
+    grasp = SimpleNamespace(T_obj_grasp=np.eye(4))
+    initial = SimpleNamespace(handover=SimpleNamespace(grasp_index=0, grasp=grasp))
+    perceived = SimpleNamespace(spheres=None, T_obj_functional=np.eye(4))
+    monkeypatch.setattr(agent, "_perceive_and_plan", lambda io, run, rng, exclude: (perceived, initial))
+    monkeypatch.setattr(agent, "_take", lambda io, run, p, i, rng: (np.eye(4), np.zeros(7)))
+    monkeypatch.setattr(agent, "_holding", lambda io: False)
+    monkeypatch.setattr(agent, "_goto", lambda *a, what, **k: calls.append(what))
+    monkeypatch.setattr(agent, "_undo_support", lambda io, run, rng: calls.append("undo"))
+    monkeypatch.setattr(view_pose_module, "plan_view_pose",
+                        lambda *a, **k: SimpleNamespace(q_support=np.zeros(7)))
+    return agent, calls
+
+
+class _Camera(_Arms):
+    def observe(self, rng):
+        return "frame"
+
+    def robot_qpos(self):
+        return np.zeros(14)
+
+    def wait(self, seconds: float) -> None:
+        pass
+
+    def hand_closure(self, side: str) -> float:
+        return 0.97
+
+
+def test_a_hand_closed_past_empty_that_shows_the_object_in_view_goes_on(monkeypatch: pytest.MonkeyPatch) -> None:
+    agent, calls = _doubtful_agent(monkeypatch, seen_through=0.1)
+    run = AgentRun()
+    with pytest.raises(RuntimeError, match="measured in hand"):
+        agent.regrasp(_Camera(), rng=np.random.default_rng(0), run=run)  # type: ignore[arg-type]
+    assert calls == ["observation pose", "measure"] and run.retries == 0
+    assert any("closure 0.97, but the object is in view" in message for _, message in run.events)
+
+
+def test_a_hand_closed_past_empty_that_the_view_sees_through_is_empty(monkeypatch: pytest.MonkeyPatch) -> None:
+    agent, calls = _doubtful_agent(monkeypatch, seen_through=0.95)
+    run = AgentRun()
+    with pytest.raises(AgentFailure, match="closed on nothing after 1 grasps") as exc:
+        agent.regrasp(_Camera(), rng=np.random.default_rng(0), run=run)  # type: ignore[arg-type]
+    assert exc.value.reason == "support_slip" and calls == ["observation pose"]
+    assert any("the hand holds nothing" in message for _, message in run.events)
+    # Without the view check the closure alone decides: no observation pose.
+    agent, calls = _doubtful_agent(monkeypatch, seen_through=0.0)
+    agent.config = AgentConfig(support_retries=0, empty_view_check=False)
+    with pytest.raises(AgentFailure, match="closed on nothing"):
+        agent.regrasp(_Camera(), rng=np.random.default_rng(0), run=AgentRun())  # type: ignore[arg-type]
+    assert calls == []

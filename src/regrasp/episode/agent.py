@@ -61,8 +61,15 @@ class AgentConfig:
     retreat: float = option(0.10, "Retreat of a hand along its approach axis after releasing (m).")
     preshape_margin: float = option(0.035, "The supportive hand opens this much wider than a grasp that carries no "
                                     "preshape width of its own (m); the sampler's grasps carry the pipeline's.")
-    empty_closure: float = option(0.85, "A hand closed further than this fraction of its closed-on-nothing posture "
-                                  "holds nothing.")
+    empty_closure: float = option(0.85, "A supportive hand closed less than this fraction of its closed-on-nothing "
+                                  "posture holds the object.")
+    empty_view_check: bool = option(
+        True, "A supportive hand closed further than empty_closure may hold a thin part (a can's handle or spout: of 15 "
+        "such closures on cans, 10 had lifted it): it goes to the observation pose and the view decides "
+        "(empty_view_free). Off: the closure alone decides.")
+    empty_view_free: float = option(
+        0.5, "With empty_view_check: the hand holds nothing when the camera sees past more than this fraction of the "
+        "registered model placed where the hand should hold it.")
     index_rest: float = option(0.55, "Index finger target (fraction of its range) while gripping a trigger object: "
                                "curled onto the trigger without pulling it (at 0.2 the fingertip stays 8 cm off).")
     handle_hand: str = option(
@@ -254,6 +261,19 @@ class RegraspAgent:
             raise AgentFailure("motion", f"{what}: no IK solution ({ik.pos_err[0] * 1000:.0f} mm off)")
         return np.asarray(ik.q[0], dtype=np.float64)
 
+    def _ik_far(self, side: str, T_world_grasp: Pose, q_seed: FloatArray, rng: np.random.Generator,
+                what: str) -> FloatArray:
+        """IK seeded with ``q_seed``, else from the solver's own seeds (for a goal the planner then reaches by a
+        path: seeded IK is local, and a tilted can's hand pose may lie in another posture of the arm)."""
+        try:
+            return self._ik_near(side, T_world_grasp, q_seed, rng, what)
+        except AgentFailure:
+            ik = self.world.solve(side, T_world_grasp[None], rng=rng)
+            if not ik.success[0]:
+                raise AgentFailure("motion", f"{what}: no IK solution ({ik.pos_err[0] * 1000:.0f} mm off, "
+                                             "seeded or not)") from None
+            return np.asarray(ik.q[0], dtype=np.float64)
+
     def _cartesian(self, side: str, q_start: FloatArray, T_goal: Pose, rng: np.random.Generator, what: str, *,
                    step: float = 0.02, tolerance: float = 0.0) -> FloatArray:
         """Return (K, 7) joints moving the grasp frame on a straight line (and a slerp) to ``T_goal``.
@@ -417,6 +437,16 @@ class RegraspAgent:
     def _holding(self, io: RobotInterface) -> bool:
         return io.hand_closure(self.sup) < self.config.empty_closure
 
+    def _support_empty(self, io: RobotInterface, run: AgentRun, rng: np.random.Generator, plan: Any,
+                       exclude: list[Pose]) -> None:
+        """The supportive grasp took nothing: undo it for the next candidate, or fail when none is left."""
+        if run.retries >= self.config.support_retries:
+            raise AgentFailure("support_slip", f"the supportive hand closed on nothing after {run.retries + 1} grasps")
+        run.retries += 1
+        run.retry_log.append(f"supportive grasp {plan.grasp_index} closed on nothing: next candidate")
+        exclude.append(plan.grasp.T_obj_grasp)
+        self._undo_support(io, run, rng)
+
     def _undo_support(self, io: RobotInterface, run: AgentRun, rng: np.random.Generator) -> None:
         """Open the supportive hand and take the arm home (after a failed grasp)."""
         io.hand(self.sup, "open")
@@ -474,16 +504,14 @@ class RegraspAgent:
                 run.retry_log.append(f"supportive grasp {plan.grasp_index}: {exc.detail}: next candidate")
                 exclude.append(plan.grasp.T_obj_grasp)
                 continue
-            if not self._holding(io):
-                if run.retries >= cfg.support_retries:
-                    raise AgentFailure("support_slip", f"the supportive hand closed on nothing after "
-                                                       f"{run.retries + 1} grasps")
-                run.retries += 1
-                run.retry_log.append(f"supportive grasp {plan.grasp_index} closed on nothing: next candidate")
-                exclude.append(plan.grasp.T_obj_grasp)
-                self._undo_support(io, run, rng)
+            # A hand closed this far holds nothing, or a thin part (a can's handle or spout in the gripper's
+            # curled fingers): of 15 such closures on cans, 10 had lifted the can. The picture at the
+            # observation pose decides where the closure cannot.
+            doubtful = not self._holding(io)
+            if doubtful and not cfg.empty_view_check:
+                self._support_empty(io, run, rng, plan, exclude)
                 continue
-            replan = False
+            replan = empty = False
             for attempt in range(1 + max(0, cfg.functional_retries)):
                 held = HeldObject(perceived.spheres, T_grasp_obj)
                 # The observation pose again for the grasp as taken (the arm's measured joints): the plan's
@@ -502,6 +530,19 @@ class RegraspAgent:
                 io.wait(0.3)  # let the object stop swinging before the picture
                 frame = self.pipeline.self_filter(io.observe(rng), io.robot_qpos(), timer=run.timer)
                 run.frames["in_hand"] = frame
+                if doubtful:
+                    seen_through = self.pipeline.seen_in_hand(frame, perceived, io.joint_positions(self.sup),
+                                                              T_grasp_obj)
+                    closure = io.hand_closure(self.sup)
+                    if seen_through > cfg.empty_view_free:
+                        run.log("in_hand", f"closure {closure:.2f} and the view passes through {seen_through:.0%} "
+                                           "of where the object should be: the hand holds nothing")
+                        self._support_empty(io, run, rng, plan, exclude)
+                        empty = True
+                        break
+                    run.log("in_hand", f"closure {closure:.2f}, but the object is in view where it should be "
+                                       f"({seen_through:.0%} seen through): held")
+                    doubtful = False
                 try:
                     meas, T_grasp_obj_meas = self.pipeline.measure_in_hand(
                         frame, perceived, io.joint_positions(self.sup), T_grasp_obj, timer=run.timer)
@@ -558,7 +599,7 @@ class RegraspAgent:
                     T_grasp_obj = corr.T_grasp_obj  # the measured grasp, the prior of the next view
                     continue
                 return run
-            if replan:
+            if replan or empty:
                 continue
             raise AssertionError("unreachable: the last functional attempt does not retry")
 
@@ -656,7 +697,7 @@ class RegraspAgent:
                 M[:3, :3], M[:3, 3] = R, moved - R @ centre
                 what = f"pour ({deg:.0f} deg" + (f", moved {np.round(shift, 2).tolist()} m)" if any(shift) else ")")
                 try:
-                    q_tilt = self._ik_near(self.fun, M @ T_grasp, q, rng, "pouring tilt")
+                    q_tilt = self._ik_far(self.fun, M @ T_grasp, q, rng, "pouring tilt")
                     self._goto(io, run, {self.fun: q_tilt}, rng=rng, held=held, what=what)
                 except AgentFailure as exc:
                     last = exc

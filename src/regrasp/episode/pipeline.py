@@ -74,9 +74,10 @@ class PipelineConfig:
         "the fingers' descent at that opening. Perception errors of 1-1.5 cm put a finger on top of the object "
         "with 0.02 (a third of the spray bottles' supportive grasps closed on nothing).")
     registration_candidates: int = option(
-        4, "Pose hypotheses (the most consistent turns of the detected pose) registered; the lowest cost wins. On 16 "
-        "watering-can trials the best two left 8 with spout and handle swapped, all four half turns 1 (and 5 of "
-        "all 90).")
+        0, "Pose hypotheses (the most consistent turns of the detected pose) registered; the lowest cost wins. 0: per "
+        "category (REGISTRATION_CANDIDATES: the spray bottle 2, others 4). On 16 watering-can trials the best two left 8 "
+        "with spout and handle swapped, all four half turns 1 (and 5 of all 90); on 30 spray-bottle views two gave "
+        "the same fit as four 29 times and a better one once (four: a 178-degree flip of lower cost), in half the time.")
     handover_retry_factor: int = option(
         4, "A handover search that finds no feasible candidate is run once more with this many times the transforms "
         "per grasp (1: no retry); it costs time only where the first search failed.")
@@ -127,6 +128,10 @@ class PipelineConfig:
         "only took a larger share of the cores (four registrations 1.1-2.6 s against 2.3-4.6 s).")
     threads: int = option(1, "torch threads of the network (on 2 loaded cores 1 thread took 0.23 s per frame, 2 "
                           "threads 1.13 s: the other core runs the simulation or a second trial; bench perceive).")
+
+
+#: Registration candidates per category where PipelineConfig.registration_candidates is 0 (others: 4).
+REGISTRATION_CANDIDATES = {"spray_bottle": 2}
 
 
 def trigger_aim_pose(aim: tuple[float, ...]) -> Pose:
@@ -273,6 +278,9 @@ class RegraspPipeline:
         category = get_category(self.category)  # UnknownNameError with the known names
         if self.config.workers < 1:
             raise ConfigError("workers", expected="at least 1 thread", got=str(self.config.workers))
+        if self.config.registration_candidates < 0:
+            raise ConfigError("registration_candidates", expected="0 (per category) or at least 1 hypothesis",
+                              got=str(self.config.registration_candidates))
         self._trigger = category.canonical.trigger is not None
         self._aim = trigger_aim_pose(self.config.trigger_aim if category.canonical.trigger is not None
                                      else self.config.handle_aim)
@@ -384,9 +392,15 @@ class RegraspPipeline:
             # 0.54-0.99), where the rigid canonical model's scores were a toss-up.
             camera = frame.T_world_cam[:3, 3]
             fits = self._map(lambda T0: register(self.space, points, T0, camera_position=camera),
-                             [T0 for T0, _, _ in ranked[: self.config.registration_candidates]])
+                             [T0 for T0, _, _ in ranked[: self.registration_candidates]])
             fit = min(fits, key=lambda f: f.cost)
             return self._perceived(det, _on_table(fit, self.table_z), kind)
+
+    @property
+    def registration_candidates(self) -> int:
+        """How many pose hypotheses :meth:`perceive` registers (the config's, or the category's where it is 0)."""
+        n = self.config.registration_candidates
+        return n if n > 0 else REGISTRATION_CANDIDATES.get(self.category, 4)
 
     def _map(self, func: Callable[[Any], _T], items: list[Any]) -> list[_T]:
         """``[func(x) for x in items]``, on :attr:`PipelineConfig.workers` threads (BLAS single-threaded in each)."""
@@ -504,6 +518,22 @@ class RegraspPipeline:
         return InHandCorrection(meas, T_grasp_obj, grasp, handover)
 
     @_one_blas_thread
+    def seen_in_hand(self, frame: RGBDFrame, perceived: Perceived, q_support: FloatArray,
+                     T_grasp_obj_expected: Pose) -> float:
+        """Return the fraction of the registered model, placed where the supportive hand should hold it, that
+        the (self-filtered) ``frame`` contradicts: the camera sees past it (free space,
+        :func:`regrasp.perception.consistency.view_consistency`).
+
+        Near 0 for an object in the hand (its surface where the depth is), near 1 for an empty hand (the
+        view goes through to the room behind; 0.92-1.0 on four empty grippers at a can's observation pose).
+        """
+        from regrasp.perception.consistency import view_consistency
+
+        side = self.world.support_side
+        T_world_grasp = self.world.grasp_poses(side, np.asarray(q_support, dtype=np.float64)[None])[0]
+        T_exp = T_world_grasp @ check_pose("T_grasp_obj_expected", T_grasp_obj_expected)
+        return view_consistency(frame, perceived.model_points, T_exp, table_z=None).free_space
+
     def measure_in_hand(self, frame: RGBDFrame, perceived: Perceived, q_support: FloatArray,
                         T_grasp_obj_expected: Pose, *, timer: StageTimer) -> tuple[InHandResult, Pose]:
         """Return the in-hand ICP result and the measured (4, 4) pose of the object in the supportive grasp frame.

@@ -1,0 +1,54 @@
+"""Pipeline checks: whether the view shows the object in the hand; registration candidates per category."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from regrasp.episode.pipeline import RegraspPipeline
+from regrasp.geometry.camera import CameraIntrinsics
+from regrasp.perception.frame import RGBDFrame
+
+
+def _pipeline() -> SimpleNamespace:
+    """The parts of a pipeline seen_in_hand uses: the supportive grasp frame 0.6 m in front of the camera."""
+    def grasp_poses(side: str, q: np.ndarray) -> np.ndarray:
+        T = np.tile(np.eye(4), (len(q), 1, 1))
+        T[:, 2, 3] = 0.6
+        return T
+    return SimpleNamespace(world=SimpleNamespace(support_side="left", grasp_poses=grasp_poses))
+
+
+def _frame(depth_m: float) -> RGBDFrame:
+    K = CameraIntrinsics.kinect_v2(scale=0.25)
+    depth = np.full((K.height, K.width), depth_m, dtype=np.float32)
+    return RGBDFrame(np.zeros((K.height, K.width, 3), dtype=np.uint8), depth, K, np.eye(4))
+
+
+def test_an_object_where_the_hand_should_hold_it_is_seen_and_an_empty_hand_is_seen_through() -> None:
+    rng = np.random.default_rng(0)
+    ball = rng.normal(size=(500, 3))
+    ball *= 0.04 / np.linalg.norm(ball, axis=1, keepdims=True)  # a 4 cm ball around the grasp centre
+    perceived = SimpleNamespace(model_points=ball)
+    pipe = _pipeline()
+    # The camera (world = camera frame, looking along +z) sees a surface at the ball's front: nothing of the
+    # ball lies in free space in front of the readings.
+    held = RegraspPipeline.seen_in_hand(pipe, _frame(0.56), perceived, np.zeros(7), np.eye(4))  # type: ignore[arg-type]
+    # It sees the wall 2 m away through where the ball should be: all of it in free space.
+    empty = RegraspPipeline.seen_in_hand(pipe, _frame(2.0), perceived, np.zeros(7), np.eye(4))  # type: ignore[arg-type]
+    assert held == 0.0 and empty == 1.0
+    # Half a ball's depth behind its front face (the surface at the centre): its front half is in free space.
+    half = RegraspPipeline.seen_in_hand(pipe, _frame(0.6), perceived, np.zeros(7), np.eye(4))  # type: ignore[arg-type]
+    assert 0.2 < half < 0.6
+
+
+def test_registration_candidates_default_per_category_and_an_explicit_count_wins() -> None:
+    from regrasp.episode.pipeline import REGISTRATION_CANDIDATES, PipelineConfig
+
+    def count(category: str, n: int) -> int:
+        pipe = SimpleNamespace(category=category, config=PipelineConfig(registration_candidates=n))
+        return RegraspPipeline.registration_candidates.fget(pipe)  # type: ignore[attr-defined]
+    assert count("spray_bottle", 0) == REGISTRATION_CANDIDATES["spray_bottle"] == 2
+    assert count("watering_can", 0) == count("mug", 0) == 4
+    assert count("spray_bottle", 3) == 3
