@@ -64,8 +64,8 @@ class AgentConfig:
     empty_closure: float = option(0.85, "A supportive hand closed less than this fraction of its closed-on-nothing "
                                   "posture holds the object.")
     empty_view_check: bool = option(
-        True, "A supportive hand closed further than empty_closure may hold a thin part (a can's handle or spout: of 15 "
-        "such closures on cans, 10 had lifted it): it goes to the observation pose and the view decides "
+        True, "A supportive hand closed further than empty_closure may hold a thin part (a can's handle or spout: of "
+        "15 such closures on cans, 10 had lifted it): it goes to the observation pose and the view decides "
         "(empty_view_free). Off: the closure alone decides.")
     empty_view_free: float = option(
         0.5, "With empty_view_check: the hand holds nothing when the camera sees past more than this fraction of the "

@@ -74,10 +74,11 @@ class PipelineConfig:
         "the fingers' descent at that opening. Perception errors of 1-1.5 cm put a finger on top of the object "
         "with 0.02 (a third of the spray bottles' supportive grasps closed on nothing).")
     registration_candidates: int = option(
-        0, "Pose hypotheses (the most consistent turns of the detected pose) registered; the lowest cost wins. 0: per "
-        "category (REGISTRATION_CANDIDATES: the spray bottle 2, others 4). On 16 watering-can trials the best two left 8 "
-        "with spout and handle swapped, all four half turns 1 (and 5 of all 90); on 30 spray-bottle views two gave "
-        "the same fit as four 29 times and a better one once (four: a 178-degree flip of lower cost), in half the time.")
+        0, "Pose hypotheses (the most consistent turns of the detected pose) registered; the lowest cost wins. 0: "
+        "per category (REGISTRATION_CANDIDATES: the spray bottle 2, others 4). On 16 watering-can trials the best "
+        "two left 8 with spout and handle swapped, all four half turns 1 (and 5 of all 90); on 30 spray-bottle views "
+        "two gave the same fit as four 29 times and a better one once (four: a 178-degree flip of lower cost), in "
+        "half the time.")
     handover_retry_factor: int = option(
         4, "A handover search that finds no feasible candidate is run once more with this many times the transforms "
         "per grasp (1: no retry); it costs time only where the first search failed.")
