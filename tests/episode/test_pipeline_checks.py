@@ -52,3 +52,37 @@ def test_registration_candidates_default_per_category_and_an_explicit_count_wins
     assert count("spray_bottle", 0) == REGISTRATION_CANDIDATES["spray_bottle"] == 2
     assert count("watering_can", 0) == count("mug", 0) == 4
     assert count("spray_bottle", 3) == 3
+
+
+def test_a_retry_leaves_the_failed_grasps_out_of_the_sampling_itself(monkeypatch) -> None:
+    """The sampler is told the failed grasps (it then selects others), and nothing near one is planned."""
+    import regrasp.grasping.support as support_module
+    import regrasp.planning.view_pose as view_pose_module
+    from regrasp.episode.pipeline import StageTimer
+    from regrasp.grasping.grasp import Grasp
+
+    seen: dict[str, object] = {}
+    near, far = np.eye(4), np.eye(4)
+    near[0, 3], far[0, 3] = 0.01, 0.1
+
+    def sample(mesh, T_world_obj, **kwargs):
+        seen.update(kwargs)
+        return SimpleNamespace(grasps=[Grasp(near), Grasp(far)])
+    monkeypatch.setattr(support_module, "sample_support_grasps", sample)
+    monkeypatch.setattr(view_pose_module, "plan_view_pose", lambda *a, **k: "view")
+    planned: list[list[Grasp]] = []
+    world = SimpleNamespace(support_shoulder=None, grasp_poses=None)
+    pipe = SimpleNamespace(world=world, table_z=0.8, gripper=None,
+                           _handover=lambda T, grasps, perceived, rng: planned.append(grasps) or
+                           SimpleNamespace(grasp=grasps[0]))
+    import regrasp.planning.support_reach as reach_module
+    monkeypatch.setattr(reach_module, "SupportReach", lambda world, T_world_functional: "reach")
+    perceived = SimpleNamespace(mesh=None, T_world_obj=np.eye(4), T_obj_functional=np.eye(4), spheres=None)
+    failed = np.eye(4)
+    RegraspPipeline.plan_initial(pipe, perceived, rng=np.random.default_rng(0), timer=StageTimer(),  # type: ignore[arg-type]
+                                 exclude=(failed,), exclude_radius=0.025)
+    assert np.allclose(seen["exclude_obj"], failed[None]) and seen["exclude_radius"] == 0.025
+    assert [g.T_obj_grasp[0, 3] for g in planned[0]] == [0.1]
+    # A first plan excludes nothing.
+    RegraspPipeline.plan_initial(pipe, perceived, rng=np.random.default_rng(0), timer=StageTimer())  # type: ignore[arg-type]
+    assert seen["exclude_obj"] is None and len(planned[1]) == 2

@@ -487,9 +487,13 @@ class RegraspPipeline:
             # The supportive arm is asked which candidates it can take (hand clear of the table and of the
             # functional hand at its grasp, IK): reachable grasps are selected first.
             reach = SupportReach(self.world, T_world_functional=perceived.T_world_obj @ perceived.T_obj_functional)
+            # Grasps near failed ones are left out before the selection, not after it: filtered afterwards,
+            # a retry kept what the first selection chose elsewhere, often nothing (3 of 90 spray trials ended
+            # "expected at least one candidate, got none" after one grasp had closed on nothing).
             support = sample_support_grasps(perceived.mesh, perceived.T_world_obj, rng=rng, table_z=self.table_z,
                                             gripper=self.gripper, reference_world=self.world.support_shoulder,
-                                            reach=reach)
+                                            reach=reach, exclude_obj=np.stack(exclude) if exclude else None,
+                                            exclude_radius=exclude_radius)
         grasps = [g for g in support.grasps
                   if all(np.linalg.norm(g.T_obj_grasp[:3, 3] - T[:3, 3]) > exclude_radius for T in exclude)]
         with timer("handover_pose_computation"):
