@@ -269,3 +269,29 @@ def test_a_hand_closed_past_empty_that_the_view_sees_through_is_empty(monkeypatc
     with pytest.raises(AgentFailure, match="closed on nothing"):
         agent.regrasp(_Camera(), rng=np.random.default_rng(0), run=AgentRun())  # type: ignore[arg-type]
     assert calls == []
+
+
+@pytest.mark.parametrize("support_open", [True, False])
+def test_the_supportive_hand_opens_fully_or_to_the_grasp_preshape_before_its_approach(
+        monkeypatch: pytest.MonkeyPatch, support_open: bool) -> None:
+    monkeypatch.setattr(agent_module, "check_path", lambda world, path, **kwargs: SimpleNamespace(ok=True))
+    world = _FreeIK()
+    world.robot = SimpleNamespace(arm=lambda side: SimpleNamespace(hand=SimpleNamespace(max_opening=0.15)))
+    agent = RegraspAgent(SimpleNamespace(world=world), AgentConfig(support_open=support_open))  # type: ignore[arg-type]
+
+    def stop(*args, what, **kwargs):
+        raise RuntimeError(f"stop at {what}")
+    monkeypatch.setattr(agent, "_goto", stop)
+    pre, grasp = np.zeros(7), np.zeros(7)
+    grasp[0] = 0.1
+    g = SimpleNamespace(width=0.065, info={"preshape_width": 0.085})
+    initial = SimpleNamespace(handover=SimpleNamespace(q_support_initial_pregrasp=pre, q_support_initial_grasp=grasp,
+                                                       grasp=g))
+    widths: list[float] = []
+    io = _Recorder()
+    io.hand_width = lambda side, width: widths.append(width)  # type: ignore[method-assign]
+    perceived = SimpleNamespace(spheres=None, T_world_obj=np.eye(4))
+    with pytest.raises(RuntimeError, match="stop at supportive pregrasp"):
+        agent._take(io, AgentRun(), perceived, initial, np.random.default_rng(0))  # type: ignore[arg-type]
+    # Opened before the arm moves: fully (preshape_for_width adds 1 cm, up to max_opening), or to the grasp's width.
+    assert io.moved == [] and widths == [pytest.approx(0.139 if support_open else 0.085)]

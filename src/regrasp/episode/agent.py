@@ -61,6 +61,11 @@ class AgentConfig:
     retreat: float = option(0.10, "Retreat of a hand along its approach axis after releasing (m).")
     preshape_margin: float = option(0.035, "The supportive hand opens this much wider than a grasp that carries no "
                                     "preshape width of its own (m); the sampler's grasps carry the pipeline's.")
+    support_open: bool = option(
+        True, "The supportive hand opens fully before its approach, not to the grasp's preshape width: preshaped, the "
+        "fingers reach 8 cm past the grasp plane 2-3 cm outside a narrow body, and their tips landed on it and held "
+        "the hand 3-6 cm short of the grasp (9 of 90 spray-bottle grasps closed on nothing; opened fully, 7 of those "
+        "9 trials held the bottle). Off: the grasp's preshape width.")
     empty_closure: float = option(0.85, "A supportive hand closed less than this fraction of its closed-on-nothing "
                                   "posture holds the object.")
     empty_view_check: bool = option(
@@ -393,7 +398,8 @@ class RegraspAgent:
         width = float(plan.grasp.width) if plan.grasp.width > 0 else 0.08
         opening = float(plan.grasp.info.get("preshape_width", width + self.config.preshape_margin))
         hand_max = float(self.world.robot.arm(self.sup).hand.max_opening)
-        io.hand_width(self.sup, min(opening, hand_max - 0.011))
+        # preshape_for_width opens 1 cm wider than asked, up to the hand's max_opening.
+        io.hand_width(self.sup, hand_max - 0.011 if self.config.support_open else min(opening, hand_max - 0.011))
         # The pregrasp lies next to the object, inside its conservative sphere cover: no nearer than there.
         self._goto(io, run, {self.sup: plan.q_support_initial_pregrasp, self.fun: self.world.home[self.fun]},
                    rng=rng, obstacle=obstacle, endpoint_contact=True, what="supportive pregrasp")
