@@ -62,6 +62,34 @@ class Config:
                         "on nothing, the grasps within 2.5 cm of the planned one excluded: 'filter' drops them from "
                         "the sampler's result (regrasp.episode.pipeline's plan_initial), 'exclude' passes them to the "
                         "sampler (exclude_obj), 'none': no retry.", choices=("none", "filter", "exclude"))
+    rest_cache: str = option("", "With --rest: an npz of settled poses keyed by scene (instance id and yaw), read "
+                             "where it holds the scene and written with the poses it lacked; empty: none. The poses "
+                             "are _place_stably's; the cache is only valid for the trial code that wrote it.")
+    scenes: str = option("", "Only these scenes, comma-separated INSTANCE@YAW (e.g. 19@0,29@-45; instance seeds of "
+                         "0..instances-1); empty: all.")
+
+
+def _scene_filter(text: str) -> set[tuple[int, int]] | None:
+    """The (instance seed, yaw in degrees) pairs of ``--scenes`` (None: every scene)."""
+    from regrasp.errors import ConfigError
+
+    if not text.strip():
+        return None
+    out: set[tuple[int, int]] = set()
+    for part in text.split(","):
+        seed, sep, yaw = part.strip().partition("@")
+        try:
+            out.add((int(seed), int(round(float(yaw)))))
+        except ValueError:
+            raise ConfigError("scenes", expected="INSTANCE@YAW, comma-separated (e.g. 19@0,29@-45)",
+                              got=repr(part)) from None
+        if not sep:
+            raise ConfigError("scenes", expected="INSTANCE@YAW, comma-separated (e.g. 19@0,29@-45)", got=repr(part))
+    return out
+
+
+def _cache_key(instance_id: str, yaw: float, seed: int) -> str:
+    return f"{instance_id}@{int(round(yaw))}@s{seed}"
 
 
 def _resting_pose(robot: Any, instance: Any, T_world_obj: np.ndarray) -> np.ndarray:
@@ -129,11 +157,21 @@ def run(config: Config) -> dict[str, Any]:
     scfg = SupportSamplerConfig() if config.fallback else SupportSamplerConfig(fallback_below=0)
     rows: list[dict[str, Any]] = []
     sim_s = 0.0
+    only = _scene_filter(config.scenes)
+    cache: dict[str, np.ndarray] = {}
+    if config.rest_cache and os.path.exists(config.rest_cache):
+        with np.load(config.rest_cache) as data:
+            cache = {k: np.asarray(data[k], dtype=np.float64) for k in data.files}
+    n_cached = 0
     for i in range(config.instances):
+        if only is not None and not any(s == i for s, _ in only):
+            continue
         inst = category.generate(i)
         spheres = object_spheres(inst.mesh)
         caster = MeshRayCaster(inst.mesh)  # one per instance: the three yaws share it
         for yaw in SCENE_YAWS_DEG:
+            if only is not None and (i, int(round(yaw))) not in only:
+                continue
             # Each scene's placement from its own stream: the same scenes whatever the sampler and the search
             # draw (before/after comparisons of the sampler see the same objects in the same places).
             placement_rng = np.random.default_rng([config.seed, i, int(round(yaw)) % 360])
@@ -143,9 +181,15 @@ def run(config: Config) -> dict[str, Any]:
             scene = make_scene(inst.mesh, inst.T_obj_functional, yaw, placement_rng, name=inst.id)
             rest_deg = None
             if config.rest:
-                t_sim = time.perf_counter()
-                T_rest = _resting_pose(robot, inst, scene.T_world_obj)
-                sim_s += time.perf_counter() - t_sim
+                key = _cache_key(inst.id, yaw, config.seed)
+                if key in cache:
+                    T_rest = cache[key]
+                    n_cached += 1
+                else:
+                    t_sim = time.perf_counter()
+                    T_rest = _resting_pose(robot, inst, scene.T_world_obj)
+                    sim_s += time.perf_counter() - t_sim
+                    cache[key] = T_rest
                 R0 = scene.T_world_obj[:3, :3]
                 rest_deg = float(np.degrees(np.arccos(np.clip((np.trace(R0.T @ T_rest[:3, :3]) - 1.0) / 2.0, -1, 1))))
                 scene = dataclasses.replace(scene, T_world_obj=T_rest)
@@ -198,6 +242,9 @@ def run(config: Config) -> dict[str, Any]:
                                   shoulder, hcfg, retry_rng, scfg))
             rows.append(row)
 
+    if config.rest and config.rest_cache and n_cached < len(cache):
+        np.savez(config.rest_cache, **cache)  # type: ignore[arg-type]  # numpy's stub types allow_pickle only
+
     def med(key: str) -> float | None:
         vals = [r[key] for r in rows if key in r]
         return float(np.median(vals)) if vals else None
@@ -234,6 +281,8 @@ def run(config: Config) -> dict[str, Any]:
         "world_build_s": build_s,
         "pose": "resting pose in MuJoCo (regrasp.episode.trial._place_stably)" if config.rest else "protocol pose",
         "rest_sim_s": sim_s if config.rest else None,
+        "rest_cached": n_cached if config.rest else None,
+        "scenes_only": config.scenes or None,
         "handover_config": {k: getattr(hcfg, k) for k in hcfg.__dataclass_fields__},
         "scenes": rows,
         "note": "timings on a shared 2-core machine with other agents' load",

@@ -150,10 +150,12 @@ class SupportSamplerConfig:
                               "per IK batch, best first.")
     reach_wanted: int = option(16, "With a reach test: stop testing (and adding tilted variants) once this many "
                                "candidates are reachable (8 left a watering can's handover search too few grasps).")
-    reach_views_below: int = option(12, "With a reach test: the steeper views are added (one at a time) while fewer "
-                                    "than this many candidates are reachable (a view costs what testing ~50 "
-                                    "candidates does). 5 kept the sampler at 0.17 s CPU but gave a watering can at the "
-                                    "protocol's pose 0.83 feasible, 12 gives 0.91 (all views: 0.97 at 0.45 s CPU).")
+    reach_views_below: int = option(
+        6, "With a reach test: the steeper views are added (one at a time) while fewer than this many candidates are "
+        "reachable (a view costs what testing ~50 candidates does). At the protocol's pose 5 gave a watering can 0.83 "
+        "feasible, 12 0.91; at the settled pose the trials plan from (bench plan --rest, 90 scenes each) 6 and 12 "
+        "planned the same scenes (cans 81, spray bottles 82) at 0.23 against 0.55 s CPU median for the can (spray "
+        "0.20 against 0.22), second plans 66 against 67 of 81 cans, 78 and 78 spray bottles.")
     reach_max: int = option(96, "With a reach test: test at most this many candidates.")
     reach_regions: int = option(1, "With a reach test: go on testing (and tilting) until the reached candidates lie in "
                                 "at least this many places reach_region_radius apart (object frame), as well as "
