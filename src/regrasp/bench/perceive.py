@@ -59,6 +59,10 @@ class Config:
     threads: int = option(1, "torch threads of the current path's network.")
     compare: bool = option(True, "Also run the previous path on the same frames.")
     previous_threads: int = option(2, "torch threads of the previous path's network (its default was 2).")
+    weights: str = option("", "Network weights of both paths (safetensors); empty: the shipped model.")
+    full_resolution_masks: bool = option(False, "The current path's detector masks at the image resolution "
+                                         "(DetectorConfig.full_resolution_masks; off, the default: the 1/4 grid's "
+                                         "cells).")
 
 
 @dataclass(frozen=True, eq=False)
@@ -205,7 +209,14 @@ def run(config: Config) -> dict[str, Any]:
 
     robot = RobotModel.default()
     categories = [c.strip() for c in config.categories.split(",") if c.strip()]
-    pipelines = {c: RegraspPipeline(robot, c, PipelineConfig(threads=config.threads)) for c in categories}
+    pipe_config = PipelineConfig(threads=config.threads, weights=config.weights)
+    pipelines = {c: RegraspPipeline(robot, c, pipe_config) for c in categories}
+    if config.full_resolution_masks:
+        from regrasp.perception.detector import Detector, DetectorConfig
+
+        for pipe in pipelines.values():
+            pipe._detectors["network"] = Detector(config.weights or None, config=DetectorConfig(
+                threads=config.threads, full_resolution_masks=True))
     for pipe in pipelines.values():
         pipe.warm_up()
     cases = _frames(config, pipelines)

@@ -7,9 +7,11 @@ are matched to it by mask IoU >= 0.5.
 
 Definitions:
 
-- ``miou``: semantic mean IoU over the categories (the network's class per cell, as the detector takes it:
-  argmax with the background's probability scaled by the weights' ``background_scale``, against the
-  ground-truth class map),
+- ``miou``: semantic mean IoU over the categories (the network's class per pixel: argmax of the class
+  scores upsampled bilinearly to the image, with the background's probability scaled by the weights'
+  ``background_scale``, against the ground-truth class map; ``miou_grid``: the class per output cell
+  repeated over its 4 x 4 pixels, as ``miou`` was measured before: a 25-pixel object loses ~0.1 IoU to
+  the blocky cells even when every cell is right),
   accumulated over all scenes; for the classical baseline, which cannot tell categories apart, the
   IoU of its object masks against all objects; ``miou_detections``: the same of the detector's
   final segmentation (the union of its detections' masks, labelled with their category);
@@ -66,6 +68,11 @@ class Config:
     weights: str = option("", "Network weights (default: the shipped model).")
     min_visible_px: int = option(300, "Smaller ground-truth objects (occluded, cut off) are not counted.")
     baseline: bool = option(True, "Also run the classical baseline.")
+    full_resolution_masks: bool = option(False, "The detector's masks at the image resolution "
+                                         "(DetectorConfig.full_resolution_masks; off, the pipeline's setting: the "
+                                         "cells of the 1/4 grid).")
+    flip_average: bool = option(False, "The detector averages the class scores of the image and its mirror "
+                                "(DetectorConfig.flip_average).")
     threads: int = option(1, "torch threads of the network (the pipeline's setting: on 2 loaded cores one thread is "
                           "faster than two).")
 
@@ -139,6 +146,7 @@ def _evaluate(detector: Any, scenes: Iterable[Any], *, min_px: int, use_network:
     rows: list[dict[str, Any]] = []
     inter, union = np.zeros(len(CATEGORIES)), np.zeros(len(CATEGORIES))
     inter_det, union_det = np.zeros(len(CATEGORIES)), np.zeros(len(CATEGORIES))
+    inter_grid, union_grid = np.zeros(len(CATEGORIES)), np.zeros(len(CATEGORIES))
     seg_s: list[float] = []
     icp_s: list[float] = []
     for sc in scenes:
@@ -193,11 +201,15 @@ def _evaluate(detector: Any, scenes: Iterable[Any], *, min_px: int, use_network:
                 row["pos_mm"], row["rot_deg"] = _pose_errors(T_est, T_true, centre_true, model.T_centre_obj)
         if use_network and hasattr(detector, "predict"):
             # Semantic IoU of the network itself (argmax, upsampled), independent of voting.
-            labels = detector.labels(detector.predict(frame)["prob"])
-            full = np.repeat(np.repeat(labels, 4, axis=0), 4, axis=1)[: gt_class.shape[0], : gt_class.shape[1]]
+            dense = detector.predict(frame)
+            full = detector.full_labels(dense["logits"], gt_class.shape)
+            labels = detector.labels(dense["prob"])
+            cells = np.repeat(np.repeat(labels, 4, axis=0), 4, axis=1)[: gt_class.shape[0], : gt_class.shape[1]]
             for ci in range(1, len(CATEGORIES) + 1):
                 inter[ci - 1] += np.logical_and(full == ci, gt_class == ci).sum()
                 union[ci - 1] += np.logical_or(full == ci, gt_class == ci).sum()
+                inter_grid[ci - 1] += np.logical_and(cells == ci, gt_class == ci).sum()
+                union_grid[ci - 1] += np.logical_or(cells == ci, gt_class == ci).sum()
         if use_network:
             for ci in range(1, len(CATEGORIES) + 1):
                 inter_det[ci - 1] += np.logical_and(predicted == ci, gt_class == ci).sum()
@@ -210,7 +222,12 @@ def _evaluate(detector: Any, scenes: Iterable[Any], *, min_px: int, use_network:
             union += either
             inter_det += both
             union_det += either
-    return _summary(rows, inter, union, inter_det, union_det, seg_s, icp_s)
+    out = _summary(rows, inter, union, inter_det, union_det, seg_s, icp_s)
+    if use_network and hasattr(detector, "predict"):
+        per_class = inter_grid / np.maximum(union_grid, 1)
+        out["miou_grid"] = float(np.mean(per_class))
+        out["iou_grid_per_category"] = {c: float(v) for c, v in zip(CATEGORIES, per_class)}
+    return out
 
 
 def _inhand_cases(config: Config, instances: list[Any]) -> dict[str, Any]:
@@ -285,7 +302,8 @@ def run(config: Config) -> dict[str, Any]:
     scenes = [render_scene(np.random.default_rng([config.seed, i]), instances, ("background", *CATEGORIES),
                            config=synth) for i in track(range(config.scenes), "rendering scenes")]
     result: dict[str, Any] = {"n_scenes": len(scenes), "notes": __doc__.split("Definitions:")[1].strip()}
-    detector = Detector(config.weights or None, config=DetectorConfig(threads=config.threads))
+    detector = Detector(config.weights or None, config=DetectorConfig(
+        threads=config.threads, full_resolution_masks=config.full_resolution_masks, flip_average=config.flip_average))
     table_z = DEFAULT_HEAD_CAMERA.table_height
     result.update(_evaluate(detector, track(scenes, "network detector"), min_px=config.min_visible_px,
                             use_network=True, table_z=table_z))

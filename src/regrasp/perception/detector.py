@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import trimesh
+from scipy.ndimage import binary_dilation
 
 from regrasp.config import option
 from regrasp.errors import NoDetectionError, UnknownNameError
@@ -55,12 +56,26 @@ class DetectorConfig:
     icp_medium_points: int = option(250, "Most observed points in the first fine ICP stages of the best hypotheses.")
     icp_fine_points: int = option(400, "Most observed points in the last ICP stages and the final fit score.")
     icp_iterations: int = option(15, "ICP iterations per fine stage.")
+    # 5 -> 2 cut the ICP CPU time per detection 0.066 -> 0.046 s median on 72 held-out detections (seed-30000
+    # scenes) with alike errors there (rotation median / p75 / p90 38.6 / 157.9 / 178.7 against 36.8 / 157.3 / 177.7
+    # deg before the consistency ranking; 3: 0.052 s), but turned 1-2 of 4 pipeline mug frames (bench perceive)
+    # to the wrong side of the handle: 5 stays.
+    icp_top_k: int = option(5, "Best distinct coarse hypotheses refined by the fine ICP stages.")
     max_depth_m: float = option(2.5, "Points farther from the camera are ignored.")
     threads: int = option(2, "torch threads for the network.")
     channels_last: bool = option(True, "Run the network on channels-last (NHWC) tensors: oneDNN's convolutions are "
                                  "3-4x faster on this layout on CPU; same outputs up to float rounding (1e-5).")
     refine_all: bool = option(False, "Refine every instance by ICP, also those a limited detect (detect_one) does not "
                               "return (the earlier behaviour: the same result, slower).")
+    # Off by default: on the pipeline's 4 mug frames (bench perceive) the full-resolution mask, thinner on the
+    # handle, let ICP take the wrong side of the handle once more than the cells' mask.
+    full_resolution_masks: bool = option(False, "Masks at the image resolution: the class scores upsampled "
+                                         "bilinearly (the network's output grid is 1/4 of the image; its blocky "
+                                         "cells cost a 25-pixel object ~0.1 IoU), cut to the cells the voting "
+                                         "gave the instance and their neighbours.")
+    flip_average: bool = option(False, "Average the class scores of the image and of its mirror image (a second "
+                                "network pass in the same batch, ~1.5x the network's time): +0.015 mIoU on 80 "
+                                "held-out scenes for the stage-4 network.")
     voting: VotingConfig = field(default_factory=VotingConfig, metadata={"cli": False, "help": "voting"})
 
 
@@ -158,7 +173,7 @@ class DetectorBase:
         kwargs = dict(T_init=invert(T_world_obj), max_correspondence_distance=cfg.icp_max_distance,
                       final_distance=cfg.icp_final_distance, voxel=cfg.icp_voxel, inlier_distance=0.006,
                       medium_points=cfg.icp_medium_points, fine_points=cfg.icp_fine_points,
-                      max_iterations=cfg.icp_iterations)
+                      max_iterations=cfg.icp_iterations, top_k=cfg.icp_top_k)
         hyp = cube_rotations() if cfg.multi_hypothesis else np.eye(3)[None]
         result = register_multi(points_world, model.target, hypotheses=hyp, **kwargs)  # type: ignore[arg-type]
         return invert(result.T_target_source), result.inlier_fraction
@@ -198,8 +213,8 @@ class Detector(DetectorBase):
     def predict(self, frame: RGBDFrame) -> dict[str, np.ndarray]:
         """Return the network's dense outputs for the frame as numpy arrays on the 1/4 grid.
 
-        Keys: ``prob`` (C, h, w) class probabilities, ``direction`` (2, h, w), ``depth`` (h, w),
-        ``quaternion`` (4, h, w); cells beyond the image (padding) are cut off.
+        Keys: ``prob`` (C, h, w) class probabilities, ``logits`` (C, h, w) class scores, ``direction``
+        (2, h, w), ``depth`` (h, w), ``quaternion`` (4, h, w); cells beyond the image (padding) are cut off.
         """
         from regrasp.perception.train import network_input
 
@@ -211,10 +226,18 @@ class Detector(DetectorBase):
             x = x.contiguous(memory_format=torch.channels_last)
         h, w = (frame.intrinsics.height + 3) // 4, (frame.intrinsics.width + 3) // 4
         with torch.inference_mode():
-            out = self.model(x)
+            if self.config.flip_average:
+                out = self.model(torch.cat([x, torch.flip(x, dims=(3,))]))
+                # The mirrored view's class scores mirrored back (the padded width is a multiple of 32, so the
+                # output grid mirrors exactly), averaged with the view's own; the pose outputs are the view's.
+                logits = 0.5 * (out.logits[:1] + torch.flip(out.logits[1:], dims=(3,)))
+            else:
+                out = self.model(x)
+                logits = out.logits
             # Channels-last outputs are strided views; the voting indexes them per class and cell.
             return {
-                "prob": np.ascontiguousarray(torch.softmax(out.logits, dim=1)[0, :, :h, :w].numpy()),
+                "prob": np.ascontiguousarray(torch.softmax(logits, dim=1)[0, :, :h, :w].numpy()),
+                "logits": np.ascontiguousarray(logits[0, :, :h, :w].numpy()),
                 "direction": np.ascontiguousarray(out.direction[0, :, :h, :w].numpy()),
                 "depth": np.ascontiguousarray(out.depth[0, 0, :h, :w].numpy()),
                 "quaternion": np.ascontiguousarray(out.quaternion[0, :, :h, :w].numpy()),
@@ -227,6 +250,23 @@ class Detector(DetectorBase):
         scaled = prob.copy()
         scaled[0] *= self.background_scale
         return np.argmax(scaled, axis=0)
+
+    def full_labels(self, logits: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        """Return the (H, W) class index per image pixel from the (C, h, w) ``logits`` of :meth:`predict`.
+
+        The scores are upsampled bilinearly (:func:`regrasp.perception.network.upsample_logits`), the
+        background's shifted by log(``background_scale``) (the same operating point as :meth:`labels`).
+        """
+        from regrasp.perception.network import upsample_logits
+
+        torch = self._torch
+        scores = torch.tensor(logits, dtype=torch.float32)[None]  # a copy: the caller's array stays as it is
+        if self.background_scale != 1.0:
+            scores[0, 0] += float(np.log(self.background_scale))
+        h, w = min(shape[0], 4 * logits.shape[1]), min(shape[1], 4 * logits.shape[2])
+        out = np.zeros(shape, dtype=np.int64)
+        out[:h, :w] = torch.argmax(upsample_logits(scores, (h, w))[0], dim=0).numpy()
+        return out
 
     def detect(self, frame: RGBDFrame, category: str, *, rng: np.random.Generator | None = None,
                limit: int | None = None) -> list[Detection]:
@@ -246,6 +286,11 @@ class Detector(DetectorBase):
         cls = self.class_names.index(category)
         labels = self.labels(dense["prob"])
         class_cells = labels == cls
+        class_pixels = None
+        if self.config.full_resolution_masks:
+            # A predict() of a subclass (a test's oracle) may give probabilities only.
+            logits = dense["logits"] if "logits" in dense else np.log(np.maximum(dense["prob"], 1e-6))
+            class_pixels = self.full_labels(logits, frame.intrinsics.shape) == cls
         direction = np.moveaxis(dense["direction"], 0, -1)
         t1 = time.perf_counter()
         voted = hough_vote(class_cells, direction, rng=rng, config=self.config.voting)
@@ -260,7 +305,12 @@ class Detector(DetectorBase):
             # The mask is the image segment; its points are the pixels with a (near enough) depth reading. A
             # ToF camera drops much of a curved object's depth at grazing incidence: a mask cut to the
             # readings is not the object's segment (IoU 0.4 against the true mask for a lying bottle).
-            mask = self._full_mask(inst.mask(labels.shape), K.shape)
+            cells = inst.mask(labels.shape)
+            if class_pixels is None:
+                mask = self._full_mask(cells, K.shape)
+            else:
+                # Bilinear scores reach a cell beyond the instance's own at its boundary.
+                mask = self._full_mask(binary_dilation(cells, np.ones((3, 3), bool)), K.shape) & class_pixels
             n_points = int(np.count_nonzero(mask & (frame.depth > 0) & (frame.depth < self.config.max_depth_m)))
             ranked.append((-float(np.mean(dense["prob"][cls, r, c])) * n_points, len(ranked), inst, mask))
         ranked.sort(key=lambda e: (e[0], e[1]))

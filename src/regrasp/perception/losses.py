@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from regrasp.perception.network import NetOutput
+from regrasp.perception.network import NetOutput, upsample_logits
 
 __all__ = ["DenseTargets", "LossTerms", "perception_loss"]
 
@@ -21,12 +21,17 @@ class DenseTargets(NamedTuple):
         direction: (B, 2, h, w) unit vector from each pixel to its object's projected centre.
         depth: (B, 1, h, w) camera-frame depth of the pixel's object's centre, metres.
         quaternion: (B, 4, h, w) allocentric orientation (x, y, z, w) of the pixel's object.
+        full_labels: (B, H, W) int64 class per pixel at the input resolution, or None. When given, the
+            segmentation term compares the logits upsampled to the input (bilinear, as the detector takes
+            its masks) with these: labels sampled on the 1/4 grid cap the mask IoU of a 25-pixel object
+            near 0.9 even for a perfect network (blocky boundaries).
     """
 
     labels: Tensor
     direction: Tensor
     depth: Tensor
     quaternion: Tensor
+    full_labels: Tensor | None = None
 
 
 class LossTerms(NamedTuple):
@@ -60,7 +65,11 @@ def perception_loss(
     """
     weights = torch.full((out.logits.shape[1],), foreground_weight, dtype=out.logits.dtype, device=out.logits.device)
     weights[0] = 1.0
-    seg = F.cross_entropy(out.logits, target.labels, weight=weights)
+    if target.full_labels is not None:
+        logits = upsample_logits(out.logits, tuple(target.full_labels.shape[-2:]))
+        seg = F.cross_entropy(logits, target.full_labels, weight=weights)
+    else:
+        seg = F.cross_entropy(out.logits, target.labels, weight=weights)
     fg = (target.labels > 0).unsqueeze(1).float()
     n_fg = fg.sum().clamp(min=1.0)
     direction = (F.smooth_l1_loss(out.direction, target.direction, reduction="none", beta=0.1) * fg).sum() / n_fg

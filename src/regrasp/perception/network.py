@@ -29,7 +29,8 @@ from torch import Tensor, nn
 
 from regrasp.errors import ArtifactError, ConfigError
 
-__all__ = ["NetworkConfig", "NetOutput", "RegraspNet", "save_weights", "load_weights", "DEPTH_SCALE_M"]
+__all__ = ["NetworkConfig", "NetOutput", "RegraspNet", "save_weights", "load_weights", "DEPTH_SCALE_M",
+           "upsample_logits"]
 
 #: Input depth is divided by this before entering the network (tabletop range ~0.5-2 m).
 DEPTH_SCALE_M = 2.0
@@ -145,6 +146,18 @@ class RegraspNet(nn.Module):
         quaternion = F.normalize(self.head_quaternion(t), dim=1, eps=1e-6)
         depth = F.softplus(self.head_depth(t)) * DEPTH_SCALE_M
         return NetOutput(self.head_logits(t), direction, depth, quaternion)
+
+
+def upsample_logits(logits: Tensor, size: tuple[int, ...]) -> Tensor:
+    """Return (B, C, H, W) class scores at the input resolution from the (B, C, h, w) ones on the 1/4 grid.
+
+    Bilinear with ``align_corners=False``: output cell i stands for input pixel 4 i + 1.5, the grid
+    convention of :mod:`regrasp.perception.targets`. ``size`` (H, W) may be smaller than 4 (h, w) (an
+    unpadded image): the map is upsampled by exactly 4 and cut.
+    """
+    h, w = logits.shape[-2:]
+    up = F.interpolate(logits, size=(4 * h, 4 * w), mode="bilinear", align_corners=False)
+    return up[..., : size[0], : size[1]]
 
 
 def save_weights(model: RegraspNet, path: str | Path, *, metadata: dict[str, str] | None = None) -> Path:

@@ -24,7 +24,8 @@ from regrasp.perception.network import DEPTH_SCALE_M, NetworkConfig, RegraspNet,
 from regrasp.perception.synth import SynthScene, load_scene
 from regrasp.perception.targets import dense_targets
 
-__all__ = ["TrainConfig", "TrainResult", "network_input", "batch_input", "scene_tensors", "train", "pad_to"]
+__all__ = ["TrainConfig", "TrainResult", "network_input", "batch_input", "scene_tensors", "train", "pad_to",
+           "mirror_sample"]
 
 log = logging.getLogger(__name__)
 
@@ -46,12 +47,26 @@ class TrainConfig:
     checkpoint_every: int = option(250, "Steps between checkpoints written to the output file (0 = only at the end).")
     foreground_weight: float = option(4.0, "Cross-entropy weight of the object classes against the background's 1 "
                                       "(higher: fewer missed object pixels, more background called an object).")
+    object_crops: float = option(0.0, "Fraction of the training crops centred on an object (a class drawn among the "
+                                 "scene's, then one of its pixels; the rest anywhere); each scene of a batch gets a "
+                                 "window of its own. Objects cover ~4 % of a tabletop image: centred crops spend "
+                                 "more of each step on them and on the distractors beside them.")
+    flip: float = option(0.0, "Probability of mirroring a crop left-right (the categories are mirror-symmetric about "
+                         "their xz plane, so a mirrored view is a view of the same category: direction u negated, "
+                         "the allocentric rotation R -> Rx(pi) R Ry(pi)).")
+    full_resolution: bool = option(False, "Segmentation loss on the logits upsampled to the input resolution "
+                                   "against per-pixel labels (the detector's masks), instead of on the 1/4 grid.")
+    channels_last: bool = option(True, "Train on channels-last (NHWC) tensors: oneDNN's CPU convolutions run about "
+                                 "twice as fast per step on this layout (same maths).")
+    background_scale: float = option(1.0, "Recorded in the weights for the detector (its class is the argmax with "
+                                     "the background probability scaled by this); training does not use it.")
 
     def __post_init__(self) -> None:
         if (self.steps < 1 or self.batch_size < 1 or not self.lr > 0 or self.threads < 1
-                or not self.foreground_weight > 0):
-            raise ConfigError("TrainConfig", expected="steps, batch_size, threads >= 1, lr > 0, foreground_weight > 0",
-                              got=str(self))
+                or not self.foreground_weight > 0 or not 0.0 <= self.object_crops <= 1.0 or not 0.0 <= self.flip <= 1.0
+                or not self.background_scale > 0):
+            raise ConfigError("TrainConfig", expected="steps, batch_size, threads >= 1, lr > 0, foreground_weight > 0, "
+                              "object_crops and flip in [0, 1], background_scale > 0", got=str(self))
         if self.crop_h % 32 or self.crop_w % 32 or self.crop_h < 0 or self.crop_w < 0:
             raise ConfigError("TrainConfig crop", expected="multiples of 32 (0 = no crop)",
                               got=f"{self.crop_h}x{self.crop_w}")
@@ -84,8 +99,9 @@ def network_input(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
 
 def scene_tensors(scene: SynthScene) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
     """Return compact padded arrays of one scene: (rgb (3, H', W') uint8, depth (1, H', W') float16,
-    (labels, direction, depth, quaternion) targets on the 1/4 grid). :func:`batch_input` turns the
-    first two into network input; keeping them compact lets thousands of scenes stay in memory."""
+    (labels, direction, depth, quaternion) targets on the 1/4 grid, then the (H', W') uint8 class per
+    pixel). :func:`batch_input` turns the first two into network input; keeping them compact lets
+    thousands of scenes stay in memory."""
     rgb = pad_to(scene.rgb.transpose(2, 0, 1))
     depth = pad_to(np.nan_to_num(scene.depth, nan=0.0)[None]).astype(np.float16)
     tg = dense_targets(scene.instance_map, scene.class_ids, scene.T_cam_centre, scene.intrinsics)
@@ -98,7 +114,45 @@ def scene_tensors(scene: SynthScene) -> tuple[np.ndarray, np.ndarray, tuple[np.n
 
     quat = fit(tg.quaternion)
     quat[3][fit(tg.labels) == 0] = 1.0
-    return rgb, depth, (fit(tg.labels), fit(tg.direction), fit(tg.depth), quat)
+    classes = np.zeros(scene.instance_map.shape, dtype=np.uint8)
+    for k, c in enumerate(scene.class_ids):
+        classes[scene.instance_map == k] = c
+    return rgb, depth, (fit(tg.labels), fit(tg.direction), fit(tg.depth), quat, pad_to(classes))
+
+
+#: The mirror's action on an allocentric quaternion (x, y, z, w): Rx(pi) R Ry(pi) = (-y, -x, w, z) (the image
+#: mirror is -Rx(pi) in the camera frame, the object's xz-plane symmetry -Ry(pi) in its own frame).
+_MIRROR_QUAT = np.array([[0, -1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 1], [0, 0, 1, 0]], dtype=np.float32)
+
+
+def mirror_sample(rgb: np.ndarray, depth: np.ndarray, targets: Sequence[np.ndarray]
+                  ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """Mirror one training sample left-right: image, depth and the dense targets (as :func:`scene_tensors`)."""
+    labels, direction, centre_depth, quat, *rest = targets
+    direction = direction[..., ::-1].copy()
+    direction[0] *= -1.0
+    quat = np.einsum("ij,jhw->ihw", _MIRROR_QUAT, quat[..., ::-1])
+    flipped = [labels[..., ::-1], direction, centre_depth[..., ::-1], quat] + [t[..., ::-1] for t in rest]
+    return rgb[..., ::-1], depth[..., ::-1], [np.ascontiguousarray(t) for t in flipped]
+
+
+def _window(labels: np.ndarray, shape: tuple[int, int], crop: tuple[int, int], centred: bool,
+            rng: np.random.Generator) -> tuple[int, int]:
+    """Top-left (row, col) of a crop on the 4-pixel grid: around a random object cell when ``centred``
+    (a class drawn among those present, then one of its cells, so that small classes get their share)."""
+    H, W = shape
+    ch, cw = crop
+    r_max, c_max = (H - ch) // 4, (W - cw) // 4
+    present = np.unique(labels[labels > 0])
+    if centred and len(present):
+        cls = present[int(rng.integers(len(present)))]
+        rows, cols = np.nonzero(labels == cls)
+        k = int(rng.integers(len(rows)))
+        # The object anywhere in the middle half of the window, not always at its centre.
+        r = int(rows[k]) - ch // 8 + int(rng.integers(-ch // 16, ch // 16 + 1))
+        c = int(cols[k]) - cw // 8 + int(rng.integers(-cw // 16, cw // 16 + 1))
+        return 4 * int(np.clip(r, 0, r_max)), 4 * int(np.clip(c, 0, c_max))
+    return 4 * int(rng.integers(0, r_max + 1)), 4 * int(rng.integers(0, c_max + 1))
 
 
 def batch_input(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
@@ -117,6 +171,7 @@ def _save(model: RegraspNet, out: Path, config: TrainConfig, command: str, n_sce
         "train_config": json.dumps(asdict(config)),
         "train_seconds": f"{seconds:.0f}",
         "final_losses": json.dumps({k: round(v, 5) for k, v in running.items()}),
+        "background_scale": repr(config.background_scale),
     }
     model.eval()
     path = save_weights(model, out, metadata=record)
@@ -164,6 +219,11 @@ def train(
                               got=str(model.config.class_names))
     else:
         model = RegraspNet(network)
+    # torch 2.13's oneDNN backward aborts (heap corruption) on channels-last layers 8 channels wide (tiny test
+    # networks); such networks train on NCHW.
+    channels_last = config.channels_last and min(model.config.widths) >= 16
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     model.train()
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=config.lr, total_steps=config.steps, pct_start=0.05,
@@ -177,20 +237,29 @@ def train(
             order, cursor = rng.permutation(len(data)), 0
         idx = order[cursor : cursor + config.batch_size]
         cursor += config.batch_size
-        rgb = np.stack([data[i][0] for i in idx])
-        depth = np.stack([data[i][1] for i in idx])
-        targets = [np.stack([data[i][2][j] for i in idx]) for j in range(4)]
-        H, W = rgb.shape[-2:]
+        H, W = data[int(idx[0])][0].shape[-2:]
         ch, cw = min(config.crop_h or H, H), min(config.crop_w or W, W)
-        if (ch, cw) != (H, W):
-            # One random window per batch, on the 4-pixel grid so that targets stay aligned.
-            r0 = 4 * int(rng.integers(0, (H - ch) // 4 + 1))
-            c0 = 4 * int(rng.integers(0, (W - cw) // 4 + 1))
-            rgb, depth = rgb[..., r0 : r0 + ch, c0 : c0 + cw], depth[..., r0 : r0 + ch, c0 : c0 + cw]
-            targets = [t[..., r0 // 4 : (r0 + ch) // 4, c0 // 4 : (c0 + cw) // 4] for t in targets]
+        samples = []
+        for i in idx:
+            rgb_i, depth_i, targets_i = data[int(i)]
+            if (ch, cw) != (H, W):
+                # A window per scene, on the 4-pixel grid so that the 1/4 targets stay aligned.
+                r0, c0 = _window(targets_i[0], (H, W), (ch, cw), bool(rng.uniform() < config.object_crops), rng)
+                rgb_i, depth_i = rgb_i[..., r0 : r0 + ch, c0 : c0 + cw], depth_i[..., r0 : r0 + ch, c0 : c0 + cw]
+                grid = [t[..., r0 // 4 : (r0 + ch) // 4, c0 // 4 : (c0 + cw) // 4] for t in targets_i[:4]]
+                targets_i = (*grid, targets_i[4][r0 : r0 + ch, c0 : c0 + cw])
+            if config.flip and rng.uniform() < config.flip:
+                rgb_i, depth_i, targets_i = mirror_sample(rgb_i, depth_i, targets_i)  # type: ignore[assignment]
+            samples.append((rgb_i, depth_i, targets_i))
+        rgb = np.stack([s[0] for s in samples])
+        depth = np.stack([s[1] for s in samples])
+        targets = [np.stack([s[2][j] for s in samples]) for j in range(5)]
         x = torch.from_numpy(batch_input(rgb, depth))
+        if channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
         parts = [torch.from_numpy(np.ascontiguousarray(t)) for t in targets]
-        target = DenseTargets(parts[0], parts[1], parts[2], parts[3])
+        full = parts[4].long() if config.full_resolution else None
+        target = DenseTargets(parts[0], parts[1], parts[2], parts[3], full)
         terms = perception_loss(model(x), target, foreground_weight=config.foreground_weight)
         opt.zero_grad(set_to_none=True)
         terms.total.backward()
