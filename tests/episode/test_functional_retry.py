@@ -27,7 +27,7 @@ class _Hands:
 
 
 def _agent(monkeypatch: pytest.MonkeyPatch, io: _Hands) -> tuple[RegraspAgent, list[tuple[str, np.ndarray]]]:
-    hand = SimpleNamespace(close={"right_fingers": 1.0}, index_actuator=None)
+    hand = SimpleNamespace(close={"right_fingers": 1.0}, open={"right_fingers": 0.0}, index_actuator=None)
     robot = SimpleNamespace(arm=lambda side: SimpleNamespace(hand=hand))
     world = SimpleNamespace(support_side="left", functional_side="right", robot=robot,
                             home={"left": np.zeros(7), "right": np.zeros(7)})
@@ -78,3 +78,21 @@ def test_a_closed_grasp_or_the_last_attempt_releases_the_supportive_hand(
     agent._handover(io, AgentRun(), perceived, corr, np.random.default_rng(0), retry_empty=retry)  # type: ignore[arg-type]
     assert ("left", "open") in io.commands
     assert all(what != "functional hand backing off" for what, _ in straight)
+
+
+def test_the_released_supportive_hand_goes_home_in_the_planning_posture(monkeypatch: pytest.MonkeyPatch) -> None:
+    from regrasp.planning.feasibility import WorldConfig
+
+    io = _Hands(closure=0.9)
+    targets: list[tuple[str, object]] = []
+    io.hand = lambda side, command: targets.append((side, command))  # type: ignore[method-assign]
+    agent, _ = _agent(monkeypatch, io)
+    monkeypatch.setattr(agent, "_goto", lambda *a, what, **k: targets.append(("goto", what)))
+    perceived, corr = _correction()
+    agent._handover(io, AgentRun(), perceived, corr, np.random.default_rng(0))  # type: ignore[arg-type]
+    # Released (fully open), then, clear of the object, part closed as the planning model has it, then home.
+    i = targets.index(("left", "open"))
+    side, stow = targets[-2]
+    assert targets[-1] == ("goto", "supportive arm home") and side == "left" and len(targets) - 2 > i
+    f = WorldConfig().support_closure
+    assert stow == {"right_fingers": pytest.approx(f)}  # the fake hand opens at 0, closes at 1

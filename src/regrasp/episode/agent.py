@@ -44,6 +44,7 @@ from regrasp.errors import (
 )
 from regrasp.geometry.transforms import invert
 from regrasp.perception.frame import RGBDFrame
+from regrasp.planning.feasibility import WorldConfig
 from regrasp.planning.motion import HeldObject, MotionConfig, check_path, plan_motion
 from regrasp.typing import FloatArray, Pose
 
@@ -398,7 +399,8 @@ class RegraspAgent:
         width = float(plan.grasp.width) if plan.grasp.width > 0 else 0.08
         opening = float(plan.grasp.info.get("preshape_width", width + self.config.preshape_margin))
         hand_max = float(self.world.robot.arm(self.sup).hand.max_opening)
-        # preshape_for_width opens 1 cm wider than asked, up to the hand's max_opening.
+        # preshape_for_width opens 1 cm wider than asked, up to the hand's max_opening. The hand opens before
+        # it moves: opened at the pregrasp, the fingers swept a spray bottle 8 cm aside (and off the table).
         io.hand_width(self.sup, hand_max - 0.011 if self.config.support_open else min(opening, hand_max - 0.011))
         # The pregrasp lies next to the object, inside its conservative sphere cover: no nearer than there.
         self._goto(io, run, {self.sup: plan.q_support_initial_pregrasp, self.fun: self.world.home[self.fun]},
@@ -440,6 +442,18 @@ class RegraspAgent:
         assert last is not None
         raise last
 
+    def _stow(self, io: RobotInterface) -> None:
+        """Put the supportive hand, empty, in the posture the planning model carries (its fingers part closed).
+
+        Motions between waypoints are planned and checked with that posture: an open gripper's fingers reach
+        8 cm past the model's and hit the table on the way home (0.6 rad off its goal, a spray bottle handed
+        over). Not before a grasp: the hand opens before it moves to the pregrasp (see ``_take``).
+        """
+        hand = self.world.robot.arm(self.sup).hand
+        f = WorldConfig().support_closure  # PlanningWorld.for_robot's model, the pipeline's
+        io.hand(self.sup, {a: float(o) + f * (float(hand.close[a]) - float(o)) for a, o in hand.open.items()
+                           if a in hand.close})
+
     def _holding(self, io: RobotInterface) -> bool:
         return io.hand_closure(self.sup) < self.config.empty_closure
 
@@ -465,6 +479,7 @@ class RegraspAgent:
                            what="retreat after a failed grasp")
         except AgentFailure:
             pass  # already clear of the object: straight home below
+        self._stow(io)
         self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, what="supportive arm home")
 
     def _put_down(self, io: RobotInterface, run: AgentRun, q_lift: FloatArray, perceived: Perceived,
@@ -660,6 +675,7 @@ class RegraspAgent:
                                                         tolerance=AWAY_TOLERANCE)} for T in goals]
         self._straight(io, run, None, held=held_f, touching=True, endpoint_contact=True, leaving=2,
                        what="supportive retreat", from_contact=True, alternatives=makes)
+        self._stow(io)
         self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held_f, endpoint_contact=True,
                    what="supportive arm home")
 
