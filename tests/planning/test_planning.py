@@ -360,3 +360,24 @@ def test_view_pose_tilts_the_approach_across_the_axis_before_giving_up_the_range
     assert 55.0 < view.tilt_deg <= 90.0 + 1e-6
     T = view.T_world_obj
     assert np.min((spheres.centers @ T[:3, :3].T + T[:3, 3] - T_cam[:3, 3]) @ T_cam[:3, 2]) >= MIN_RANGE
+
+
+def test_reach_sphere_bounds_every_configuration_and_ik_beyond_it_fails(world):
+    from regrasp.planning.view_pose import reach_sphere
+    from regrasp.robot.ik import IkConfig
+
+    side = world.support_side
+    centre, radius = reach_sphere(world, side)
+    kin = world.kinematics[side]
+    q = kin.random_configurations(4000, np.random.default_rng(3))
+    dist = np.linalg.norm(kin.forward_world(q)[:, :3, 3] - centre, axis=1)
+    assert dist.max() <= radius + 1e-9
+    # The bound is that of a stretched arm: random configurations come close to it.
+    assert dist.max() > radius - 0.05
+    # Targets 2 cm beyond it along random directions: no solution, whatever the budget.
+    rng = np.random.default_rng(4)
+    u = rng.normal(size=(16, 3))
+    T = np.tile(np.eye(4), (16, 1, 1))
+    T[:, :3, 3] = centre + (radius + 0.02) * u / np.linalg.norm(u, axis=1, keepdims=True)
+    ik = world.solve(side, T, rng=rng, config=IkConfig(table_seeds=4, random_seeds=4, iterations_per_seed=30))
+    assert not ik.success.any()

@@ -36,7 +36,7 @@ from regrasp.planning.plan import ViewPose
 from regrasp.robot.ik import IkConfig
 from regrasp.typing import FloatArray
 
-__all__ = ["MIN_RANGE", "VIEW_DISTANCE", "VIEW_IK", "plan_view_pose", "view_candidates"]
+__all__ = ["MIN_RANGE", "VIEW_DISTANCE", "VIEW_IK", "plan_view_pose", "reach_sphere", "view_candidates"]
 
 #: d = d_min + D: the Kinect v2's minimal range plus the paper's offset (m).
 VIEW_DISTANCE = 0.5 + 0.1
@@ -105,6 +105,29 @@ def view_candidates(T_world_camera: object, *, toward_camera: bool = False, dist
     return T[order], np.asarray(cost)[order]
 
 
+def reach_sphere(world: PlanningWorld, side: str) -> tuple[FloatArray, float]:
+    """Return (centre (3,) in the world, radius) of a ball holding every grasp position arm ``side`` can reach.
+
+    The first joint's anchor stays put, and each later anchor and the grasp site keep their distance from the
+    anchor before them (hinge joints), so the sum of those distances bounds the reach: a pose farther than that
+    from the first anchor has no IK solution, and its IK call can be skipped.
+    """
+    kin = world.kinematics[side]
+    if not np.all(kin.revolute):
+        return np.zeros(3), np.inf  # a slide joint's travel is not in the bound
+    q0 = world.home[side][None]
+    anchors = kin.chain(q0).joint_pos[0]  # (n, 3), base frame
+    tip = kin.forward(q0)[0, :3, 3]
+    radius = float(np.linalg.norm(np.diff(anchors, axis=0), axis=1).sum() + np.linalg.norm(tip - anchors[-1]))
+    centre = kin.T_world_base[:3, :3] @ anchors[0] + kin.T_world_base[:3, 3]
+    return centre, radius
+
+
+#: Margin (m) over :func:`reach_sphere`'s radius before a candidate is skipped unsolved (the IK's position
+#: tolerance is far smaller).
+_REACH_MARGIN = 0.01
+
+
 def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object, spheres: ObjectSpheres, *,
                    rng: np.random.Generator, T_world_camera: object | None = None, chunk: int = 96,
                    ik_config: IkConfig = VIEW_IK, spins: int = 12) -> ViewPose:
@@ -143,6 +166,8 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
     # is in range: held at f_o unranged, 80-90% of its sphere centres lay nearer than the range and 199 of
     # its 17053 pixels had depth, too few for the in-hand refinement; seen from the side it is in view.
     steep = (60.0, 75.0, 90.0)
+    # Candidates whose supportive grasp lies beyond the arm's reach fail the IK: they are not solved.
+    reach_centre, reach_radius = reach_sphere(world, sup)
     for extra, ranged, tilts in ((0.0, True, _TILTS), (0.1, True, _TILTS), (0.2, True, _TILTS), (0.3, True, _TILTS),
                                  (0.0, True, steep), (0.1, True, steep), (0.0, False, _TILTS)):
         distance = VIEW_DISTANCE + extra
@@ -167,6 +192,8 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
             # may go blind, as long as most of the object and its handle stay in view).
             depth = (centres - T_cam[:3, 3]) @ T_cam[:3, 2]
             seen = depth.min(axis=1) >= MIN_RANGE + RANGE_MARGIN if ranged else np.ones(len(depth), dtype=bool)
+            p_grasp = T_obj[:, :3, :3] @ grasp.T_obj_grasp[:3, 3] + T_obj[:, :3, 3]
+            seen &= np.linalg.norm(p_grasp - reach_centre, axis=1) <= reach_radius + _REACH_MARGIN
             if not np.any(seen):
                 continue
             Fs, T_obj, batch = Fs[seen], T_obj[seen], [b for b, k in zip(batch, seen) if k]
