@@ -79,28 +79,25 @@ def view_candidates(T_world_camera: object, *, toward_camera: bool = False, dist
     base = T_cam[:3, :3] @ (np.diag([1.0, -1.0, -1.0]) if toward_camera else np.eye(3))
     spin = np.radians(np.arange(spins) * 360.0 / spins)
     spin = np.where(spin > np.pi, spin - 2 * np.pi, spin)
-    R_spin = _axis_rotation(z, spin) @ base
-    poses, cost = [], []
-    # Spins only.
-    for R, s in zip(R_spin, spin):
-        poses.append((R, centre))
-        cost.append(1e-3 * abs(math.degrees(s)))
-    # Tilts about axes perpendicular to the optical axis, and offsets of the centre along the camera axes.
+    R_spin = _axis_rotation(z, spin) @ base  # (S, 3, 3)
+    spin_cost = 1e-3 * np.abs(np.degrees(spin))
+    # In this order: spins only; tilts about axes perpendicular to the optical axis (each tilt, each axis, each
+    # spin); offsets of the centre along the camera axes (each offset, each direction, each spin).
     tilt_axes = [T_cam[:3, 0], T_cam[:3, 1], -T_cam[:3, 0], -T_cam[:3, 1]]
-    for t in tilts_deg:
-        for ax in tilt_axes:
-            Rt = _axis_rotation(ax, np.array([math.radians(t)]))[0]
-            for R, s in zip(R_spin, spin):
-                poses.append((Rt @ R, centre))
-                cost.append(t + 1e-3 * abs(math.degrees(s)))
-    for o in offsets:
-        for v in (T_cam[:3, 0], -T_cam[:3, 0], T_cam[:3, 1], -T_cam[:3, 1], z, -z):
-            for R, s in zip(R_spin, spin):
-                poses.append((R, centre + o * v))
-                cost.append(100.0 * o + 1e-3 * abs(math.degrees(s)))
-    T = np.tile(np.eye(4), (len(poses), 1, 1))
-    for i, (R, p) in enumerate(poses):
-        T[i, :3, :3], T[i, :3, 3] = R, p
+    R_tilt = np.array([_axis_rotation(ax, np.array([math.radians(t)]))[0] for t in tilts_deg for ax in tilt_axes])
+    R_tilt = R_tilt.reshape(-1, 3, 3)
+    directions = (T_cam[:3, 0], -T_cam[:3, 0], T_cam[:3, 1], -T_cam[:3, 1], z, -z)
+    moves = np.array([o * v for o in offsets for v in directions]).reshape(-1, 3)
+    n_s, n_t, n_o = len(spin), len(R_tilt), len(moves)
+    R = np.concatenate([R_spin, (R_tilt[:, None] @ R_spin[None]).reshape(-1, 3, 3),
+                        np.broadcast_to(R_spin, (n_o, n_s, 3, 3)).reshape(-1, 3, 3)])
+    p = np.concatenate([np.broadcast_to(centre, (n_s + n_t * n_s, 3)), (centre + moves)[:, None].repeat(n_s, axis=1)
+                        .reshape(-1, 3)])
+    tilt_cost = np.repeat([t for t in tilts_deg for _ in tilt_axes], n_s)
+    offset_cost = np.repeat([100.0 * o for o in offsets for _ in range(6)], n_s)
+    cost = np.concatenate([spin_cost, tilt_cost + np.tile(spin_cost, n_t), offset_cost + np.tile(spin_cost, n_o)])
+    T = np.tile(np.eye(4), (len(R), 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = R, p
     order = np.argsort(cost, kind="stable")
     return T[order], np.asarray(cost)[order]
 
