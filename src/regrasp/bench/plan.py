@@ -19,6 +19,9 @@ With ``--retry filter`` (the default) every scene with a plan is planned once mo
 its supportive grasp closed on nothing (40 of 90 watering can trials at 3792cb6): the grasps within 2.5 cm of
 the planned one dropped from the sampler's result; ``--retry exclude`` hands them to the sampler instead
 (``exclude_obj``). ``retry_feasible_rate``: the share of those second plans found.
+``--rest-cache FILE`` keeps the settled poses in an npz (keyed by instance id, yaw and seed) so that a before/after
+comparison plans from the very same poses without simulating them again (``rest_cached`` says how many were read);
+``--scenes 19@0,29@-45`` plans only those scenes.
 """
 
 from __future__ import annotations
