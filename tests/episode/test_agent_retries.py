@@ -277,7 +277,8 @@ def test_the_supportive_hand_opens_fully_or_to_the_grasp_preshape_before_its_app
     monkeypatch.setattr(agent_module, "check_path", lambda world, path, **kwargs: SimpleNamespace(ok=True))
     world = _FreeIK()
     world.robot = SimpleNamespace(arm=lambda side: SimpleNamespace(hand=SimpleNamespace(max_opening=0.15)))
-    agent = RegraspAgent(SimpleNamespace(world=world), AgentConfig(support_open=support_open))  # type: ignore[arg-type]
+    config = AgentConfig(support_open=support_open, support_stage=0.0)
+    agent = RegraspAgent(SimpleNamespace(world=world), config)  # type: ignore[arg-type]
 
     def stop(*args, what, **kwargs):
         raise RuntimeError(f"stop at {what}")
@@ -295,3 +296,45 @@ def test_the_supportive_hand_opens_fully_or_to_the_grasp_preshape_before_its_app
         agent._take(io, AgentRun(), perceived, initial, np.random.default_rng(0))  # type: ignore[arg-type]
     # Opened before the arm moves: fully (preshape_for_width adds 1 cm, up to max_opening), or to the grasp's width.
     assert io.moved == [] and widths == [pytest.approx(0.139 if support_open else 0.085)]
+
+
+def test_the_supportive_hand_travels_part_closed_to_a_staging_point_opens_there_and_comes_in_straight(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from regrasp.planning.feasibility import WorldConfig
+
+    checked: list[dict[str, np.ndarray]] = []
+
+    def check(world, path, **kwargs):
+        checked.append(path)
+        return SimpleNamespace(ok=True)
+    monkeypatch.setattr(agent_module, "check_path", check)
+    world = _FreeIK()
+    hand = SimpleNamespace(max_opening=0.15, open={"f": 0.0}, close={"f": 2.0})
+    world.robot = SimpleNamespace(arm=lambda side: SimpleNamespace(hand=hand))
+    agent = RegraspAgent(SimpleNamespace(world=world), AgentConfig())  # type: ignore[arg-type]
+    events: list[tuple[str, object]] = []
+    monkeypatch.setattr(agent, "_goto", lambda io, run, goal, *, what, **k: events.append(("goto", what)))
+
+    def straight(io, run, goal, *, what, **kwargs):
+        events.append(("straight", what))
+        events.append(("to", goal["left"][-1]))
+        raise RuntimeError("stop")
+    monkeypatch.setattr(agent, "_straight", straight)
+    pre, grasp = np.zeros(7), np.zeros(7)
+    pre[0], grasp[0] = 0.02, 0.1
+    g = SimpleNamespace(width=0.065, info={"preshape_width": 0.085})
+    initial = SimpleNamespace(handover=SimpleNamespace(q_support_initial_pregrasp=pre, q_support_initial_grasp=grasp,
+                                                       grasp=g))
+    io = _Recorder()
+    io.hand = lambda side, command: events.append(("hand", command))  # type: ignore[method-assign]
+    io.hand_width = lambda side, width: events.append(("width", width))  # type: ignore[method-assign]
+    perceived = SimpleNamespace(spheres=None, T_world_obj=np.eye(4))
+    with pytest.raises(RuntimeError, match="stop"):
+        agent._take(io, AgentRun(), perceived, initial, np.random.default_rng(0))  # type: ignore[arg-type]
+    f = WorldConfig().support_closure
+    assert [e[0] for e in events] == ["hand", "goto", "width", "straight", "to"]
+    assert events[0][1] == {"f": pytest.approx(2.0 * f)}  # part closed, as the planning model has the hand
+    assert events[1][1] == "supportive staging point" and events[2][1] == pytest.approx(0.139)  # then fully open
+    assert events[3][1] == "supportive descent to the pregrasp" and np.allclose(events[4][1], pre)
+    # Checked before anything moved: the approach line, then the staging line (ending at the pregrasp).
+    assert len(checked) == 2 and np.allclose(checked[1]["left"][-1], pre) and len(checked[1]["left"]) >= 3

@@ -67,6 +67,10 @@ class AgentConfig:
         "fingers reach 8 cm past the grasp plane 2-3 cm outside a narrow body, and their tips landed on it and held "
         "the hand 3-6 cm short of the grasp (9 of 90 spray-bottle grasps closed on nothing; opened fully, 7 of those "
         "9 trials held the bottle). Off: the grasp's preshape width.")
+    support_stage: float = option(
+        0.08, "The supportive hand travels part closed to a point this much further back on its approach line than "
+        "the pregrasp, opens there and comes in straight (m; 0: it opens first and moves to the pregrasp directly, "
+        "where the open fingers knocked lying spray bottles aside).")
     empty_closure: float = option(0.85, "A supportive hand closed less than this fraction of its closed-on-nothing "
                                   "posture holds the object.")
     empty_view_check: bool = option(
@@ -399,12 +403,26 @@ class RegraspAgent:
         width = float(plan.grasp.width) if plan.grasp.width > 0 else 0.08
         opening = float(plan.grasp.info.get("preshape_width", width + self.config.preshape_margin))
         hand_max = float(self.world.robot.arm(self.sup).hand.max_opening)
-        # preshape_for_width opens 1 cm wider than asked, up to the hand's max_opening. The hand opens before
-        # it moves: opened at the pregrasp, the fingers swept a spray bottle 8 cm aside (and off the table).
-        io.hand_width(self.sup, hand_max - 0.011 if self.config.support_open else min(opening, hand_max - 0.011))
-        # The pregrasp lies next to the object, inside its conservative sphere cover: no nearer than there.
-        self._goto(io, run, {self.sup: plan.q_support_initial_pregrasp, self.fun: self.world.home[self.fun]},
-                   rng=rng, obstacle=obstacle, endpoint_contact=True, what="supportive pregrasp")
+        # preshape_for_width opens 1 cm wider than asked, up to the hand's max_opening.
+        open_width = hand_max - 0.011 if self.config.support_open else min(opening, hand_max - 0.011)
+        stage = self._staging(q_pre_plan, obstacle, rng, run)
+        if stage is not None:
+            # The open fingers reach 5-8 cm past the grasp plane, beyond the planning model's part-closed ones:
+            # moved to the pregrasp open, they knocked a lying spray bottle 6-13 cm aside in 8 of 11 traced
+            # grasps that then closed on nothing. The hand travels part closed (the model's posture) to a point
+            # further back on the approach line, opens there, clear of the object, and comes in straight.
+            self._stow(io)
+            self._goto(io, run, {self.sup: stage[0], self.fun: self.world.home[self.fun]}, rng=rng,
+                       obstacle=obstacle, what="supportive staging point")
+            io.hand_width(self.sup, open_width)
+            self._straight(io, run, {self.sup: stage[1]}, obstacle=obstacle, touching=False, endpoint_contact=True,
+                           what="supportive descent to the pregrasp")
+        else:
+            # The hand opens before it moves: opened at the pregrasp, the fingers swept a bottle 8 cm aside.
+            io.hand_width(self.sup, open_width)
+            # The pregrasp lies next to the object, inside its conservative sphere cover: no nearer than there.
+            self._goto(io, run, {self.sup: plan.q_support_initial_pregrasp, self.fun: self.world.home[self.fun]},
+                       rng=rng, obstacle=obstacle, endpoint_contact=True, what="supportive pregrasp")
         q_pre = io.joint_positions(self.sup)
         try:
             approach = self._cartesian(self.sup, q_pre, T_grasp_goal, rng, "supportive approach")
@@ -441,6 +459,30 @@ class RegraspAgent:
             return T_grasp_obj, lift[self.sup][-1]
         assert last is not None
         raise last
+
+    def _staging(self, q_pre: FloatArray, obstacle: tuple[Any, Pose], rng: np.random.Generator,
+                 run: AgentRun) -> tuple[FloatArray, FloatArray] | None:
+        """Return (q_stage (7,), descent (K, 7) to ``q_pre``): a point support_stage further back on the approach.
+
+        None where the option is off, the arm cannot reach the line, or the descent, checked with the hand
+        model against the object, collides (the agent then moves to the pregrasp directly).
+        """
+        if self.config.support_stage <= 0.0:
+            return None
+        T_stage = self._grasp_pose(self.sup, q_pre)
+        T_stage[:3, 3] -= self.config.support_stage * T_stage[:3, 2]
+        try:
+            rows = self._cartesian(self.sup, q_pre, T_stage, rng, "supportive staging", tolerance=AWAY_TOLERANCE)
+        except AgentFailure:
+            return None
+        line = np.concatenate([rows[::-1], q_pre[None]])  # stage -> pregrasp
+        home_f = self.world.home[self.fun]
+        with run.timer("motion_planning"):
+            verdict = check_path(self.world, {self.sup: line, self.fun: np.repeat(home_f[None], len(line), axis=0)},
+                                 obstacles_obj=obstacle, endpoint_contact=True, config=self.config.motion)
+        if not verdict.ok:
+            return None
+        return line[0], line[1:]
 
     def _stow(self, io: RobotInterface) -> None:
         """Put the supportive hand, empty, in the posture the planning model carries (its fingers part closed).
