@@ -155,7 +155,8 @@ class SupportSamplerConfig:
         "reachable (a view costs what testing ~50 candidates does). At the protocol's pose 5 gave a watering can 0.83 "
         "feasible, 12 0.91; at the settled pose the trials plan from (bench plan --rest, 90 scenes each) 6 and 12 "
         "planned the same scenes (cans 81, spray bottles 82) at 0.23 against 0.55 s CPU median for the can (spray "
-        "0.20 against 0.22), second plans 66 against 67 of 81 cans, 78 and 78 spray bottles.")
+        "0.20 against 0.22), second plans 66 against 67 of 81 cans, 78 and 78 spray bottles (9: 0.47 s). At the "
+        "protocol's pose itself (bench plan without --rest, cans) 6 plans 0.856 against 12's 0.911 (9: 0.900).")
     reach_max: int = option(96, "With a reach test: test at most this many candidates.")
     reach_regions: int = option(1, "With a reach test: go on testing (and tilting) until the reached candidates lie in "
                                 "at least this many places reach_region_radius apart (object frame), as well as "
