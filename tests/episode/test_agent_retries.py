@@ -336,5 +336,20 @@ def test_the_supportive_hand_travels_part_closed_to_a_staging_point_opens_there_
     assert events[0][1] == {"f": pytest.approx(2.0 * f)}  # part closed, as the planning model has the hand
     assert events[1][1] == "supportive staging point" and events[2][1] == pytest.approx(0.139)  # then fully open
     assert events[3][1] == "supportive descent to the pregrasp" and np.allclose(events[4][1], pre)
-    # Checked before anything moved: the approach line, then the staging line (ending at the pregrasp).
-    assert len(checked) == 2 and np.allclose(checked[1]["left"][-1], pre) and len(checked[1]["left"]) >= 3
+    # Checked before anything moved: the approach line, the staging point alone, then the staging line (ending at
+    # the pregrasp).
+    assert len(checked) == 3 and len(checked[1]["left"]) == 1
+    assert np.allclose(checked[2]["left"][0], checked[1]["left"][0]) and np.allclose(checked[2]["left"][-1], pre)
+    assert len(checked[2]["left"]) >= 3
+
+
+def test_a_staging_point_inside_the_object_cover_is_not_used(monkeypatch: pytest.MonkeyPatch) -> None:
+    def check(world, path, endpoint_contact=False, **kwargs):  # only the staging point alone collides
+        ok = endpoint_contact or len(path["left"]) != 1
+        return SimpleNamespace(ok=ok, blocking="" if ok else "object on the table with the arms at -7 mm")
+    monkeypatch.setattr(agent_module, "check_path", check)
+    agent = RegraspAgent(SimpleNamespace(world=_FreeIK()), AgentConfig())  # type: ignore[arg-type]
+    obstacle = (None, np.eye(4))
+    assert agent._staging(np.zeros(7), obstacle, np.random.default_rng(0), AgentRun()) is None
+    monkeypatch.setattr(agent_module, "check_path", lambda world, path, **kwargs: SimpleNamespace(ok=True))
+    assert agent._staging(np.zeros(7), obstacle, np.random.default_rng(0), AgentRun()) is not None

@@ -412,8 +412,10 @@ class RegraspAgent:
             # grasps that then closed on nothing. The hand travels part closed (the model's posture) to a point
             # further back on the approach line, opens there, clear of the object, and comes in straight.
             self._stow(io)
+            # endpoint_contact for the start, as the move to the pregrasp has it: the arm may set off nearer the
+            # object than the clearance (mug 10 @ -45: "motion start ... -53 mm").
             self._goto(io, run, {self.sup: stage[0], self.fun: self.world.home[self.fun]}, rng=rng,
-                       obstacle=obstacle, what="supportive staging point")
+                       obstacle=obstacle, endpoint_contact=True, what="supportive staging point")
             io.hand_width(self.sup, open_width)
             self._straight(io, run, {self.sup: stage[1]}, obstacle=obstacle, touching=False, endpoint_contact=True,
                            what="supportive descent to the pregrasp")
@@ -478,8 +480,13 @@ class RegraspAgent:
         line = np.concatenate([rows[::-1], q_pre[None]])  # stage -> pregrasp
         home_f = self.world.home[self.fun]
         with run.timer("motion_planning"):
-            verdict = check_path(self.world, {self.sup: line, self.fun: np.repeat(home_f[None], len(line), axis=0)},
-                                 obstacles_obj=obstacle, endpoint_contact=True, config=self.config.motion)
+            # The staging point itself clear of the object's sphere cover (endpoint_contact would let both ends
+            # touch: 3 of 180 can and mug trials failed "motion goal ... -7 mm" at a staging point), then the line.
+            verdict = check_path(self.world, {self.sup: line[:1], self.fun: home_f[None]}, obstacles_obj=obstacle,
+                                 config=self.config.motion)
+            if verdict.ok:
+                verdict = check_path(self.world, {self.sup: line, self.fun: np.repeat(home_f[None], len(line), axis=0)},
+                                     obstacles_obj=obstacle, endpoint_contact=True, config=self.config.motion)
         if not verdict.ok:
             return None
         return line[0], line[1:]
