@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
-from regrasp.planning.motion import HeldObject, MotionConfig, _Checker, plan_motion
+from regrasp.planning.motion import HeldObject, MotionConfig, _Checker, check_path, plan_motion
 from regrasp.robot.model import RobotModel
 
 
@@ -73,7 +73,11 @@ def test_rrt_connect_with_the_fast_checks_plans_the_reference_path(world: Planni
         ref = plan_motion(world, start, goal, rng=np.random.default_rng(3), config=replace(cfg, reference_checks=True))
         assert ref.planner == "rrt_connect"
         np.testing.assert_array_equal(fast.path[sup], ref.path[sup])
-        assert abs(fast.min_clearance - ref.min_clearance) < 1e-7
+        # Along the path only verdicts: the reported gap is a lower bound, exact with exact_clearance.
+        assert fast.min_clearance <= ref.min_clearance + 1e-7
+        exact = plan_motion(world, start, goal, rng=np.random.default_rng(3), config=replace(cfg, exact_clearance=True))
+        np.testing.assert_array_equal(exact.path[sup], ref.path[sup])
+        assert abs(exact.min_clearance - ref.min_clearance) < 1e-7
         planned += 1
         if planned == 2:
             break
@@ -111,3 +115,26 @@ def test_deep_collisions_keep_the_reference_clearance(world: PlanningWorld) -> N
     fast = np.concatenate([cm.check({s: v[i: i + 200] for s, v in q.items()}).clearance for i in range(0, 800, 200)])
     assert np.mean(ref < -0.02) > 0.2
     np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-7)
+
+
+def test_check_path_decides_as_the_exact_clearances_do(world: PlanningWorld) -> None:
+    # Random 3-row paths of the supportive arm around home, with a held object: many collide somewhere
+    # along a segment. The verdict, the first bad row and the blocking part are those of the exact
+    # clearances; the reported gap of a valid path is a lower bound of the exact one.
+    sup, fun = world.support_side, world.functional_side
+    held = HeldObject(ObjectSpheres(np.array([[0.0, 0.0, 0.10]]), np.array([0.04])), np.eye(4))
+    x = _states(world, 60, 5)
+    cfg = MotionConfig()
+    outcomes = set()
+    for i in range(0, 60, 3):
+        path = {sup: x[i: i + 3], fun: np.repeat(world.home[fun][None], 3, axis=0)}
+        for kw in ({}, {"held": held, "endpoint_contact": True}, {"held": held, "arms_from_start": True}):
+            fast = check_path(world, path, config=cfg, **kw)
+            exact = check_path(world, path, config=replace(cfg, exact_clearance=True), **kw)
+            assert (fast.ok, fast.first_bad_index, fast.blocking) == (exact.ok, exact.first_bad_index, exact.blocking)
+            if fast.ok:
+                assert fast.min_clearance <= exact.min_clearance + 1e-9
+            else:
+                assert fast.min_clearance < 0.0 or kw  # below the clearance (0) unless a floor was relaxed
+            outcomes.add((fast.ok, fast.first_bad_index))
+    assert {True, False} <= {ok for ok, _ in outcomes} and len(outcomes) >= 3

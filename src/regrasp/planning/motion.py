@@ -86,6 +86,10 @@ class MotionConfig:
     reference_checks: bool = option(
         False, "Check every state with the full clearances of the reference collision path (slow; the same "
         "verdicts, hence the same paths: for comparisons).", cli=False)
+    exact_clearance: bool = option(
+        False, "Report min_clearance exactly: every checked state's gaps in full (about twice the cost of the "
+        "verdicts). Off, the states along a path are only decided (the same verdicts, hence the same paths) "
+        "and min_clearance is a lower bound of the smallest gap where the path is valid.", cli=False)
 
     def __post_init__(self) -> None:
         if not (self.resolution > 0 and self.planner_time > 0 and self.planner_range >= 0
@@ -117,7 +121,8 @@ class MotionPlan(NamedTuple):
     planner: "straight" (K = 2) or "rrt_connect".
     seconds: compute time of :func:`plan_motion`.
     min_clearance: the smallest gap (m) over every checked configuration of the path (a lower bound where
-        nothing is near; below the clearance, even negative, where ``endpoint_contact`` let an object touch).
+        nothing is near, and along the path unless ``MotionConfig.exact_clearance``; below the clearance, even
+        negative, where ``endpoint_contact`` let an object touch).
     """
 
     path: dict[str, FloatArray]
@@ -130,7 +135,8 @@ class PathCheck(NamedTuple):
     """Verdict of :func:`check_path`.
 
     ok: every checked configuration is valid (keeps the clearance, or its relaxed floor).
-    min_clearance: the smallest gap (m) over the checked configurations.
+    min_clearance: the smallest gap (m) over the checked configurations, up to the first invalid one (a lower
+        bound of it unless ``MotionConfig.exact_clearance``: the verdicts are exact either way).
     first_bad_index: -1 when ok; else the first row i whose configuration, or the segment from row i-1 to
         it, has a configuration below the clearance (0: the first row itself).
     blocking: "" when ok; else the part of the check that the first invalid configuration violates and its gap
@@ -328,11 +334,26 @@ class _Checker:
         Where the object is meant to touch at the start or goal (it lies on the table, a hand is at its
         pregrasp, which the conservative sphere covers already overlap), the path may not bring it deeper.
         """
-        parts = self.parts(self.full(np.stack(ends)))
+        self.relax_to_parts(self.parts(self.full(np.stack(ends))), slack)
+
+    def relax_to_parts(self, parts: Mapping[str, FloatArray], slack: float) -> None:
+        """:meth:`relax_to_endpoints` from the exact part gaps (B,) of the end states (:meth:`parts`)."""
         for name, gaps in parts.items():
             low = float(gaps.min())
             if name != _ARMS and low < self.threshold:
                 self.floors[name] = low - slack
+
+    def allow_arms_from(self, arms_gap: float, slack: float) -> None:
+        """Let the arms' own clearance go as low as ``arms_gap`` (at the start), less ``slack``, if below the
+        threshold plus the slack (``arms_from_start``)."""
+        if arms_gap < self.threshold + slack:  # in contact or within the slack of it
+            self.floors[_ARMS] = min(self.threshold, arms_gap) - slack
+
+    def margin_of(self, parts: Mapping[str, FloatArray], row: int) -> tuple[float, float, str]:
+        """Return (margin, gap, name) of the part nearest to its floor in row ``row`` of exact part gaps."""
+        name = min(parts, key=lambda k: float(parts[k][row]) - self.floors.get(k, self.threshold))
+        gap = float(parts[name][row])
+        return gap - self.floors.get(name, self.threshold), gap, name
 
     def evaluate(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Return (gap, margin) (B,) of moving-arm states x: (B, d), in batches.
@@ -343,6 +364,22 @@ class _Checker:
         gap, margin = np.empty(x.shape[0]), np.empty(x.shape[0])
         for b0 in range(0, x.shape[0], _BATCH):
             parts = self.parts(self.full(x[b0: b0 + _BATCH]))
+            gap[b0: b0 + _BATCH] = np.min(np.stack(list(parts.values())), axis=0)
+            margin[b0: b0 + _BATCH] = np.min(np.stack([v - self.floors.get(k, self.threshold)
+                                                       for k, v in parts.items()]), axis=0)
+        return gap, margin
+
+    def decide(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Return (gap, margin) (B,) like :meth:`evaluate`, from the verdict checks (with ``reference``, exact).
+
+        margin >= 0 exactly where :meth:`evaluate`'s is (the verdicts of :meth:`valid`); gap is the smallest
+        part gap where a state is valid only as a lower bound (each part's check stops once it is decided).
+        """
+        if self.reference:
+            return self.evaluate(x)
+        gap, margin = np.empty(x.shape[0]), np.empty(x.shape[0])
+        for b0 in range(0, x.shape[0], _BATCH):
+            parts = self.parts(self.full(x[b0: b0 + _BATCH]), verdict=True)
             gap[b0: b0 + _BATCH] = np.min(np.stack(list(parts.values())), axis=0)
             margin[b0: b0 + _BATCH] = np.min(np.stack([v - self.floors.get(k, self.threshold)
                                                        for k, v in parts.items()]), axis=0)
@@ -376,8 +413,11 @@ class _Checker:
         t = np.arange(1, n + 1) / n
         return a[None] + t[:, None] * (b - a)[None]
 
-    def scan(self, x: FloatArray) -> tuple[float, float]:
+    def scan(self, x: FloatArray, *, exact: bool = True) -> tuple[float, float]:
         """Return (smallest gap, smallest margin) of states x: (n, d), stopping at the first invalid one found.
+
+        exact: the gaps of :meth:`evaluate`; else those of :meth:`decide` (the same verdicts, gaps of valid
+        states as lower bounds).
 
         The states go in spread-out order (bit-reversed indices: the segment's middle, quarters, eighths,
         ...) in batches that double from a few states: a colliding segment usually shows it in the first
@@ -387,8 +427,9 @@ class _Checker:
         order = _spread_order(len(x))
         low_gap = low_margin = math.inf
         b0, size = 0, _FIRST_SCAN
+        check = self.evaluate if exact else self.decide
         while b0 < len(order):
-            gap, margin = self.evaluate(x[order[b0: b0 + size]])
+            gap, margin = check(x[order[b0: b0 + size]])
             low_gap, low_margin = min(low_gap, float(gap.min())), min(low_margin, float(margin.min()))
             if not low_margin >= 0.0:
                 break
@@ -442,15 +483,16 @@ def _configurations(world: PlanningWorld, name: str, value: Mapping[str, Any]) -
     return out
 
 
-def _require_valid(checker: _Checker, name: str, x: FloatArray) -> float:
-    margin, gap, part = checker.describe(x)
+def _require_valid(checker: _Checker, name: str, parts: Mapping[str, FloatArray], row: int) -> float:
+    """Return the smallest gap of row ``row`` of exact part gaps (:meth:`_Checker.parts`); raise where invalid."""
+    margin, gap, part = checker.margin_of(parts, row)
     if not margin >= 0.0:
         hint = ("pass endpoint_contact=True where the object is meant to touch there (lying on the table, a hand "
                 "at its pregrasp), ignore_hand_object=True for a hand's own grasp" if part != _ARMS
                 else "start and goal must be collision-free")
         raise NoPathError(f"motion {name}", expected=f"clearance >= {gap - margin:.4f} m",
                           got=f"{gap:.4f} m ({part})", hint=hint)
-    return float(checker.evaluate(x[None])[0][0])
+    return float(min(float(v[row]) for v in parts.values()))
 
 
 # ------------------------------------------------------------------------------------------ public API
@@ -508,12 +550,12 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
                        ignore_hand_object=ignore_hand_object, threshold=cfg.clearance,
                        reference=cfg.reference_checks)
     X = np.concatenate([rows[s] for s in sides], axis=1)
-    if endpoint_contact:
-        checker.relax_to_endpoints([X[0], X[-1]], cfg.contact_slack)
-    if arms_from_start:
-        start = float(checker.parts(checker.full(X[:1]))[_ARMS][0])
-        if start < cfg.clearance + ARMS_START_SLACK:  # in contact or within the slack of it
-            checker.floors[_ARMS] = min(cfg.clearance, start) - ARMS_START_SLACK
+    if endpoint_contact or arms_from_start:
+        ends = checker.parts(checker.full(np.stack([X[0], X[-1]])))  # exact gaps, both ends in one call
+        if endpoint_contact:
+            checker.relax_to_parts(ends, cfg.contact_slack)
+        if arms_from_start:
+            checker.allow_arms_from(float(ends[_ARMS][0]), ARMS_START_SLACK)
     samples = [X[:1]]
     row_of = [np.zeros(1, dtype=np.int64)]
     for i in range(1, len(X)):
@@ -521,13 +563,19 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
         samples.append(seg)
         row_of.append(np.full(len(seg), i, dtype=np.int64))
     states = np.concatenate(samples)
-    gaps, margins = checker.evaluate(states)
-    bad = np.flatnonzero(~(margins >= 0.0))
-    if not len(bad):
-        return PathCheck(True, float(gaps.min()), -1)
-    _, gap, name = checker.describe(states[int(bad[0])])
-    return PathCheck(False, float(np.nanmin(gaps)), int(np.concatenate(row_of)[int(bad[0])]),
-                     f"{name} at {gap * 1000:.0f} mm")
+    # In path order, a batch at a time, up to the batch with the first invalid state: only that one's index
+    # and the part it violates are reported.
+    check = checker.evaluate if cfg.exact_clearance else checker.decide
+    low = math.inf
+    for b0 in range(0, len(states), _BATCH):
+        gaps, margins = check(states[b0: b0 + _BATCH])
+        low = min(low, float(np.nanmin(gaps)))
+        bad = np.flatnonzero(~(margins >= 0.0))
+        if len(bad):
+            first = b0 + int(bad[0])
+            _, gap, name = checker.describe(states[first])
+            return PathCheck(False, low, int(np.concatenate(row_of)[first]), f"{name} at {gap * 1000:.0f} mm")
+    return PathCheck(True, low, -1)
 
 
 def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping[str, object], *,
@@ -572,18 +620,18 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
                        reference=cfg.reference_checks)
     x0 = np.concatenate([q0[s] for s in moving]) if moving else np.zeros(0)
     x1 = np.concatenate([q1[s] for s in moving]) if moving else np.zeros(0)
+    ends = checker.parts(checker.full(np.stack([x0, x1])))  # exact gaps of start and goal, in one call
     if endpoint_contact:
-        checker.relax_to_endpoints([x0, x1], cfg.contact_slack)
+        checker.relax_to_parts(ends, cfg.contact_slack)
     if arms_from_start and moving:
-        at_start = float(checker.parts(checker.full(x0[None]))[_ARMS][0])
-        if at_start < cfg.clearance + ARMS_START_SLACK:
-            checker.floors[_ARMS] = min(cfg.clearance, at_start) - ARMS_START_SLACK
-    gap0 = _require_valid(checker, "start", x0)
+        checker.allow_arms_from(float(ends[_ARMS][0]), ARMS_START_SLACK)
+    gap0 = _require_valid(checker, "start", ends, 0)
     if not moving:
         path = {s: np.stack([q0[s], q1[s]]) for s in sides}
         return MotionPlan(path, "straight", time.perf_counter() - t0, gap0)
-    _require_valid(checker, "goal", x1)
-    straight, straight_margin = checker.scan(checker.segment_samples(x0, x1, cfg.resolution))
+    _require_valid(checker, "goal", ends, 1)
+    straight, straight_margin = checker.scan(checker.segment_samples(x0, x1, cfg.resolution),
+                                             exact=cfg.exact_clearance)
     if straight_margin >= 0.0:
         path = {s: np.stack([q0[s], q1[s]]) for s in sides}
         return MotionPlan(path, "straight", time.perf_counter() - t0, float(min(gap0, straight)))
