@@ -45,7 +45,15 @@ from regrasp.errors import (
 from regrasp.geometry.transforms import invert
 from regrasp.perception.frame import RGBDFrame
 from regrasp.planning.feasibility import WorldConfig
-from regrasp.planning.motion import HeldObject, MotionConfig, check_path, plan_motion
+from regrasp.planning.motion import (
+    HeldObject,
+    MotionConfig,
+    MotionPlan,
+    PathCheck,
+    check_path,
+    interpolate_path,
+    plan_motion,
+)
 from regrasp.typing import FloatArray, Pose
 
 __all__ = ["AgentConfig", "AgentFailure", "AgentRun", "RegraspAgent"]
@@ -60,6 +68,8 @@ class AgentConfig:
                           "after the in-hand correction.")
     lift_height: float = option(0.12, "Lift of the supportive hand after grasping (m, straight up).")
     retreat: float = option(0.10, "Retreat of a hand along its approach axis after releasing (m).")
+    stow_clearance: float = option(0.005, "Gap (m) the supportive hand's part-closed planning posture must keep "
+                                   "to the object it released before it is taken on the way home.")
     preshape_margin: float = option(0.035, "The supportive hand opens this much wider than a grasp that carries no "
                                     "preshape width of its own (m); the sampler's grasps carry the pipeline's.")
     support_open: bool = option(
@@ -181,6 +191,14 @@ class RegraspAgent:
     def _goto(self, io: RobotInterface, run: AgentRun, goal: dict[str, FloatArray], *, rng: np.random.Generator,
               held: HeldObject | None = None, obstacle: tuple[Any, Pose] | None = None,
               endpoint_contact: bool = False, what: str) -> None:
+        plan = self._plan(io, run, goal, rng=rng, held=held, obstacle=obstacle, endpoint_contact=endpoint_contact,
+                          what=what)
+        self._execute(io, plan.path, what)
+
+    def _plan(self, io: RobotInterface, run: AgentRun, goal: dict[str, FloatArray], *, rng: np.random.Generator,
+              held: HeldObject | None = None, obstacle: tuple[Any, Pose] | None = None,
+              endpoint_contact: bool = False, what: str) -> MotionPlan:
+        """Plan (not execute) a collision-checked motion from the measured joints to ``goal``."""
         start = self._q(io)
         full = {s: np.asarray(goal.get(s, start[s]), dtype=np.float64) for s in start}
         with run.timer("motion_planning"):
@@ -204,7 +222,7 @@ class RegraspAgent:
                 run.log("motion", f"{what}: RRT-Connect found a path only with {factor:g} times its budget")
         run.log("motion", f"{what}: {plan.planner}, {len(plan.path[self.sup])} waypoints, "
                           f"clearance {plan.min_clearance * 1000:.0f} mm")
-        self._execute(io, plan.path, what)
+        return plan
 
     def _straight(self, io: RobotInterface, run: AgentRun, goal: dict[str, FloatArray] | None, *,
                   held: HeldObject | None = None, obstacle: tuple[Any, Pose] | None = None,
@@ -716,17 +734,89 @@ class RegraspAgent:
         held_f = HeldObject(perceived.spheres, T_fun_obj, side=self.fun)
         # Every direction at the full retreat first, then shorter ones (an arm near its reach: "no IK solution,
         # 7 mm off" in every direction); the motion home that follows is planned and checked as any other.
-        other = self._grasp_pose(self.fun, io.joint_positions(self.fun))[:3, 3]
-        goals = [T for fraction in (1.0, 0.6, 0.35)
-                 for T in self._away_goals(self._grasp_pose(self.sup, q), fraction * self.config.retreat, up=False,
-                                           other=other)]
-        makes = [lambda T=T: {self.sup: self._cartesian(self.sup, q, T, rng, "supportive retreat",
-                                                        tolerance=AWAY_TOLERANCE)} for T in goals]
+        q_f = io.joint_positions(self.fun)
+        T_fun = self._grasp_pose(self.fun, q_f)
+        T_sup = self._grasp_pose(self.sup, q)
+
+        def cleared(path: dict[str, FloatArray]) -> dict[str, FloatArray]:
+            ends = {self.sup: path.get(self.sup, q[None])[-1], self.fun: path.get(self.fun, q_f[None])[-1]}
+            verdict = self._stow_check(ends, held_f)
+            if not verdict.ok:
+                raise AgentFailure("motion", f"ends with the stowed hand too near ({verdict.blocking})")
+            return path
+
+        def retreat(T: Pose, *, clear: bool) -> Callable[[], dict[str, FloatArray]]:
+            def make() -> dict[str, FloatArray]:
+                path = {self.sup: self._cartesian(self.sup, q, T, rng, "supportive retreat", tolerance=AWAY_TOLERANCE)}
+                return cleared(path) if clear else path
+            return make
+
+        def withdrawal(T: Pose) -> Callable[[], dict[str, FloatArray]]:
+            return lambda: cleared({self.fun: self._cartesian(self.fun, q_f, T, rng, "functional withdrawal",
+                                                               tolerance=AWAY_TOLERANCE)})
+
+        def away(fraction: float) -> list[Pose]:
+            return self._away_goals(T_sup, fraction * self.config.retreat, up=False, other=T_fun[:3, 3])
+
+        # The retreat is taken where, at its end, the supportive hand's stowed fingers clear the object: a hand
+        # left 3-6 cm back (its straight retreat blocked: a handover near the torso, the elbow meets the torso
+        # or the other arm) curls them back onto it, and the move home drags it along (spray bottles turned
+        # 12-36 degrees in the functional hand, or pulled out of it). Else the functional hand draws the
+        # object out of the open gripper, along the gripper's approach axis (out of its mouth), as far as that
+        # takes. Else the shorter retreats, and the way home starts with the hand open.
+        out = T_sup[:3, 2] / np.linalg.norm(T_sup[:3, 2])
+        withdrawals = []
+        for distance in (1.0, 1.25, 1.5, 1.75, 2.0):
+            for d in (out, out + 0.7 * np.array([0.0, 0.0, 1.0])):
+                T = T_fun.copy()
+                T[:3, 3] += distance * self.config.retreat * d / np.linalg.norm(d)
+                withdrawals.append(withdrawal(T))
+        makes = ([retreat(T, clear=True) for T in away(1.0)] + withdrawals
+                 + [retreat(T, clear=False) for fraction in (1.0, 0.6, 0.35) for T in away(fraction)])
         self._straight(io, run, None, held=held_f, touching=True, endpoint_contact=True, leaving=2,
                        what="supportive retreat", from_contact=True, alternatives=makes)
+        self._home_after_release(io, run, rng, held_f)
+
+    def _stow_check(self, q: dict[str, FloatArray], held: HeldObject, *, clearance: float | None = None) -> PathCheck:
+        """Whether the stowed supportive hand (the planning model's) at ``q`` keeps ``clearance`` (default
+        ``stow_clearance``) to the object ``held`` by the functional hand."""
+        margin = dataclasses.replace(self.config.motion,
+                                     clearance=self.config.stow_clearance if clearance is None else clearance)
+        # The arms' own clearance is not the question (two hands at a handover are near each other): only the
+        # held object's, to the world and the arms (the supportive hand's stowed fingers among them).
+        return check_path(self.world, {s: np.asarray(v, dtype=np.float64)[None] for s, v in q.items()}, held=held,
+                          arms_from_start=True, config=margin)
+
+    def _home_after_release(self, io: RobotInterface, run: AgentRun, rng: np.random.Generator,
+                            held: HeldObject) -> None:
+        """The released supportive arm home, its fingers put in the planning posture once they clear the object.
+
+        Stowed too near the object the functional hand now holds, the fingers curl onto it and the move home
+        drags it along. Where the stowed model does not clear the object from where the hand is (the retreat
+        chose none that does, see :meth:`_handover`), the hand moves open along the path home (planned with
+        the stowed model) until it would, stows there, and the rest of the way is planned from there.
+        """
+        what = "supportive arm home"
+        with run.timer("motion_planning"):
+            # Without the margin the retreat was chosen with: the arm stops a millimetre off its goal.
+            clear = self._stow_check(self._q(io), held, clearance=0.0).ok
+        if not clear:
+            plan = self._plan(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held,
+                              endpoint_contact=True, what=what)
+            with run.timer("motion_planning"):
+                dense = interpolate_path(plan.path, self.config.motion.resolution)
+                n = len(dense[self.sup])
+                # From home backwards, the first configuration where the stowed model comes nearer than the
+                # margin: the hand stows just after it (a path that clears nowhere stows at home).
+                margin = dataclasses.replace(self.config.motion, clearance=self.config.stow_clearance)
+                back = check_path(self.world, {s: p[::-1] for s, p in dense.items()}, held=held, config=margin)
+            cut = n - 1 if back.first_bad_index == 0 else (0 if back.ok else n - back.first_bad_index)
+            run.log("motion", f"{what}: the hand stays open for {cut} of {n - 1} steps (stowed, it would come "
+                              "too near the held object)")
+            self._execute(io, {s: p[:cut + 1] for s, p in dense.items()}, what + " (hand open)")
         self._stow(io)
-        self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held_f, endpoint_contact=True,
-                   what="supportive arm home")
+        self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held, endpoint_contact=True,
+                   what=what)
 
     def _has_trigger(self) -> bool:
         from regrasp.objects import get_category
