@@ -13,6 +13,7 @@ the same correction on the right, expressed in the grasp frame).
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,9 +25,36 @@ from regrasp.geometry.pointcloud import box_mask
 from regrasp.geometry.rotations import rotations_about_axis
 from regrasp.geometry.transforms import check_pose, invert
 from regrasp.perception.frame import RGBDFrame
-from regrasp.typing import check_array
+from regrasp.typing import FloatArray, check_array
 
 __all__ = ["InHandConfig", "InHandResult", "refine_in_hand"]
+
+
+#: Per frame: (centre (3,), radius, the frame's world points within it, in pixel order) of the last
+#: neighbourhood taken from the whole image; later crops inside that ball are taken from its points.
+_NEIGHBOURHOODS: weakref.WeakKeyDictionary[RGBDFrame, tuple[FloatArray, float, FloatArray]] = (
+    weakref.WeakKeyDictionary())
+#: How much larger (m) than the crop asked for the cached ball is: the pipeline refines one view from many
+#: starts (turned copies of the expected pose about the model's centroid, then the best fits), whose crops
+#: lie within a few centimetres of each other.
+_NEIGHBOURHOOD_SLACK = 0.05
+
+
+def _points_near(frame: RGBDFrame, centre: FloatArray, radius: float) -> FloatArray:
+    """Return ``frame.points_world()`` within ``radius`` (m) of ``centre`` (3,) (the same points, same order).
+
+    The whole image is back-projected and searched only when the ball is not inside the cached one of
+    this frame (:data:`_NEIGHBOURHOODS`): by the triangle inequality its points are then a superset, and
+    the same distance test on them selects the same points.
+    """
+    cached = _NEIGHBOURHOODS.get(frame)
+    if cached is None or float(np.linalg.norm(centre - cached[0])) + radius > cached[1] - 1e-9:
+        points = frame.points_world()
+        big = radius + _NEIGHBOURHOOD_SLACK
+        cached = (centre.copy(), big, points[np.linalg.norm(points - centre, axis=1) < big])
+        _NEIGHBOURHOODS[frame] = cached
+    near = cached[2]
+    return near[np.linalg.norm(near - centre, axis=1) < radius]
 
 
 @dataclass(frozen=True)
@@ -92,12 +120,10 @@ def refine_in_hand(
     T_hand = check_pose("T_world_hand", T_world_hand)
     target = model_points_obj if isinstance(model_points_obj, RegistrationTarget) else RegistrationTarget(
         check_array("model_points_obj", model_points_obj, ("M", 3)), voxel=0.003)
-    points = frame.points_world()
     # The object's neighbourhood: a ball around the expected pose of the model's centre.
     centre_world = T_exp[:3, :3] @ target.centroid + T_exp[:3, 3]
     radius = float(np.max(np.linalg.norm(target.points - target.centroid, axis=1)))
-    near = np.linalg.norm(points - centre_world, axis=1) < radius + config.crop_margin_m
-    points = points[near]
+    points = _points_near(frame, centre_world, radius + config.crop_margin_m)
     if table_z is not None:
         if not np.isfinite(table_z):
             raise ConfigError("table_z", expected="a finite height (m) or None", got=repr(table_z))
