@@ -68,6 +68,12 @@ class Config:
     rest_cache: str = option("", "With --rest: an npz of settled poses keyed by scene (instance id and yaw), read "
                              "where it holds the scene and written with the poses it lacked; empty: none. The poses "
                              "are _place_stably's; the cache is only valid for the trial code that wrote it.")
+    handover_retry: int = option(4, "A handover search that finds no feasible candidate runs once more with this many "
+                                 "times the transforms per grasp, as the pipeline's does (PipelineConfig."
+                                 "handover_retry_factor); 1: no retry.")
+    resample: int = option(2, "Scenes without a plan are planned again (sampler, handover, view pose) from up to this "
+                           "many fresh streams of their own, one after the other until one plans "
+                           "(on 90 settled mugs 0, 1, 2, 3 planned 54, 59, 61, 62); 0: none.")
     scenes: str = option("", "Only these scenes, comma-separated INSTANCE@YAW (e.g. 19@0,29@-45; instance seeds of "
                          "0..instances-1); empty: all.")
 
@@ -109,10 +115,10 @@ RETRY_EXCLUDE_RADIUS = 0.025
 
 
 def _retry(mode: str, world: Any, caster: Any, scene: Any, inst: Any, spheres: Any, T_obj_failed: np.ndarray,
-           reach: Any, shoulder: np.ndarray, hcfg: Any, rng: np.random.Generator, scfg: Any = None) -> dict[str, Any]:
+           reach: Any, shoulder: np.ndarray, hcfg: Any, rng: np.random.Generator, scfg: Any = None,
+           retry_factor: int = 1) -> dict[str, Any]:
     """Plan again without the grasps near ``T_obj_failed`` (a grasp that closed on nothing); the row's retry keys."""
     from regrasp.grasping.support import sample_support_grasps
-    from regrasp.planning.handover import plan_handover
     from regrasp.robot.mjcf_builder import TABLE_HEIGHT
 
     c0 = time.process_time()
@@ -123,11 +129,29 @@ def _retry(mode: str, world: Any, caster: Any, scene: Any, inst: Any, spheres: A
                                         reference_world=shoulder, reach=reach, config=scfg, **extra)
         grasps = [g for g in support.grasps
                   if np.linalg.norm(g.T_obj_grasp[:3, 3] - T_obj_failed[:3, 3]) > RETRY_EXCLUDE_RADIUS]
-        plan_handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=rng, config=hcfg)
+        _handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=rng, config=hcfg,
+                  retry_factor=retry_factor)
     except PlanningError as exc:
         return {"retry_feasible": False, "retry_failure": f"{type(exc).__name__}: {exc}",
                 "retry_cpu_s": time.process_time() - c0}
     return {"retry_feasible": True, "retry_cpu_s": time.process_time() - c0}
+
+
+def _handover(world: Any, T_world_obj: np.ndarray, grasps: list[Any], T_obj_functional: np.ndarray, spheres: Any, *,
+              rng: np.random.Generator, config: Any, retry_factor: int) -> Any:
+    """Algorithm 1 as the pipeline runs it (regrasp.episode.pipeline's ``_handover``): when the search finds no
+    feasible candidate, once more with ``retry_factor`` times the transforms per grasp."""
+    from regrasp.errors import NoFeasibleHandoverError
+    from regrasp.planning.handover import plan_handover
+
+    try:
+        return plan_handover(world, T_world_obj, grasps, T_obj_functional, spheres, rng=rng, config=config)
+    except NoFeasibleHandoverError:
+        if retry_factor <= 1:
+            raise
+        more = dataclasses.replace(config, samples_per_grasp=config.samples_per_grasp * retry_factor,
+                                   min_candidates=config.min_candidates * retry_factor)
+        return plan_handover(world, T_world_obj, grasps, T_obj_functional, spheres, rng=rng, config=more)
 
 
 def run(config: Config) -> dict[str, Any]:
@@ -137,7 +161,7 @@ def run(config: Config) -> dict[str, Any]:
     from regrasp.grasping.support import SupportSamplerConfig, sample_support_grasps
     from regrasp.objects import get_category
     from regrasp.planning.feasibility import PlanningWorld, object_spheres
-    from regrasp.planning.handover import HandoverConfig, approach_variants, plan_handover, pose_pool
+    from regrasp.planning.handover import HandoverConfig, approach_variants, pose_pool
     from regrasp.planning.scene import SCENE_YAWS_DEG, body_grasps, direct_functional_feasible, make_scene
     from regrasp.planning.support_reach import SupportReach
     from regrasp.planning.view_pose import plan_view_pose
@@ -207,42 +231,54 @@ def run(config: Config) -> dict[str, Any]:
                                    "direct_reason": direct.reason}
             if rest_deg is not None:
                 row["rest_rotation_deg"] = rest_deg
-            try:
-                t0, c0 = time.perf_counter(), time.process_time()
-                if config.grasps == "sampler":
-                    try:
-                        reach = (SupportReach(world, T_world_functional=scene.T_world_functional) if config.reach
-                                 else None)
-                        support = sample_support_grasps(caster, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT,
-                                                        reference_world=shoulder, reach=reach, config=scfg)
-                    except NoSupportGraspError as exc:
-                        row["support_counts"] = dict(exc.result.counts)  # type: ignore[attr-defined]
-                        raise
-                    grasps = support.grasps
-                    row["support_counts"] = dict(support.counts)
-                else:
-                    grasps = body_grasps(scene, max_width=max_width)
-                if tilts:
-                    grasps = approach_variants(grasps, caster, tilts_deg=tilts, gripper=gripper)
-                row.update(support_sampling_s=time.perf_counter() - t0, support_sampling_cpu_s=time.process_time() - c0,
-                           n_support_grasps=len(grasps))
-                c0 = time.process_time()
-                plan = plan_handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=rng,
-                                     config=hcfg)
-                row.update(handover_s=plan.timings["total"], handover_cpu_s=time.process_time() - c0, cost=plan.cost,
-                           early_stopped=plan.early_stopped,
-                           n_candidates=plan.n_candidates)
-                c0 = time.process_time()
-                view = plan_view_pose(world, plan.grasp, inst.T_obj_functional, spheres, rng=rng)
-                row.update(view_pose_s=view.seconds, view_pose_cpu_s=time.process_time() - c0,
-                           view_tilt_deg=view.tilt_deg, feasible=True)
-            except PlanningError as exc:
-                row.update(feasible=False, failure=f"{type(exc).__name__}: {exc}")
+            for attempt in range(1 + max(0, config.resample)):
+                # A failed plan is tried again from a fresh stream of its own (the supportive sampler's draws
+                # decide a few scenes): the first attempt draws exactly what it drew without resampling.
+                arng = rng if attempt == 0 else np.random.default_rng([config.seed, i, int(round(yaw)) % 360, 3,
+                                                                       attempt])
+                if attempt:
+                    row["resampled"] = attempt
+                a0 = time.process_time()
+                try:
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    if config.grasps == "sampler":
+                        try:
+                            reach = (SupportReach(world, T_world_functional=scene.T_world_functional) if config.reach
+                                     else None)
+                            support = sample_support_grasps(caster, scene.T_world_obj, rng=arng, table_z=TABLE_HEIGHT,
+                                                            reference_world=shoulder, reach=reach, config=scfg)
+                        except NoSupportGraspError as exc:
+                            row["support_counts"] = dict(exc.result.counts)  # type: ignore[attr-defined]
+                            raise
+                        grasps = support.grasps
+                        row["support_counts"] = dict(support.counts)
+                    else:
+                        grasps = body_grasps(scene, max_width=max_width)
+                    if tilts:
+                        grasps = approach_variants(grasps, caster, tilts_deg=tilts, gripper=gripper)
+                    row.update(support_sampling_s=time.perf_counter() - t0,
+                               support_sampling_cpu_s=time.process_time() - c0, n_support_grasps=len(grasps))
+                    c0 = time.process_time()
+                    plan = _handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=arng,
+                                     config=hcfg, retry_factor=config.handover_retry)
+                    row.update(handover_s=plan.timings["total"], handover_cpu_s=time.process_time() - c0,
+                               cost=plan.cost, early_stopped=plan.early_stopped, n_candidates=plan.n_candidates)
+                    c0 = time.process_time()
+                    view = plan_view_pose(world, plan.grasp, inst.T_obj_functional, spheres, rng=arng)
+                    row.update(view_pose_s=view.seconds, view_pose_cpu_s=time.process_time() - c0,
+                               view_tilt_deg=view.tilt_deg, feasible=True)
+                    row.pop("failure", None)
+                    break
+                except PlanningError as exc:
+                    row.update(feasible=False, failure=f"{type(exc).__name__}: {exc}")
+                    row["failed_attempts_cpu_s"] = row.get("failed_attempts_cpu_s", 0.0) + time.process_time() - a0
+                    if attempt == 0:
+                        row["first_failure"] = row["failure"]
             if row["feasible"] and config.retry != "none" and config.grasps == "sampler":
                 # Its own stream: the first plans draw what they drew without the retry.
                 retry_rng = np.random.default_rng([config.seed, i, int(round(yaw)) % 360, 1])
                 row.update(_retry(config.retry, world, caster, scene, inst, spheres, plan.grasp.T_obj_grasp, reach,
-                                  shoulder, hcfg, retry_rng, scfg))
+                                  shoulder, hcfg, retry_rng, scfg, config.handover_retry))
             rows.append(row)
 
     if config.rest and config.rest_cache and n_cached < len(cache):
@@ -265,6 +301,11 @@ def run(config: Config) -> dict[str, Any]:
         "n_scenes": len(rows),
         "direct_infeasible_rate": float(np.mean([not r["direct_feasible"] for r in rows])),
         "feasible_rate": float(np.mean([r["feasible"] for r in rows])),
+        # Planned at the first attempt (without --resample's fresh streams), and how many took more.
+        "first_attempt_feasible_rate": float(np.mean([r["feasible"] and not r.get("resampled") for r in rows])),
+        "resample": config.resample,
+        "n_resampled_feasible": sum(1 for r in rows if r["feasible"] and r.get("resampled")),
+        "handover_retry": config.handover_retry,
         # Of the scenes with a plan: a second plan with the planned supportive grasp's neighbourhood excluded.
         "retry": config.retry,
         "support_fallback": config.fallback,
