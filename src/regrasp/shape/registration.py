@@ -36,6 +36,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 import scipy.optimize
+import small_gicp
 import trimesh
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
@@ -297,20 +298,33 @@ class _Problem:
     """The cost of one outer iteration (fixed correspondences and normals) and its analytic gradient."""
 
     def __init__(
-        self, obs: npt.NDArray[np.float64], p0: npt.NDArray[np.float64], E: npt.NDArray[np.float64],
+        self, obs: npt.NDArray[np.float64], p0: npt.NDArray[np.float64], E: npt.NDArray[np.float64] | None,
         n_world: npt.NDArray[np.float64], state: _State, pivot: npt.NDArray[np.float64],
         cfg: RegistrationConfig, *, free_shape: bool, weights: npt.NDArray[np.float64] | None = None,
     ) -> None:
+        """``E`` (N, 3, K): the pairs' motion per unit of code; None only for a rigid fit at code 0."""
         self.obs, self.p0, self.E, self.state, self.pivot, self.cfg = obs, p0, E, state, pivot, cfg
+        if E is None and (free_shape or np.any(state.z)):
+            raise ConfigError("registration problem", expected="the code Jacobian E", got="None")
         # (3N, K) view for matrix-vector products (a batched (N, 3, K) @ (K,) is several times slower).
-        self.E2 = np.ascontiguousarray(E).reshape(-1, E.shape[2])
+        self.E2 = None if E is None else np.ascontiguousarray(E).reshape(-1, E.shape[2])
         # Per-point weights of mean 1 (the data term's scale against the prior stays that of N points).
         self.weights = None if weights is None else weights * (weights.shape[0] / float(np.sum(weights)))
         self.free_shape = free_shape
         a = _GENERIC["tangent_weight"] if cfg.tangent_weight is None else cfg.tangent_weight
         self.normals = n_world
         self.tangent = a
-        self.k = E.shape[2]
+        self.k = state.z.shape[0]
+        # A rigid fit moves the model only by the increment (omega, shift): its shape and scale, hence
+        # s R p + t - pivot, are the same at every evaluation (the same arithmetic as residuals' otherwise).
+        self._rigid_base: npt.NDArray[np.float64] | None = None
+        self._rigid_sp: npt.NDArray[np.float64] | None = None
+        if not free_shape:
+            z = state.z
+            p = self.p0 if self.E2 is None else self.p0 + (self.E2 @ z).reshape(-1, 3)
+            s = math.exp(state.logs + 0.0)
+            self._rigid_sp = s * p @ state.R.T
+            self._rigid_base = self._rigid_sp + state.t - pivot
 
     def unpack(self, x: npt.NDArray[np.float64]) -> tuple[Any, Any, float, Any]:
         omega = x[:3] * _OMEGA_UNIT
@@ -329,9 +343,14 @@ class _Problem:
         omega, shift, dlogs, z = self.unpack(x)
         Rw = _exp_so3(omega)
         s = math.exp(self.state.logs + dlogs)
-        p = self.p0 + (self.E2 @ z).reshape(-1, 3)  # (N, 3) object frame
-        sp_world = s * p @ self.state.R.T  # s R p
-        a = (sp_world + self.state.t - self.pivot) @ Rw.T
+        if self._rigid_base is not None and self._rigid_sp is not None:
+            sp_world = self._rigid_sp
+            a = self._rigid_base @ Rw.T
+        else:
+            assert self.E2 is not None  # set for every free-shape problem (__init__)
+            p = self.p0 + (self.E2 @ z).reshape(-1, 3)  # (N, 3) object frame
+            sp_world = s * p @ self.state.R.T  # s R p
+            a = (sp_world + self.state.t - self.pivot) @ Rw.T
         r = a + self.pivot + shift - self.obs
         # M r with M = a I + (1 - a) n n^T, without forming the (N, 3, 3) matrices.
         nr = np.sum(self.normals * r, axis=1)
@@ -367,6 +386,7 @@ class _Problem:
                 grad[6] = (float(np.sum(G * (sp_world @ Rw.T))) + prior * 2.0 * logs / cfg.scale_prior**2) * _LOGS_UNIT
             # d m / d z = Rw s R E: pull G back into the object frame once, then contract with E.
             back = s * (G @ Rw) @ self.state.R  # (N, 3)
+            assert self.E2 is not None
             grad[7:] = back.reshape(-1) @ self.E2 + prior * 2.0 * z
         return cost, grad
 
@@ -456,8 +476,7 @@ def _fit(
             facing = np.flatnonzero(np.sum(n_world * (camera - world), axis=1) > 0.0)
             if facing.size >= MIN_OBSERVED_POINTS:
                 keep = facing
-        _, nearest = cKDTree(world[keep]).query(obs)
-        idx = keep[nearest]
+        idx = keep[_nearest(world[keep], obs)]
         pivot = world[idx].mean(axis=0)
         weights = None
         if cfg.focus_share > 0.0 and (free_shape or cfg.focus_rigid):
@@ -475,8 +494,10 @@ def _fit(
                 w_rev = np.full(rev_idx.size, share / (1.0 - share) * obs.shape[0] / rev_idx.size)
                 weights = np.concatenate([w_fwd, w_rev])
                 pairs_obs, pairs_idx = np.concatenate([obs, obs[onear]]), np.concatenate([idx, rev_idx])
+        # A rigid fit at code 0 needs no code Jacobian of its pairs (the largest array gathered here).
+        E = model.jac[pairs_idx] if free_shape or np.any(state.z) else None
         problem = _Problem(
-            pairs_obs, model.offset[pairs_idx], model.jac[pairs_idx], n_world[pairs_idx], state, pivot, cfg,
+            pairs_obs, model.offset[pairs_idx], E, n_world[pairs_idx], state, pivot, cfg,
             free_shape=free_shape, weights=weights,
         )
         res = scipy.optimize.minimize(
@@ -494,6 +515,17 @@ def _fit(
             converged = True
             break
     return state, cost, converged, it, rms
+
+
+def _nearest(points: npt.NDArray[np.float64], queries: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+    """Return the index (Q,) of each query's (Q, 3) nearest point of ``points`` (P, 3) (exact, as cKDTree's).
+
+    small_gicp's k-d tree (nanoflann) builds and answers these in half the time of scipy's cKDTree: one
+    tree per outer iteration was a fifth of a registration's time.
+    """
+    tree = small_gicp.KdTree(np.ascontiguousarray(points), num_threads=1)
+    return np.asarray(tree.batch_nearest_neighbor_search(np.ascontiguousarray(queries), num_threads=1)[0],
+                      dtype=np.int64)
 
 
 def _focus_weights(
