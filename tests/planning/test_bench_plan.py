@@ -98,3 +98,37 @@ def test_resample_plans_a_failed_scene_again_from_a_fresh_stream(monkeypatch):
     assert out["feasible_rate"] == 1.0 and out["first_attempt_feasible_rate"] == 0.0
     assert out["n_resampled_feasible"] == 1
     assert len(calls) == 2 and calls[1] is not calls[0]  # the second attempt draws from a stream of its own
+
+
+def test_retry_plan_resamples_too(monkeypatch):
+    """The second plan (after a grasp that closed on nothing) gets the same fresh streams as the first."""
+    from types import SimpleNamespace
+
+    from regrasp.errors import NoSupportGraspError
+    from regrasp.grasping import support
+    from regrasp.grasping.grasp import Grasp
+
+    streams: list[np.random.Generator] = []
+
+    def flaky(*args, rng, **kwargs):
+        streams.append(rng)
+        if len(streams) == 1:
+            raise NoSupportGraspError("supportive grasp sampling", expected="a grasp", got="none")
+        far = np.eye(4)
+        far[0, 3] = 0.1
+        return SimpleNamespace(grasps=[Grasp(np.eye(4)), Grasp(far)])
+
+    handed: list[list[Grasp]] = []
+    monkeypatch.setattr(support, "sample_support_grasps", flaky)
+    monkeypatch.setattr(bench_plan, "_handover", lambda *a, **k: handed.append(a[2]))
+    scene = SimpleNamespace(T_world_obj=np.eye(4))
+    inst = SimpleNamespace(T_obj_functional=np.eye(4))
+    rng = np.random.default_rng(0)
+    args = ("filter", None, None, scene, inst, None, np.eye(4), None, np.zeros(3), None, rng)
+    out = bench_plan._retry(*args, resample_keys=((0, 1, 2, 4, 1),))
+    assert out["retry_feasible"] and out["retry_resampled"] == 1
+    assert streams[0] is rng and streams[1] is not rng
+    assert [g.T_obj_grasp[0, 3] for g in handed[0]] == [0.1]  # the failed grasp's neighbourhood left out
+    streams.clear()
+    out = bench_plan._retry(*args)
+    assert not out["retry_feasible"] and out["retry_failure"].startswith("NoSupportGraspError")

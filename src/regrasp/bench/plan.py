@@ -116,25 +116,33 @@ RETRY_EXCLUDE_RADIUS = 0.025
 
 def _retry(mode: str, world: Any, caster: Any, scene: Any, inst: Any, spheres: Any, T_obj_failed: np.ndarray,
            reach: Any, shoulder: np.ndarray, hcfg: Any, rng: np.random.Generator, scfg: Any = None,
-           retry_factor: int = 1) -> dict[str, Any]:
-    """Plan again without the grasps near ``T_obj_failed`` (a grasp that closed on nothing); the row's retry keys."""
+           retry_factor: int = 1, resample_keys: tuple[tuple[int, ...], ...] = ()) -> dict[str, Any]:
+    """Plan again without the grasps near ``T_obj_failed`` (a grasp that closed on nothing); the row's retry keys.
+
+    ``resample_keys``: seeds of the streams of further attempts when one finds no plan (``--resample``).
+    """
     from regrasp.grasping.support import sample_support_grasps
     from regrasp.robot.mjcf_builder import TABLE_HEIGHT
 
     c0 = time.process_time()
-    try:
-        extra: dict[str, Any] = ({"exclude_obj": T_obj_failed[None], "exclude_radius": RETRY_EXCLUDE_RADIUS}
-                                 if mode == "exclude" else {})
-        support = sample_support_grasps(caster, scene.T_world_obj, rng=rng, table_z=TABLE_HEIGHT,
-                                        reference_world=shoulder, reach=reach, config=scfg, **extra)
-        grasps = [g for g in support.grasps
-                  if np.linalg.norm(g.T_obj_grasp[:3, 3] - T_obj_failed[:3, 3]) > RETRY_EXCLUDE_RADIUS]
-        _handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=rng, config=hcfg,
-                  retry_factor=retry_factor)
-    except PlanningError as exc:
-        return {"retry_feasible": False, "retry_failure": f"{type(exc).__name__}: {exc}",
-                "retry_cpu_s": time.process_time() - c0}
-    return {"retry_feasible": True, "retry_cpu_s": time.process_time() - c0}
+    streams = [rng] + [np.random.default_rng(list(key)) for key in resample_keys]
+    for attempt, stream in enumerate(streams):
+        try:
+            extra: dict[str, Any] = ({"exclude_obj": T_obj_failed[None], "exclude_radius": RETRY_EXCLUDE_RADIUS}
+                                     if mode == "exclude" else {})
+            support = sample_support_grasps(caster, scene.T_world_obj, rng=stream, table_z=TABLE_HEIGHT,
+                                            reference_world=shoulder, reach=reach, config=scfg, **extra)
+            grasps = [g for g in support.grasps
+                      if np.linalg.norm(g.T_obj_grasp[:3, 3] - T_obj_failed[:3, 3]) > RETRY_EXCLUDE_RADIUS]
+            _handover(world, scene.T_world_obj, grasps, inst.T_obj_functional, spheres, rng=stream, config=hcfg,
+                      retry_factor=retry_factor)
+        except PlanningError as exc:
+            if attempt + 1 < len(streams):
+                continue
+            return {"retry_feasible": False, "retry_failure": f"{type(exc).__name__}: {exc}",
+                    "retry_cpu_s": time.process_time() - c0}
+        return {"retry_feasible": True, "retry_cpu_s": time.process_time() - c0, "retry_resampled": attempt}
+    raise AssertionError("unreachable")  # the loop returns
 
 
 def _handover(world: Any, T_world_obj: np.ndarray, grasps: list[Any], T_obj_functional: np.ndarray, spheres: Any, *,
@@ -278,7 +286,9 @@ def run(config: Config) -> dict[str, Any]:
                 # Its own stream: the first plans draw what they drew without the retry.
                 retry_rng = np.random.default_rng([config.seed, i, int(round(yaw)) % 360, 1])
                 row.update(_retry(config.retry, world, caster, scene, inst, spheres, plan.grasp.T_obj_grasp, reach,
-                                  shoulder, hcfg, retry_rng, scfg, config.handover_retry))
+                                  shoulder, hcfg, retry_rng, scfg, config.handover_retry,
+                                  tuple((config.seed, i, int(round(yaw)) % 360, 4, a)
+                                        for a in range(1, 1 + max(0, config.resample)))))
             rows.append(row)
 
     if config.rest and config.rest_cache and n_cached < len(cache):
