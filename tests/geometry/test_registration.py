@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from regrasp.errors import (
+    InputError,
     InvalidPoseError,
     NonFiniteError,
     RegistrationError,
@@ -218,3 +219,23 @@ def test_any_moderate_error_is_recovered(angle, shift, seed):
     res = icp.register(src, target, T_init=perturbed(T_OBJ_CAM, angle, shift, rng))
     err = object_error(res.T_target_source, T_OBJ_CAM)
     assert err.rot_deg < 0.5 and err.trans_m < 0.001, err
+
+
+def test_coarse_points_pull_in_on_a_subset_and_end_on_every_point(part, target):
+    # The stages before the last on 150 of the view's points: the same pose to a fraction of a
+    # millimetre, the score measured on all of them; a schedule of one stage is unchanged.
+    rng = np.random.default_rng(11)
+    src = view(part, rng, noise=0.001, outliers=30)
+    for _ in range(3):
+        T_init = perturbed(T_OBJ_CAM, 25.0, 0.02, rng)
+        full = icp.register(src, target, T_init=T_init)
+        sub = icp.register(src, target, T_init=T_init, coarse_points=150)
+        assert object_error(sub.T_target_source, T_OBJ_CAM).rot_deg < 1.0
+        assert object_error(sub.T_target_source, full.T_target_source).trans_m < 0.0005
+        assert abs(sub.inlier_fraction - full.inlier_fraction) < 0.01
+    T_init = perturbed(T_OBJ_CAM, 5.0, 0.005, rng)
+    one = icp.register(src, target, T_init=T_init, robust=False)
+    same = icp.register(src, target, T_init=T_init, robust=False, coarse_points=150)
+    np.testing.assert_array_equal(one.T_target_source, same.T_target_source)
+    with pytest.raises(InputError):
+        icp.register(src, target, T_init=T_init, coarse_points=3)

@@ -367,6 +367,7 @@ def register(
     max_iterations: int = 30,
     viewpoint: object | None = None,
     num_threads: int = 1,
+    coarse_points: int | None = None,
 ) -> IcpResult:
     """Return the rigid pose aligning ``source`` (N, 3) to ``target``, refined from ``T_init``.
 
@@ -389,6 +390,9 @@ def register(
             facing the camera under the current estimate are matched, and the score counts only
             those (see :class:`RegistrationTarget`).
         num_threads: threads for small_gicp.
+        coarse_points: at most this many of the downsampled source points (evenly spread over them) in
+            the stages before the last, which only pull the cloud in (None: all of them); the last stage
+            and the score use them all.
 
     Raises:
         ShapeError, NonFiniteError: bad arrays.
@@ -403,9 +407,19 @@ def register(
     fine = _prepare_source(src, vox, num_threads)
     distances = _schedule(dmax, _positive("final_distance", final_distance), robust=robust)
     vp = None if viewpoint is None else check_array("viewpoint", viewpoint, (3,))
-    T, n_iter, converged = _align(
-        tgt, fine, T0, method=kind, distances=distances, max_iterations=iters, num_threads=num_threads, viewpoint=vp
+    if coarse_points is not None and not (isinstance(coarse_points, int | np.integer) and coarse_points >= MIN_POINTS):
+        raise InputError("coarse_points", expected=f"None or an integer >= {MIN_POINTS}", got=repr(coarse_points))
+    T, n_iter, cull_from = T0, 0, 1
+    if coarse_points is not None and len(distances) > 1 and fine.points.shape[0] > coarse_points:
+        coarse = _prepare_source(fine.points, 0.0, num_threads, max_points=int(coarse_points))
+        T, n_iter, _ = _align(tgt, coarse, T0, method=kind, distances=distances[:-1], max_iterations=iters,
+                              num_threads=num_threads, viewpoint=vp)
+        distances, cull_from = distances[-1:], 0  # the last stage culls, as it does in one schedule
+    T, n_more, converged = _align(
+        tgt, fine, T, method=kind, distances=distances, max_iterations=iters, num_threads=num_threads, viewpoint=vp,
+        cull_from=cull_from,
     )
+    n_iter += n_more
     frac, rmse = _score(T, fine.points, tgt, _positive("inlier_distance", inlier_distance), vp)
     if frac == 0.0:
         raise RegistrationError(

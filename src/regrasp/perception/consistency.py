@@ -32,6 +32,12 @@ __all__ = ["Consistency", "view_consistency", "nearest_reading", "turned_copies"
            "rank_consistent_poses", "choose_consistent_pose"]
 
 
+#: Observed points in the ICP stages of :func:`rank_consistent_poses` before the last. The first two of its
+#: three stages took 70% of the time on a spray bottle's ~2000 points (4 mm voxels) and only pull the
+#: model in; the last stage, on every point, sets the pose and its score.
+COARSE_POINTS: int | None = 500
+
+
 @dataclass(frozen=True)
 class Consistency:
     """How well a pose agrees with the image and the table.
@@ -141,11 +147,14 @@ def cube_copies(T_world_obj: object, centre_obj: object) -> FloatArray:
 
 def rank_consistent_poses(frame: RGBDFrame, points_world: object, target: RegistrationTarget, T_world_obj: object, *,
                           table_z: float | None, max_distance: float = 0.02, final_distance: float = 0.005,
-                          voxel: float = 0.004, turns: str = "half") -> list[tuple[Pose, Consistency, int]]:
+                          voxel: float = 0.004, turns: str = "half",
+                          coarse_points: int | None = COARSE_POINTS) -> list[tuple[Pose, Consistency, int]]:
     """Refine the pose and turned copies of it by ICP; return (pose, consistency, turn index), best first.
 
     ``turns``: "half" (the three 180-degree turns, :func:`turned_copies`) or "cube" (the 24 rotations of
     the cube, :func:`cube_copies`). Index 0 is the given pose; on equal scores it comes first.
+    ``coarse_points``: observed points (of the ``voxel`` copy) in the ICP stages before the last
+    (:func:`regrasp.geometry.icp.register`; None: all).
     """
     obs = check_points("points_world", points_world, min_points=10)
     out: list[tuple[Pose, Consistency, int]] = []
@@ -154,7 +163,7 @@ def rank_consistent_poses(frame: RGBDFrame, points_world: object, target: Regist
     for k, T0 in enumerate(copies):
         res = register(obs, target, T_init=invert(T0), max_correspondence_distance=max_distance,
                        final_distance=final_distance, voxel=voxel, inlier_distance=0.006,
-                       viewpoint=frame.T_world_cam[:3, 3])
+                       viewpoint=frame.T_world_cam[:3, 3], coarse_points=coarse_points)
         T = invert(res.T_target_source)
         c = view_consistency(frame, target.points, T, table_z=table_z)
         c = Consistency(c.free_space, c.below_table, res.inlier_fraction)
