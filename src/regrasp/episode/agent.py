@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -180,6 +181,7 @@ class RegraspAgent:
         self.world = pipeline.world
         self.sup = self.world.support_side
         self.fun = self.world.functional_side
+        self._run: AgentRun | None = None  # the run under way (its timers)
 
     # ------------------------------------------------------------------------------ motions
 
@@ -279,11 +281,17 @@ class RegraspAgent:
         except ExecutionError as exc:
             raise AgentFailure("motion", f"{what}: {exc}") from None
 
+    def _planning_time(self) -> AbstractContextManager[None]:
+        """The motion-planning timer of the run under way: IK for Cartesian lines (approach, lift, retreat) and
+        goals is motion planning's compute too (about 0.14 s of a spray trial, 16 lines)."""
+        return self._run.timer("motion_planning") if self._run is not None else nullcontext()
+
     def _ik_near(self, side: str, T_world_grasp: Pose, q_seed: FloatArray, rng: np.random.Generator,
                  what: str, *, tolerance: float = 0.0) -> FloatArray:
         """IK seeded with ``q_seed``; ``tolerance`` (m): a position error this large is accepted too (with
         the orientation within 2 degrees), for moves away from a contact, where millimetres do not matter."""
-        ik = self.world.solve(side, T_world_grasp[None], rng=rng, seeds=q_seed[None])
+        with self._planning_time():
+            ik = self.world.solve(side, T_world_grasp[None], rng=rng, seeds=q_seed[None])
         near = tolerance > 0.0 and ik.pos_err[0] <= tolerance and ik.rot_err[0] <= math.radians(2.0)
         if not (ik.success[0] or near):
             raise AgentFailure("motion", f"{what}: no IK solution ({ik.pos_err[0] * 1000:.0f} mm off)")
@@ -296,7 +304,8 @@ class RegraspAgent:
         try:
             return self._ik_near(side, T_world_grasp, q_seed, rng, what)
         except AgentFailure:
-            ik = self.world.solve(side, T_world_grasp[None], rng=rng)
+            with self._planning_time():
+                ik = self.world.solve(side, T_world_grasp[None], rng=rng)
             if not ik.success[0]:
                 raise AgentFailure("motion", f"{what}: no IK solution ({ik.pos_err[0] * 1000:.0f} mm off, "
                                              "seeded or not)") from None
@@ -577,6 +586,7 @@ class RegraspAgent:
                 (when given) holds what happened until then.
         """
         run = run if run is not None else AgentRun()
+        self._run = run
         cfg = self.config
         exclude: list[Pose] = []  # failed supportive grasps, object frame
         replans = 0
@@ -619,8 +629,9 @@ class RegraspAgent:
                 frame = self.pipeline.self_filter(io.observe(rng), io.robot_qpos(), timer=run.timer)
                 run.frames["in_hand"] = frame
                 if doubtful:
-                    seen_through = self.pipeline.seen_in_hand(frame, perceived, io.joint_positions(self.sup),
-                                                              T_grasp_obj)
+                    with run.timer("in_hand_pose_correction"):
+                        seen_through = self.pipeline.seen_in_hand(frame, perceived, io.joint_positions(self.sup),
+                                                                  T_grasp_obj)
                     closure = io.hand_closure(self.sup)
                     if seen_through > cfg.empty_view_free:
                         run.log("in_hand", f"closure {closure:.2f} and the view passes through {seen_through:.0%} "
@@ -711,7 +722,11 @@ class RegraspAgent:
         T_obj_now = self._grasp_pose(self.sup, io.joint_positions(self.sup)) @ corr.T_grasp_obj
         T_functional = T_obj_now @ invert(T_obj_planned) @ self._grasp_pose(self.fun, h.q_functional)
         approach = self._cartesian(self.fun, io.joint_positions(self.fun), T_functional, rng, "functional approach")
-        self._straight(io, run, {self.fun: approach}, held=held, touching=True, what="functional approach")
+        # The object may start as near the world as the arm's sag left it (at -1 mm, refused before the arm moved,
+        # a spray bottle and a can of the last evaluation): only the functional arm moves, so the object's gap
+        # to the world stays what it is, and none of its parts may come nearer than at the ends.
+        self._straight(io, run, {self.fun: approach}, held=held, touching=True, endpoint_contact=True,
+                       what="functional approach")
         hand = self.world.robot.arm(self.fun).hand
         close = dict(hand.close)
         if self._has_trigger() and hand.index_actuator is not None:
@@ -829,6 +844,7 @@ class RegraspAgent:
         Raises:
             AgentFailure: ("motion") the pouring motion is not feasible.
         """
+        self._run = run
         if self._has_trigger():
             io.set_index(self.fun, 1.0)
             io.wait(0.3)
