@@ -138,3 +138,34 @@ def test_check_path_decides_as_the_exact_clearances_do(world: PlanningWorld) -> 
                 assert fast.min_clearance < 0.0 or kw  # below the clearance (0) unless a floor was relaxed
             outcomes.add((fast.ok, fast.first_bad_index))
     assert {True, False} <= {ok for ok, _ in outcomes} and len(outcomes) >= 3
+
+
+def test_partial_shortcuts_only_shorten_the_vertex_shortcut_path(world: PlanningWorld) -> None:
+    # The default shortcuts vertices only; partial_shortcuts goes on from the same path (the same seed) and
+    # accepts only shorter ones: both valid, the partial one no longer in joint space.
+    sup, fun = world.support_side, world.functional_side
+    rng = np.random.default_rng(11)
+    q = world.kinematics[sup].random_configurations(80, rng)
+    home = np.repeat(world.home[fun][None], len(q), axis=0)
+    free = q[world.arm_clearance(q, home) >= 0.01]
+    cfg = MotionConfig(planner_time=5.0)
+    planned = 0
+    for a, b in zip(free[0::2], free[1::2]):
+        start, goal = {sup: a, fun: world.home[fun]}, {sup: b, fun: world.home[fun]}
+        fast = plan_motion(world, start, goal, rng=np.random.default_rng(3), config=cfg)
+        if fast.planner != "rrt_connect":
+            continue
+        more = plan_motion(world, start, goal, rng=np.random.default_rng(3),
+                           config=replace(cfg, partial_shortcuts=True))
+        for p in (fast, more):
+            np.testing.assert_array_equal(p.path[sup][[0, -1]], np.stack([a, b]))
+            assert check_path(world, p.path).ok
+
+        def length(p):  # OMPL's path length: Euclidean in joint space
+            return float(np.linalg.norm(np.diff(p.path[sup], axis=0), axis=1).sum())
+
+        assert length(more) <= length(fast) + 1e-9
+        planned += 1
+        if planned == 2:
+            break
+    assert planned >= 1
