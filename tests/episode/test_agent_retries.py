@@ -343,6 +343,52 @@ def test_the_supportive_hand_travels_part_closed_to_a_staging_point_opens_there_
     assert len(checked[2]["left"]) >= 3
 
 
+def test_a_descent_blocked_with_the_hand_fully_open_backs_up_and_comes_down_at_the_grasp_preshape_width(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(agent_module, "check_path", lambda world, path, **kwargs: SimpleNamespace(ok=True))
+    world = _FreeIK()
+    hand = SimpleNamespace(max_opening=0.15, open={"f": 0.0}, close={"f": 2.0})
+    world.robot = SimpleNamespace(arm=lambda side: SimpleNamespace(hand=hand))
+    agent = RegraspAgent(SimpleNamespace(world=world), AgentConfig())  # type: ignore[arg-type]
+    events: list[tuple[str, object]] = []
+    monkeypatch.setattr(agent, "_goto", lambda io, run, goal, *, what, **k: events.append(("goto", what)))
+    blocked = agent_module.AgentFailure("motion", "supportive descent to the pregrasp: motion: expected every joint "
+                                        "within 0.08 rad of the goal, got 0.129 rad off (blocked by a contact the "
+                                        "plan did not expect)")
+
+    def straight(io, run, goal, *, what, **kwargs):
+        events.append(("straight", what))
+        if what == "supportive descent to the pregrasp":
+            raise blocked
+        if what.endswith("(narrower)"):
+            raise RuntimeError("stop")
+        return goal
+    monkeypatch.setattr(agent, "_straight", straight)
+    pre, grasp = np.zeros(7), np.zeros(7)
+    pre[0], grasp[0] = 0.02, 0.1
+    g = SimpleNamespace(width=0.065, info={"preshape_width": 0.085})
+    initial = SimpleNamespace(handover=SimpleNamespace(q_support_initial_pregrasp=pre, q_support_initial_grasp=grasp,
+                                                       grasp=g))
+    io = _Recorder()
+    io.hand = lambda side, command: events.append(("hand", "stow"))  # type: ignore[method-assign]
+    io.hand_width = lambda side, width: events.append(("width", width))  # type: ignore[method-assign]
+    perceived = SimpleNamespace(spheres=None, T_world_obj=np.eye(4))
+    run = AgentRun()
+    with pytest.raises(RuntimeError, match="stop"):
+        agent._take(io, run, perceived, initial, np.random.default_rng(0))  # type: ignore[arg-type]
+    assert events == [("hand", "stow"), ("goto", "supportive staging point"), ("width", pytest.approx(0.139)),
+                      ("straight", "supportive descent to the pregrasp"),
+                      ("straight", "supportive hand back to the staging point"), ("width", pytest.approx(0.085)),
+                      ("straight", "supportive descent to the pregrasp (narrower)")]
+    assert run.retries == 1 and "blocked" in run.retry_log[0]
+
+    # Blocked for another reason (the plan's own check), or already at the preshape width: the failure stands.
+    other = agent_module.AgentFailure("motion", "supportive descent to the pregrasp: the straight segment collides")
+    monkeypatch.setattr(agent, "_straight", lambda io, run, goal, *, what, **k: (_ for _ in ()).throw(other))
+    with pytest.raises(agent_module.AgentFailure, match="collides"):
+        agent._take(io, AgentRun(), perceived, initial, np.random.default_rng(0))  # type: ignore[arg-type]
+
+
 def test_a_staging_point_inside_the_object_cover_is_not_used(monkeypatch: pytest.MonkeyPatch) -> None:
     def check(world, path, endpoint_contact=False, **kwargs):  # only the staging point alone collides
         ok = endpoint_contact or len(path["left"]) != 1

@@ -444,8 +444,24 @@ class RegraspAgent:
             self._goto(io, run, {self.sup: stage[0], self.fun: self.world.home[self.fun]}, rng=rng,
                        obstacle=obstacle, endpoint_contact=True, what="supportive staging point")
             io.hand_width(self.sup, open_width)
-            self._straight(io, run, {self.sup: stage[1]}, obstacle=obstacle, touching=False, endpoint_contact=True,
-                           what="supportive descent to the pregrasp")
+            try:
+                self._straight(io, run, {self.sup: stage[1]}, obstacle=obstacle, touching=False,
+                               endpoint_contact=True, what="supportive descent to the pregrasp")
+            except AgentFailure as exc:
+                narrower = min(opening, hand_max - 0.011)
+                if "blocked" not in exc.detail or narrower >= open_width - 0.005:
+                    raise
+                # The fully open fingers met a part that sticks out (a can's spout or handle: "blocked by a
+                # contact the plan did not expect", 2 of 90 cans): back up to the staging point along the
+                # line and come down again opened to the grasp's own preshape width.
+                run.retries += 1
+                run.retry_log.append(f"supportive descent blocked with the hand fully open: again at "
+                                     f"{narrower * 100:.0f} cm ({exc.detail})")
+                self._straight(io, run, {self.sup: stage[0][None]}, obstacle=obstacle, touching=True,
+                               endpoint_contact=True, from_contact=True, what="supportive hand back to the staging point")
+                io.hand_width(self.sup, narrower)
+                self._straight(io, run, {self.sup: stage[1]}, obstacle=obstacle, touching=False,
+                               endpoint_contact=True, what="supportive descent to the pregrasp (narrower)")
         else:
             # The hand opens before it moves: opened at the pregrasp, the fingers swept a bottle 8 cm aside.
             io.hand_width(self.sup, open_width)
