@@ -458,7 +458,8 @@ class RegraspAgent:
                 run.retry_log.append(f"supportive descent blocked with the hand fully open: again at "
                                      f"{narrower * 100:.0f} cm ({exc.detail})")
                 self._straight(io, run, {self.sup: stage[0][None]}, obstacle=obstacle, touching=True,
-                               endpoint_contact=True, from_contact=True, what="supportive hand back to the staging point")
+                               endpoint_contact=True, from_contact=True,
+                               what="supportive hand back to the staging point")
                 io.hand_width(self.sup, narrower)
                 self._straight(io, run, {self.sup: stage[1]}, obstacle=obstacle, touching=False,
                                endpoint_contact=True, what="supportive descent to the pregrasp (narrower)")
