@@ -70,6 +70,9 @@ class InHandConfig:
     voxel: float = option(0.004, "ICP voxel of the observed points, metres.")
     max_distance: float = option(0.04, "First correspondence distance of the robust ICP, metres.")
     final_distance: float = option(0.004, "Last correspondence distance of the robust ICP, metres.")
+    max_iterations: int = option(30, "ICP iterations per stage of its schedule at most (a coarse ranking of many "
+                                 "starts needs fewer: the pipeline's 18 turned starts with 10 kept the 6 replayed "
+                                 "spray trials' in-hand poses bitwise, in 0.85x the time).")
     flips: bool = option(True, "Also try the object turned about its long axes (90/180 degrees) and keep the best.")
     axis_turns: int = option(12, "Also try the object turned about its standing axis in this many equal steps (a "
                              "mug's or can's body fits any turn; the handle decides); 0 or 1: none.")
@@ -134,7 +137,8 @@ def refine_in_hand(
                                 "hand and cropping", got=str(len(points)),
                                 hint="is the object in view at the observation pose?")
     kwargs = dict(T_init=invert(T_exp), max_correspondence_distance=config.max_distance,
-                  final_distance=config.final_distance, voxel=config.voxel, inlier_distance=0.004)
+                  final_distance=config.final_distance, voxel=config.voxel, inlier_distance=0.004,
+                  max_iterations=config.max_iterations)
     if config.flips:
         # Turns about the model's own axes through its centroid: the 90-degree flips that the paper's
         # in-hand ICP fell into, kept as explicit hypotheses so the best fit wins.
