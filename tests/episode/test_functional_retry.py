@@ -101,51 +101,20 @@ def test_the_released_supportive_hand_goes_home_in_the_planning_posture(monkeypa
     assert stow == {"right_fingers": pytest.approx(f)}  # the fake hand opens at 0, closes at 1
 
 
-def test_the_supportive_hand_stays_open_on_its_way_home_until_its_stowed_model_clears_the_held_object(
+def test_a_blocked_supportive_retreat_gives_way_to_the_functional_hand_drawing_the_object_out_until_the_hand_can_stow(
         monkeypatch: pytest.MonkeyPatch) -> None:
     import regrasp.episode.agent as agent_module
 
     io = _Hands(closure=0.9)
-    events: list[tuple[str, object]] = []
-    io.hand = lambda side, command: events.append(("hand", side))  # type: ignore[method-assign]
-    agent, _ = _agent(monkeypatch, io)
-    world = agent.world
-    home = np.full(7, 1.0)
-    world.home = {"left": home, "right": np.zeros(7)}  # type: ignore[attr-defined]
-    monkeypatch.setattr(agent, "_stow_check", lambda *a, **k: PathCheck(False, -0.03, 0, "held object"))
-    plan = SimpleNamespace(path={"left": np.stack([np.zeros(7), home]), "right": np.zeros((2, 7))})
-    monkeypatch.setattr(agent, "_plan", lambda *a, **k: plan)
-    monkeypatch.setattr(agent, "_goto", lambda *a, what, **k: events.append(("goto", what)))
-    monkeypatch.setattr(agent, "_execute", lambda io_, path, what, **k: events.append(("move", path["left"])))
-    resolution = agent.config.motion.resolution
-    n = int(np.ceil(1.0 / resolution - 1e-9))  # steps of the interpolated path home (joint step 1 rad)
-
-    # Checked from home backwards, the stowed model first comes too near 10 steps from home (row n - 10): the
-    # hand stays open up to the row after it (n - 9), stows, and the rest of the way is planned anew from there.
-    def check(world_, path, **k):
-        assert np.allclose(path["left"][0], home)  # reversed: from home
-        return PathCheck(False, -0.01, 10, "held object with the arms at -10 mm")
-    monkeypatch.setattr(agent_module, "check_path", check)
-    agent._home_after_release(io, AgentRun(), np.random.default_rng(0), None)  # type: ignore[arg-type]
-    (kind, moved), stow, goto = events
-    assert kind == "move" and stow == ("hand", "left") and goto == ("goto", "supportive arm home")
-    assert len(moved) == n - 9 + 1  # rows 0 .. n - 9 of 0 .. n
-    np.testing.assert_allclose(moved[0], np.zeros(7))
-    np.testing.assert_allclose(moved[-1], np.full(7, (n - 9) / n))
-
-    # Where the stowed model clears the object from the start, the hand stows at once and goes home.
-    events.clear()
-    monkeypatch.setattr(agent, "_stow_check", lambda *a, **k: PathCheck(True, 0.02, -1))
-    agent._home_after_release(io, AgentRun(), np.random.default_rng(0), None)  # type: ignore[arg-type]
-    assert events == [("hand", "left"), ("goto", "supportive arm home")]
-
-
-def test_the_retreat_is_the_first_whose_end_lets_the_supportive_hand_stow_and_else_the_object_is_withdrawn(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    io = _Hands(closure=0.9)
     agent, _ = _agent(monkeypatch, io)
     tried: list[str] = []
-    monkeypatch.setattr(agent, "_cartesian", lambda side, q, T, rng, what, **k: (tried.append(what), T[None, :3, 3])[1])
+
+    def cartesian(side, q, T, rng, what, **k):
+        tried.append(what)
+        if what == "supportive retreat":  # blocked (near the torso)
+            raise agent_module.AgentFailure("motion", "supportive retreat: no IK solution (9 mm off)")
+        return T[None, :3, 3]
+    monkeypatch.setattr(agent, "_cartesian", cartesian)
     chosen: list[tuple[str, np.ndarray]] = []
 
     def straight(io_, run, goal, *, what: str, alternatives=(), **kwargs):
@@ -159,17 +128,25 @@ def test_the_retreat_is_the_first_whose_end_lets_the_supportive_hand_stow_and_el
             chosen.extend(path.items())
             return path
         raise AssertionError("no alternative taken")
-    import regrasp.episode.agent as agent_module
     monkeypatch.setattr(agent, "_straight", straight)
-    monkeypatch.setattr(agent, "_home_after_release", lambda *a, **k: None)
     # The stowed hand clears the object only where the functional hand is 12.5 cm or more from where it took it.
     monkeypatch.setattr(agent, "_stow_check", lambda q, held, **k: PathCheck(
         bool(np.linalg.norm(q["right"][:3]) >= 0.124), 0.0, -1 if np.linalg.norm(q["right"][:3]) >= 0.124 else 0,
         "held object"))
     perceived, corr = _correction()
     agent._handover(io, AgentRun(), perceived, corr, np.random.default_rng(0))  # type: ignore[arg-type]
-    # The supportive retreat's one direction (the fake's away goal) did not clear; the withdrawals at 10 cm
-    # (straight out, out and up) neither; the first at 12.5 cm did.
-    assert tried.count("supportive retreat") == 1 and tried.count("functional withdrawal") == 3
+    # The supportive retreat's one direction (the fake's away goal) is blocked; the withdrawals at 10 cm
+    # (straight out, out and up) do not clear; the first at 12.5 cm does.
+    assert tried[0] == "functional approach"
+    assert tried[1:] == ["supportive retreat"] + ["functional withdrawal"] * 3
     (side, end), = chosen
     assert side == "right" and np.linalg.norm(end[-1][:3]) == pytest.approx(1.25 * agent.config.retreat)
+
+    # Where none clears, the 10 cm withdrawal is taken.
+    tried.clear()
+    chosen.clear()
+    monkeypatch.setattr(agent, "_stow_check", lambda q, held, **k: PathCheck(False, -0.03, 0, "held object"))
+    agent._handover(io, AgentRun(), perceived, corr, np.random.default_rng(0))  # type: ignore[arg-type]
+    assert tried.count("functional withdrawal") == 11  # 10 checked ones (5 distances, 2 directions), then 10 cm
+    (side, end), = chosen
+    assert side == "right" and np.linalg.norm(end[-1][:3]) == pytest.approx(agent.config.retreat)

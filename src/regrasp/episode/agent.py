@@ -52,7 +52,6 @@ from regrasp.planning.motion import (
     MotionPlan,
     PathCheck,
     check_path,
-    interpolate_path,
     plan_motion,
 )
 from regrasp.typing import FloatArray, Pose
@@ -777,37 +776,47 @@ class RegraspAgent:
                 raise AgentFailure("motion", f"ends with the stowed hand too near ({verdict.blocking})")
             return path
 
-        def retreat(T: Pose, *, clear: bool) -> Callable[[], dict[str, FloatArray]]:
+        def retreat(T: Pose) -> Callable[[], dict[str, FloatArray]]:
+            return lambda: {self.sup: self._cartesian(self.sup, q, T, rng, "supportive retreat",
+                                                      tolerance=AWAY_TOLERANCE)}
+
+        def withdrawal(T: Pose, *, clear: bool) -> Callable[[], dict[str, FloatArray]]:
             def make() -> dict[str, FloatArray]:
-                path = {self.sup: self._cartesian(self.sup, q, T, rng, "supportive retreat", tolerance=AWAY_TOLERANCE)}
+                path = {self.fun: self._cartesian(self.fun, q_f, T, rng, "functional withdrawal",
+                                                  tolerance=AWAY_TOLERANCE)}
                 return cleared(path) if clear else path
             return make
-
-        def withdrawal(T: Pose) -> Callable[[], dict[str, FloatArray]]:
-            return lambda: cleared({self.fun: self._cartesian(self.fun, q_f, T, rng, "functional withdrawal",
-                                                               tolerance=AWAY_TOLERANCE)})
 
         def away(fraction: float) -> list[Pose]:
             return self._away_goals(T_sup, fraction * self.config.retreat, up=False, other=T_fun[:3, 3])
 
-        # The retreat is taken where, at its end, the supportive hand's stowed fingers clear the object: a hand
-        # left 3-6 cm back (its straight retreat blocked: a handover near the torso, the elbow meets the torso
-        # or the other arm) curls them back onto it, and the move home drags it along (spray bottles turned
-        # 12-36 degrees in the functional hand, or pulled out of it). Else the functional hand draws the
-        # object out of the open gripper, along the gripper's approach axis (out of its mouth), as far as that
-        # takes. Else the shorter retreats, and the way home starts with the hand open.
+        # The supportive arm backs away in full where it can. Where it cannot (a handover near the torso: its
+        # elbow meets the torso or the other arm), a hand left 3-6 cm back curls its stowed fingers onto the
+        # object, and the move home drags it along (spray bottles 27 @ 0, 19 @ +45, 24 @ -45: turned 12-36
+        # degrees in the functional hand, or pulled out of it). The functional hand then draws the object out
+        # of the open gripper, along the gripper's approach axis (out of its mouth), as far as it takes for the
+        # stowed hand model to clear it (10-20 cm); else 10 cm; else the shorter retreats. (The model is
+        # conservative: 10 cm straight back leaves it 3 cm "inside" a bottle the stowing fingers do not touch,
+        # so it decides between the fallbacks only.)
         out = T_sup[:3, 2] / np.linalg.norm(T_sup[:3, 2])
-        withdrawals = []
-        for distance in (1.0, 1.25, 1.5, 1.75, 2.0):
-            for d in (out, out + 0.7 * np.array([0.0, 0.0, 1.0])):
+        up = np.array([0.0, 0.0, 1.0])
+
+        def withdrawn(distance: float) -> list[Pose]:
+            goals = []
+            for d in (out, out + 0.7 * up):
                 T = T_fun.copy()
                 T[:3, 3] += distance * self.config.retreat * d / np.linalg.norm(d)
-                withdrawals.append(withdrawal(T))
-        makes = ([retreat(T, clear=True) for T in away(1.0)] + withdrawals
-                 + [retreat(T, clear=False) for fraction in (1.0, 0.6, 0.35) for T in away(fraction)])
+                goals.append(T)
+            return goals
+        makes = ([retreat(T) for T in away(1.0)]
+                 + [withdrawal(T, clear=True) for f in (1.0, 1.25, 1.5, 1.75, 2.0) for T in withdrawn(f)]
+                 + [withdrawal(T, clear=False) for T in withdrawn(1.0)]
+                 + [retreat(T) for fraction in (0.6, 0.35) for T in away(fraction)])
         self._straight(io, run, None, held=held_f, touching=True, endpoint_contact=True, leaving=2,
                        what="supportive retreat", from_contact=True, alternatives=makes)
-        self._home_after_release(io, run, rng, held_f)
+        self._stow(io)
+        self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held_f, endpoint_contact=True,
+                   what="supportive arm home")
 
     def _stow_check(self, q: dict[str, FloatArray], held: HeldObject, *, clearance: float | None = None) -> PathCheck:
         """Whether the stowed supportive hand (the planning model's) at ``q`` keeps ``clearance`` (default
@@ -818,37 +827,6 @@ class RegraspAgent:
         # held object's, to the world and the arms (the supportive hand's stowed fingers among them).
         return check_path(self.world, {s: np.asarray(v, dtype=np.float64)[None] for s, v in q.items()}, held=held,
                           arms_from_start=True, config=margin)
-
-    def _home_after_release(self, io: RobotInterface, run: AgentRun, rng: np.random.Generator,
-                            held: HeldObject) -> None:
-        """The released supportive arm home, its fingers put in the planning posture once they clear the object.
-
-        Stowed too near the object the functional hand now holds, the fingers curl onto it and the move home
-        drags it along. Where the stowed model does not clear the object from where the hand is (the retreat
-        chose none that does, see :meth:`_handover`), the hand moves open along the path home (planned with
-        the stowed model) until it would, stows there, and the rest of the way is planned from there.
-        """
-        what = "supportive arm home"
-        with run.timer("motion_planning"):
-            # Without the margin the retreat was chosen with: the arm stops a millimetre off its goal.
-            clear = self._stow_check(self._q(io), held, clearance=0.0).ok
-        if not clear:
-            plan = self._plan(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held,
-                              endpoint_contact=True, what=what)
-            with run.timer("motion_planning"):
-                dense = interpolate_path(plan.path, self.config.motion.resolution)
-                n = len(dense[self.sup])
-                # From home backwards, the first configuration where the stowed model comes nearer than the
-                # margin: the hand stows just after it (a path that clears nowhere stows at home).
-                margin = dataclasses.replace(self.config.motion, clearance=self.config.stow_clearance)
-                back = check_path(self.world, {s: p[::-1] for s, p in dense.items()}, held=held, config=margin)
-            cut = n - 1 if back.first_bad_index == 0 else (0 if back.ok else n - back.first_bad_index)
-            run.log("motion", f"{what}: the hand stays open for {cut} of {n - 1} steps (stowed, it would come "
-                              "too near the held object)")
-            self._execute(io, {s: p[:cut + 1] for s, p in dense.items()}, what + " (hand open)")
-        self._stow(io)
-        self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held, endpoint_contact=True,
-                   what=what)
 
     def _has_trigger(self) -> bool:
         from regrasp.objects import get_category
