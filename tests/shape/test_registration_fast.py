@@ -43,3 +43,24 @@ def test_a_rigid_problem_has_the_cost_and_gradient_of_the_general_path(toy_space
         c_gen, g_gen = general.cost_and_grad(x)
         assert c_fast == c_gen
         np.testing.assert_array_equal(g_fast, g_gen)
+
+
+def test_residuals_are_remembered_for_the_last_point_only_and_owned(toy_space):
+    model = _model(toy_space, RegistrationConfig())
+    rng = np.random.default_rng(4)
+    idx = rng.choice(model.offset.shape[0], 150)
+    obs = model.offset[idx] + rng.normal(0.0, 0.004, (150, 3))
+    state = _State(np.eye(3), np.zeros(3), 0.0, np.zeros(toy_space.latent_size))
+    cfg = RegistrationConfig().resolved(toy_space.category)
+    problem = _Problem(obs, model.offset[idx], model.jac[idx], model.mean_normals[idx], state, obs.mean(axis=0), cfg,
+                       free_shape=True)
+    x1, x2 = rng.normal(0.0, 0.3, (2, 7 + toy_space.latent_size))
+    first = problem.residuals(x1)
+    buffer = x1.copy()
+    again = problem.residuals(buffer)
+    assert again is first  # the same point: not computed again
+    buffer[:] = x2  # an optimiser reusing its array does not change what was remembered
+    np.testing.assert_array_equal(problem.residuals(x1)[-1], problem._residuals(x1.copy())[-1])
+    other = problem.residuals(x2)
+    np.testing.assert_array_equal(other[-1], problem._residuals(x2.copy())[-1])
+    assert not np.array_equal(other[-1], first[-1])

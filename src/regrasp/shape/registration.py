@@ -317,6 +317,7 @@ class _Problem:
         self.k = state.z.shape[0]
         # A rigid fit moves the model only by the increment (omega, shift): its shape and scale, hence
         # s R p + t - pivot, are the same at every evaluation (the same arithmetic as residuals' otherwise).
+        self._last: tuple[npt.NDArray[np.float64], tuple[Any, ...]] | None = None  # x and its residuals
         self._rigid_base: npt.NDArray[np.float64] | None = None
         self._rigid_sp: npt.NDArray[np.float64] | None = None
         if not free_shape:
@@ -340,6 +341,15 @@ class _Problem:
         return np.concatenate([np.zeros(7), self.state.z]) if self.free_shape else np.zeros(6)
 
     def residuals(self, x: npt.NDArray[np.float64]) -> tuple[Any, ...]:
+        # The optimiser's last evaluation is usually at its result, whose residuals _fit asks for again.
+        if self._last is not None and np.array_equal(self._last[0], x):
+            return self._last[1]
+        own = np.array(x, dtype=np.float64)  # the outputs' views (the code z) into an array the optimiser cannot reuse
+        out = self._residuals(own)
+        self._last = (own, out)
+        return out
+
+    def _residuals(self, x: npt.NDArray[np.float64]) -> tuple[Any, ...]:
         omega, shift, dlogs, z = self.unpack(x)
         Rw = _exp_so3(omega)
         s = math.exp(self.state.logs + dlogs)
@@ -463,12 +473,13 @@ def _fit(
         obs_tree = cKDTree(obs)
         rev_pick = np.sort(np.random.default_rng(cfg.seed).permutation(model.offset.shape[0])[: 2 * cfg.reverse_points])
     previous = math.inf
+    moved: npt.NDArray[np.float64] | None = None  # the model's positions under the current state, when known
     for step in range(1, outer + 1):
         it = step
         if normals_code is None or not np.array_equal(normals_code, state.z):
             normals_obj, normals_code = _normals(model, state.z), state.z.copy()
         assert normals_obj is not None  # set on the first step (internal invariant, not user input)
-        world = _positions(model, state)
+        world = _positions(model, state) if moved is None else moved
         n_world = normals_obj @ state.R.T
         keep = np.arange(world.shape[0])
         if camera is not None:
@@ -507,7 +518,8 @@ def _fit(
         new_state = problem.apply(res.x)
         cost = float(res.fun)
         rms = float(np.sqrt(np.mean(problem.residuals(res.x)[-1][: obs.shape[0]] ** 2)))
-        motion = _positions(model, new_state)[idx] - world[idx]
+        moved = _positions(model, new_state)  # also the next iteration's model
+        motion = moved[idx] - world[idx]
         state = new_state
         settled = abs(previous - cost) <= cfg.cost_tolerance * abs(cost)
         previous = cost
