@@ -399,3 +399,30 @@ def test_a_staging_point_inside_the_object_cover_is_not_used(monkeypatch: pytest
     assert agent._staging(np.zeros(7), obstacle, np.random.default_rng(0), AgentRun()) is None
     monkeypatch.setattr(agent_module, "check_path", lambda world, path, **kwargs: SimpleNamespace(ok=True))
     assert agent._staging(np.zeros(7), obstacle, np.random.default_rng(0), AgentRun()) is not None
+
+
+def test_a_pouring_tilt_is_checked_alone_at_its_goal_and_reached_no_nearer_than_the_can_starts(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    agent = _agent(AgentConfig())
+    agent.world.home = {"left": np.zeros(7), "right": np.zeros(7)}  # type: ignore[attr-defined]
+    monkeypatch.setattr(agent, "_has_trigger", lambda: False)
+    monkeypatch.setattr(agent, "_grasp_pose", lambda side, q: np.eye(4))
+    monkeypatch.setattr(agent, "_ik_far", lambda side, T, q, rng, what: np.full(7, float(T[0, 3])))
+    goals: list[tuple[float, bool]] = []
+    monkeypatch.setattr(agent, "_goto", lambda io, run, goal, *, endpoint_contact=False, **k: goals.append(
+        (float(goal["right"][0]), endpoint_contact)))
+    # Only the goals with the can moved out in front (x shift 0.1 m: the IK fake's first joint) are clear.
+    checked: list[dict[str, np.ndarray]] = []
+
+    def check(world, path, **kwargs):
+        checked.append(path)
+        assert "endpoint_contact" not in kwargs and len(path["right"]) == 1  # the goal alone, unrelaxed
+        ok = path["right"][0, 0] > 0.05
+        return SimpleNamespace(ok=ok, blocking="" if ok else "held object with the world at -20 mm")
+    monkeypatch.setattr(agent_module, "check_path", check)
+    mesh = SimpleNamespace(centroid=np.zeros(3))
+    run = AgentRun(perceived=SimpleNamespace(spheres=None, mesh=mesh), T_grasp_obj_functional=np.eye(4))
+    io = SimpleNamespace(joint_positions=lambda side: np.zeros(7), wait=lambda s: None)
+    agent.use(io, run, rng=np.random.default_rng(0))  # type: ignore[arg-type]
+    assert len(goals) == 1 and goals[0][1] is True and goals[0][0] > 0.05  # moved there, relaxed to the start
+    assert len(checked) > 1 and all(p["right"][0, 0] <= 0.05 for p in checked[:-1])  # the colliding ones skipped

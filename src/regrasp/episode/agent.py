@@ -870,7 +870,15 @@ class RegraspAgent:
                 what = f"pour ({deg:.0f} deg" + (f", moved {np.round(shift, 2).tolist()} m)" if any(shift) else ")")
                 try:
                     q_tilt = self._ik_far(self.fun, M @ T_grasp, q, rng, "pouring tilt")
-                    self._goto(io, run, {self.fun: q_tilt}, rng=rng, held=held, what=what)
+                    # The can's conservative sphere cover may already overlap the holding arm's forearm where
+                    # the hand holds it now (can 5 @ 0: "motion start ... -32 mm (held object with the arms)"):
+                    # the tilted pose itself must be clear, the way there no nearer than the start.
+                    with run.timer("motion_planning"):
+                        goal = check_path(self.world, {self.sup: self._q(io)[self.sup][None],
+                                                       self.fun: q_tilt[None]}, held=held, config=self.config.motion)
+                    if not goal.ok:
+                        raise AgentFailure("use_failed", f"{what}: the tilted can collides: {goal.blocking}")
+                    self._goto(io, run, {self.fun: q_tilt}, rng=rng, held=held, endpoint_contact=True, what=what)
                 except AgentFailure as exc:
                     last = exc
                     continue
