@@ -22,6 +22,10 @@ the planned one dropped from the sampler's result; ``--retry exclude`` hands the
 ``--rest-cache FILE`` keeps the settled poses in an npz (keyed by instance id, yaw and seed) so that a before/after
 comparison plans from the very same poses without simulating them again (``rest_cached`` says how many were read);
 ``--scenes 19@0,29@-45`` plans only those scenes.
+The handover search runs as the pipeline's does (``--handover-retry``: a search without a feasible candidate once
+more with 4 times the transforms), and a scene without a plan is planned again from up to ``--resample`` fresh
+streams (``first_attempt_feasible_rate``: without them; proposed for the pipeline's plan_initial as
+``PipelineConfig.plan_resamples``).
 """
 
 from __future__ import annotations
