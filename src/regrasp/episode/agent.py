@@ -472,9 +472,9 @@ class RegraspAgent:
         try:
             approach = self._cartesian(self.sup, q_pre, T_grasp_goal, rng, "supportive approach")
         except AgentFailure:
-            if backward is None:
-                raise
-            approach = backward
+            # Seeded from where the arm stopped (a hair off the planned pregrasp), the chain can drift off
+            # ("no IK solution (12 mm off)", spray 3 @ -45): the rows checked before moving stand in.
+            approach = backward if backward is not None else planned
         # The wrist may end as deep in the object's conservative sphere cover as the planned grasp has it
         # (a can's body beside the wrist: "object on the table with the arms at -2 mm"), and no deeper.
         # The IK chain from where the arm measurably stopped can end in another arm posture than the checked
