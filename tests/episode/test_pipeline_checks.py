@@ -5,6 +5,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from regrasp.episode.pipeline import RegraspPipeline
 from regrasp.geometry.camera import CameraIntrinsics
@@ -72,7 +73,7 @@ def test_a_retry_leaves_the_failed_grasps_out_of_the_sampling_itself(monkeypatch
     monkeypatch.setattr(view_pose_module, "plan_view_pose", lambda *a, **k: "view")
     planned: list[list[Grasp]] = []
     world = SimpleNamespace(support_shoulder=None, grasp_poses=None)
-    pipe = SimpleNamespace(world=world, table_z=0.8, gripper=None,
+    pipe = SimpleNamespace(world=world, table_z=0.8, gripper=None, config=SimpleNamespace(plan_resamples=0),
                            _handover=lambda T, grasps, perceived, rng: planned.append(grasps) or
                            SimpleNamespace(grasp=grasps[0]))
     import regrasp.planning.support_reach as reach_module
@@ -86,3 +87,50 @@ def test_a_retry_leaves_the_failed_grasps_out_of_the_sampling_itself(monkeypatch
     # A first plan excludes nothing.
     RegraspPipeline.plan_initial(pipe, perceived, rng=np.random.default_rng(0), timer=StageTimer())  # type: ignore[arg-type]
     assert seen["exclude_obj"] is None and len(planned[1]) == 2
+
+
+def test_a_failed_plan_is_sampled_again_from_a_fresh_stream(monkeypatch) -> None:
+    """plan_initial resamples after NoSupportGrasp / NoFeasibleHandover up to plan_resamples times, each attempt
+    from a stream of its own (the first from the caller's), and raises the last failure when none plans."""
+    import regrasp.grasping.support as support_module
+    import regrasp.planning.support_reach as reach_module
+    import regrasp.planning.view_pose as view_pose_module
+    from regrasp.episode.pipeline import StageTimer
+    from regrasp.errors import NoFeasibleHandoverError, NoSupportGraspError
+    from regrasp.grasping.grasp import Grasp
+
+    streams: list[np.random.Generator] = []
+    outcomes: list[str] = []
+
+    def sample(mesh, T_world_obj, *, rng, **kwargs):
+        streams.append(rng)
+        if outcomes.pop(0) == "no grasp":
+            raise NoSupportGraspError("supportive grasp sampling", expected="a grasp", got="none")
+        return SimpleNamespace(grasps=[Grasp(np.eye(4))])
+
+    def handover(T, grasps, perceived, rng):
+        if outcomes.pop(0) == "no handover":
+            raise NoFeasibleHandoverError("handover pose", expected="a candidate", got="none")
+        return SimpleNamespace(grasp=grasps[0])
+
+    monkeypatch.setattr(support_module, "sample_support_grasps", sample)
+    monkeypatch.setattr(view_pose_module, "plan_view_pose", lambda *a, **k: "view")
+    monkeypatch.setattr(reach_module, "SupportReach", lambda world, T_world_functional: "reach")
+    perceived = SimpleNamespace(mesh=None, T_world_obj=np.eye(4), T_obj_functional=np.eye(4), spheres=None)
+
+    def plan(resamples: int, script: list[str]):
+        outcomes[:] = script
+        streams.clear()
+        pipe = SimpleNamespace(world=SimpleNamespace(support_shoulder=None), table_z=0.8, gripper=None,
+                               config=SimpleNamespace(plan_resamples=resamples), _handover=handover)
+        rng = np.random.default_rng(0)
+        return rng, RegraspPipeline.plan_initial(pipe, perceived, rng=rng, timer=StageTimer())  # type: ignore[arg-type]
+
+    rng, out = plan(2, ["no grasp", "grasp", "no handover", "grasp", "handover"])
+    assert out.view == "view" and len(streams) == 3 and not outcomes
+    assert streams[0] is rng and len({id(s) for s in streams}) == 3
+    with pytest.raises(NoFeasibleHandoverError):
+        plan(1, ["grasp", "no handover", "grasp", "no handover"])
+    with pytest.raises(NoSupportGraspError):
+        plan(0, ["no grasp"])
+    assert len(streams) == 1

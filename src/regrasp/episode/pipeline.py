@@ -79,6 +79,11 @@ class PipelineConfig:
         "two left 8 with spout and handle swapped, all four half turns 1 (and 5 of all 90); on 30 spray-bottle views "
         "two gave the same fit as four 29 times and a better one once (four: a 178-degree flip of lower cost), in "
         "half the time.")
+    plan_resamples: int = option(
+        2, "plan_initial without a supportive grasp, a handover or a view pose samples and searches again from a fresh "
+        "stream, up to this many times (bench plan --resample, ground-truth shapes, 90 scenes each: settled mugs 55 -> "
+        "61, spray bottles 82 -> 83, watering cans 81 -> 82; at the protocol's pose 71 -> 80, 89 -> 90, 77 -> 82); "
+        "0: none.")
     handover_retry_factor: int = option(
         4, "A handover search that finds no feasible candidate is run once more with this many times the transforms "
         "per grasp (1: no retry); it costs time only where the first search failed.")
@@ -479,28 +484,43 @@ class RegraspPipeline:
         Raises:
             NoSupportGraspError, NoFeasibleHandoverError, UnreachableError: a stage found nothing.
         """
+        from regrasp.errors import NoFeasibleHandoverError, NoSupportGraspError, UnreachableError
         from regrasp.grasping.support import sample_support_grasps
         from regrasp.planning.support_reach import SupportReach
         from regrasp.planning.view_pose import plan_view_pose
 
-        with timer("supportive_grasp_sampling"):
-            # The supportive arm is asked which candidates it can take (hand clear of the table and of the
-            # functional hand at its grasp, IK): reachable grasps are selected first.
-            reach = SupportReach(self.world, T_world_functional=perceived.T_world_obj @ perceived.T_obj_functional)
-            # Grasps near failed ones are left out before the selection, not after it: filtered afterwards,
-            # a retry kept what the first selection chose elsewhere, often nothing (3 of 90 spray trials ended
-            # "expected at least one candidate, got none" after one grasp had closed on nothing).
-            support = sample_support_grasps(perceived.mesh, perceived.T_world_obj, rng=rng, table_z=self.table_z,
-                                            gripper=self.gripper, reference_world=self.world.support_shoulder,
-                                            reach=reach, exclude_obj=np.stack(exclude) if exclude else None,
-                                            exclude_radius=exclude_radius)
-        grasps = [g for g in support.grasps
-                  if all(np.linalg.norm(g.T_obj_grasp[:3, 3] - T[:3, 3]) > exclude_radius for T in exclude)]
-        with timer("handover_pose_computation"):
-            handover = self._handover(perceived.T_world_obj, grasps, perceived, rng=rng)
-        with timer("observation_pose_computation"):
-            view = plan_view_pose(self.world, handover.grasp, perceived.T_obj_functional, perceived.spheres, rng=rng)
-        return InitialPlan(support, grasps, handover, view)
+        for attempt in range(1 + self.config.plan_resamples):
+            # A plan that fails is sampled and searched again from a fresh stream (the sampler's and the search's
+            # draws decide a few scenes, see plan_resamples). The first attempt draws from ``rng`` as before, so
+            # every trial that plans at once is unchanged.
+            stream = rng if attempt == 0 else np.random.default_rng(rng.integers(2**63))
+            try:
+                with timer("supportive_grasp_sampling"):
+                    # The supportive arm is asked which candidates it can take (hand clear of the table and of the
+                    # functional hand at its grasp, IK): reachable grasps are selected first.
+                    reach = SupportReach(self.world,
+                                         T_world_functional=perceived.T_world_obj @ perceived.T_obj_functional)
+                    # Grasps near failed ones are left out before the selection, not after it: filtered afterwards,
+                    # a retry kept what the first selection chose elsewhere, often nothing (3 of 90 spray trials
+                    # ended "expected at least one candidate, got none" after one grasp had closed on nothing).
+                    support = sample_support_grasps(perceived.mesh, perceived.T_world_obj, rng=stream,
+                                                    table_z=self.table_z, gripper=self.gripper,
+                                                    reference_world=self.world.support_shoulder, reach=reach,
+                                                    exclude_obj=np.stack(exclude) if exclude else None,
+                                                    exclude_radius=exclude_radius)
+                grasps = [g for g in support.grasps
+                          if all(np.linalg.norm(g.T_obj_grasp[:3, 3] - T[:3, 3]) > exclude_radius for T in exclude)]
+                with timer("handover_pose_computation"):
+                    handover = self._handover(perceived.T_world_obj, grasps, perceived, rng=stream)
+                with timer("observation_pose_computation"):
+                    view = plan_view_pose(self.world, handover.grasp, perceived.T_obj_functional, perceived.spheres,
+                                          rng=stream)
+            except (NoSupportGraspError, NoFeasibleHandoverError, UnreachableError):
+                if attempt == self.config.plan_resamples:
+                    raise
+                continue
+            return InitialPlan(support, grasps, handover, view)
+        raise AssertionError("unreachable")  # the loop returns or raises
 
     def correct_in_hand(self, frame: RGBDFrame, perceived: Perceived, q_support: FloatArray,
                         T_grasp_obj_expected: Pose, *, rng: np.random.Generator,
