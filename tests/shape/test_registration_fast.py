@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
@@ -64,3 +65,41 @@ def test_residuals_are_remembered_for_the_last_point_only_and_owned(toy_space):
     other = problem.residuals(x2)
     np.testing.assert_array_equal(other[-1], problem._residuals(x2.copy())[-1])
     assert not np.array_equal(other[-1], first[-1])
+
+
+def test_register_first_good_stops_at_the_first_acceptable_fit(monkeypatch, toy_space):
+    import types
+
+    import regrasp.shape.registration as registration
+    from regrasp.errors import ConfigError
+
+    costs = {0: 0.7, 1: 0.3, 2: 0.1}
+    calls = []
+
+    def fake(space, points, T0, *, config=None, camera_position=None):
+        calls.append(int(T0[0, 3]))
+        return types.SimpleNamespace(cost=costs[int(T0[0, 3])])
+
+    monkeypatch.setattr(registration, "register", fake)
+    starts = []
+    for k in range(3):
+        T = np.eye(4)
+        T[0, 3] = k
+        starts.append(T)
+    points = np.zeros((30, 3))
+    assert registration.register_first_good(toy_space, points, starts, accept_cost=0.5).cost == 0.3
+    assert calls == [0, 1]  # the third is never registered
+    calls.clear()
+    assert registration.register_first_good(toy_space, points, starts, accept_cost=0.0).cost == 0.1
+    assert calls == [0, 1, 2]  # none acceptable: all, the lowest cost wins
+    calls.clear()
+    assert registration.register_first_good(toy_space, points, starts, accept_cost=np.inf).cost == 0.7
+    assert calls == [0]
+    calls.clear()
+    # A category without a setting registers every start.
+    assert toy_space.category not in registration.ACCEPT_COST
+    assert registration.register_first_good(toy_space, points, starts).cost == 0.1 and len(calls) == 3
+    with pytest.raises(ConfigError):
+        registration.register_first_good(toy_space, points, [])
+    with pytest.raises(ConfigError):
+        registration.register_first_good(toy_space, points, starts, accept_cost=float("nan"))

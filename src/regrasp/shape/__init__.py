@@ -7,7 +7,13 @@ by searching that space, and the same field carries the canonical functional gra
 
 from regrasp.shape.cpd import NonRigidCpdConfig, NonRigidCpdResult, cpd_nonrigid
 from regrasp.shape.field import DeformationField, gaussian_kernel, polar_rotation
-from regrasp.shape.registration import FunctionalTransfer, RegistrationConfig, ShapeFit, register
+from regrasp.shape.registration import (
+    FunctionalTransfer,
+    RegistrationConfig,
+    ShapeFit,
+    register,
+    register_first_good,
+)
 from regrasp.shape.rigid_cpd import AffineCpdResult, RigidCpdResult, cpd_affine, cpd_rigid
 from regrasp.shape.space import SHAPE_SPACE_VERSION, ShapeSpace, ShapeSpaceConfig, cache_dir
 
@@ -30,4 +36,5 @@ __all__ = [
     "gaussian_kernel",
     "polar_rotation",
     "register",
+    "register_first_good",
 ]

@@ -48,7 +48,8 @@ from regrasp.shape.space import ShapeSpace
 from regrasp.typing import check_array, check_points
 
 __all__ = [
-    "CATEGORY_REGISTRATION", "RegistrationConfig", "ShapeFit", "FunctionalTransfer", "register", "MIN_OBSERVED_POINTS",
+    "ACCEPT_COST", "CATEGORY_REGISTRATION", "RegistrationConfig", "ShapeFit", "FunctionalTransfer", "register",
+    "register_first_good", "MIN_OBSERVED_POINTS",
 ]
 
 _log = logging.getLogger(__name__)
@@ -647,3 +648,48 @@ def register(
     T[:3, 3] = state.t
     _log.debug("shape registration: cost %.4g after %d iterations (converged %s)", cost, iterations, converged)
     return ShapeFit(space, state.z, float(math.exp(state.logs)), T, cost, converged, iterations, rms)
+
+
+#: Per category: a fit of at most this cost is taken without registering the remaining pose candidates
+#: (:func:`register_first_good`). Spray bottle, the pipeline's two ranked turns on the first frames of 30
+#: trials (instances 0-29, the protocol's yaws, bench perceive's frames): fits within 5 deg of the truth
+#: cost 0.21-0.46, the other turn's fits 0.52-2.3 (0.64 and up where more than 35 deg off); at 0.5 the first
+#: candidate was taken in 24 of 30 frames, each time the one the lowest cost of both would choose. Not set
+#: for the watering can (a turn 179 deg off fitted at 0.40 where the right one cost 0.24) nor the mug (turns
+#: 178 deg off at 0.26 and below): they register every candidate.
+ACCEPT_COST: dict[str, float] = {"spray_bottle": 0.5}
+
+
+def register_first_good(
+    space: ShapeSpace,
+    observed_world: npt.NDArray[np.float64],
+    starts: list[npt.NDArray[np.float64]],
+    *,
+    accept_cost: float | None = None,
+    config: RegistrationConfig | None = None,
+    camera_position: npt.NDArray[np.float64] | None = None,
+) -> ShapeFit:
+    """Return the lowest-cost :func:`register` fit over initial poses ``starts`` (4, 4), best-ranked first,
+    stopping at the first fit whose cost is at most ``accept_cost``.
+
+    ``accept_cost``: None takes the category's :data:`ACCEPT_COST` (every start is registered where it has
+    none); ``math.inf`` stops after the first, 0 registers them all (a cost is positive).
+
+    Raises:
+        ConfigError: no starts, or a negative or NaN ``accept_cost``.
+        As :func:`register`.
+    """
+    if not starts:
+        raise ConfigError("registration starts", expected="at least one initial pose", got="none")
+    limit = ACCEPT_COST.get(space.category, 0.0) if accept_cost is None else float(accept_cost)
+    if not limit >= 0.0:
+        raise ConfigError("accept_cost", expected="a cost >= 0 (or None)", got=repr(accept_cost))
+    best: ShapeFit | None = None
+    for T0 in starts:
+        fit = register(space, observed_world, T0, config=config, camera_position=camera_position)
+        if best is None or fit.cost < best.cost:
+            best = fit
+        if fit.cost <= limit:
+            break
+    assert best is not None
+    return best
