@@ -41,6 +41,7 @@ def test_hand_clear_agrees_with_the_collision_model(world):
     """Where the arm reaches a grasp and the full (exact) collision check finds it clear, the hand test clears
     it too; a hand inside the table is never clear; one high above the table always is."""
     reach = SupportReach(world)
+    reach._tips = np.zeros((1, 3))  # the planning posture's spheres alone (the open fingertips: below)
     rng = np.random.default_rng(0)
     T = _poses(160, (0.42, 0.06, TABLE_HEIGHT + 0.06), seed=1)
     ik = world.solve(world.support_side, T, rng=rng, config=INITIAL_IK)
@@ -55,6 +56,26 @@ def test_hand_clear_agrees_with_the_collision_model(world):
     high = T.copy()
     high[:, :3, 3] = (0.45, 0.0, TABLE_HEIGHT + 0.45)
     assert np.all(reach.hand_clear(high))
+
+
+def test_the_open_hands_fingertips_must_clear_the_table(world):
+    """A top grasp (approach straight down) whose open fingertips, 5.2 cm past the grasp centre, would reach more
+    than TIP_DEPTH into the table is not clear, though the planning posture's spheres are; higher up it is."""
+    from regrasp.planning.support_reach import TIP_DEPTH, open_fingertips
+
+    tips = open_fingertips(world, world.support_side)
+    assert tips.shape == (3, 3) and np.all(tips[:, 2] > 0.04)  # past the grasp centre along the approach
+    assert np.ptp(tips[:, 0]) > 0.15  # opened wide: the single finger opposite the two
+    reach = SupportReach(world)
+    spheres_only = SupportReach(world)
+    spheres_only._tips = np.zeros((1, 3))
+    T = np.tile(np.eye(4), (2, 1, 1))
+    T[:, :3, :3] = np.diag([1.0, -1.0, -1.0])  # approach (+z of the grasp) straight down
+    depth = float(tips[:, 2].max())
+    T[0, :3, 3] = (0.45, 0.05, TABLE_HEIGHT + depth - TIP_DEPTH - 0.003)  # fingertips 13 mm into the table
+    T[1, :3, 3] = (0.45, 0.05, TABLE_HEIGHT + depth + 0.01)  # 1 cm above it
+    assert spheres_only.hand_clear(T).tolist() == [True, True]
+    assert reach.hand_clear(T).tolist() == [False, True]
 
 
 def test_reachable_is_certain(world):

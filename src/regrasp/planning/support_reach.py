@@ -33,7 +33,8 @@ from regrasp.planning.feasibility import PlanningWorld
 from regrasp.robot.ik import IkConfig
 from regrasp.typing import FloatArray, check_array
 
-__all__ = ["FALLBACK_REACH_IK", "REACH_IK", "HandSpheres", "SupportReach", "hand_spheres"]
+__all__ = ["FALLBACK_REACH_IK", "REACH_IK", "TIP_DEPTH", "HandSpheres", "SupportReach", "hand_spheres",
+           "open_fingertips"]
 
 _HANDS: dict[int, tuple[PlanningWorld, HandSpheres, HandSpheres]] = {}
 
@@ -46,6 +47,43 @@ REACH_IK = IkConfig(table_seeds=4, random_seeds=1, iterations_per_seed=20)
 #: IK budget of :meth:`SupportReach.fallback`, the sampler's second pass when the first reached no grasp: on a
 #: far spray bottle (14 @ +45 deg, settled) REACH_IK missed the one grasp the handover's filter then solved.
 FALLBACK_REACH_IK = IkConfig(table_seeds=6, random_seeds=20, iterations_per_seed=40)
+
+
+#: How far (m) the open supportive hand's fingertip sites may lie inside the static world (the table) at a grasp
+#: in :meth:`SupportReach.hand_clear`: the hand then stops that much short, which the grasp survives (spray bottles
+#: held at 5-22 mm short); deeper, the fingertips land on the table and the hand closes 5-9 cm short of the
+#: grasp, on nothing (watering cans grasped low from above: the planning posture's fingers reach 3.8 cm past
+#: the grasp centre, the open hand's 6-7 cm).
+TIP_DEPTH = 0.01
+
+_TIPS: dict[str, FloatArray] = {}
+
+
+def open_fingertips(world: PlanningWorld, side: str) -> FloatArray:
+    """Return (K, 3) the fingertip sites of arm ``side``'s hand, opened fully for its approach, in its grasp frame.
+
+    The opening the agent gives the supportive hand before it comes in (``hand_max - 0.011``, see
+    :class:`regrasp.episode.agent.AgentConfig.support_open`), from a short simulation of the hand's servos (arms
+    at their initial pose); cached per robot description.
+    """
+    import mujoco
+
+    from regrasp.geometry.transforms import invert
+    from regrasp.robot.hands import Hand
+
+    robot = world.robot
+    key = f"{robot.description.mjcf_path}:{side}"
+    if key not in _TIPS:
+        model = robot.model
+        data = robot.make_data()
+        hand = Hand(robot, side)
+        hand.preshape_for_width(data, float(robot.arm(side).hand.max_opening) - 0.011)
+        for _ in range(int(round(1.0 / model.opt.timestep))):
+            mujoco.mj_step(model, data)
+        tips = hand.fingertip_positions(data)
+        T = invert(hand.T_world_grasp(data))
+        _TIPS[key] = tips @ T[:3, :3].T + T[:3, 3]
+    return _TIPS[key].copy()
 
 
 class HandSpheres(NamedTuple):
@@ -114,6 +152,7 @@ class SupportReach:
         # A bounding ball of the hand about the grasp origin: the fields are only queried cluster by cluster
         # for grasps whose ball comes near the static world.
         self._ball = h.ball
+        self._tips = open_fingertips(world, world.support_side)
 
     def fallback(self) -> SupportReach:
         """The same test with the larger IK budget :data:`FALLBACK_REACH_IK` (the sampler's fallback pass)."""
@@ -172,7 +211,8 @@ class SupportReach:
         """Return (N,) whether the supportive hand at grasp poses T_world_grasp (N, 4, 4) is clear of the static world.
 
         The hand is in the planning posture (:func:`regrasp.planning.feasibility.hand_posture`); its
-        contact with the object is the grasp's and is not checked.
+        contact with the object is the grasp's and is not checked. The fingertips of the hand opened for its
+        approach (:func:`open_fingertips`) may come no deeper than :data:`TIP_DEPTH` into the static world.
         """
         T = check_array("T_world_grasp", T_world_grasp, ("N", 4, 4))
         world = self.world
@@ -200,6 +240,14 @@ class SupportReach:
                 deep = np.where(self._member_valid[g], d, np.inf).min(axis=1) < -tol
                 ok[near[open_[deep]]] = False
                 open_ = open_[~deep]
+        # The open hand's fingertips, which reach further than the planning posture's, clear of the table.
+        live = np.flatnonzero(ok)
+        if len(live):
+            tips = np.einsum("nij,kj->nki", Tb[live, :3, :3], self._tips) + Tb[live, None, :3, 3]
+            gap = np.full(len(live), np.inf)
+            for fld in world.collision.fields:
+                gap = np.minimum(gap, fld.distance(tips.reshape(-1, 3)).reshape(len(live), -1).min(axis=1))
+            ok[live[gap < -TIP_DEPTH]] = False
         return ok
 
     def reachable(self, T_world_grasp: object, *, rng: np.random.Generator) -> np.ndarray:
