@@ -383,7 +383,7 @@ class RegraspPipeline:
             RegistrationError, TooFewPointsError: the registration failed.
         """
         from regrasp.perception.consistency import rank_consistent_poses
-        from regrasp.shape.registration import register
+        from regrasp.shape.registration import register, register_first_good
 
         det, kind = self._detect(frame, rng, timer)
         points = det.points_world[det.points_world[:, 2] > self.table_z + self.config.table_margin]
@@ -397,9 +397,15 @@ class RegraspPipeline:
             # bottles the right turn had the clearly lower registration cost every time (0.24-0.41 against
             # 0.54-0.99), where the rigid canonical model's scores were a toss-up.
             camera = frame.T_world_cam[:3, 3]
-            fits = self._map(lambda T0: register(self.space, points, T0, camera_position=camera),
-                             [T0 for T0, _, _ in ranked[: self.registration_candidates]])
-            fit = min(fits, key=lambda f: f.cost)
+            starts = [T0 for T0, _, _ in ranked[: self.registration_candidates]]
+            if self.config.workers > 1:
+                fits = self._map(lambda T0: register(self.space, points, T0, camera_position=camera), starts)
+                fit = min(fits, key=lambda f: f.cost)
+            else:
+                # Best-ranked first, stopping at a fit as good as a right one gets (the category's ACCEPT_COST):
+                # 24 of 30 spray frames need no second registration, and each choice matches registering all
+                # (helper-52, benchmarks/results/speed_h52.json); cans and mugs register every candidate.
+                fit = register_first_good(self.space, points, starts, camera_position=camera)
             return self._perceived(det, _on_table(fit, self.table_z), kind)
 
     @property
@@ -605,7 +611,9 @@ class RegraspPipeline:
                                 rotations_about_axis(np.array([0.0, 1.0, 0.0]), 4)[1:]])
         fine = InHandConfig(hand_half_extents=(1e-3, 1e-3, 1e-3), flips=False, axis_turns=0)
         # Every turn on a coarse copy (twice the voxel, stopping at twice the distance), the best three refined.
-        coarse = dataclasses.replace(fine, voxel=2.0 * fine.voxel, final_distance=2.0 * fine.final_distance)
+        # 10 ICP iterations per stage rank the turns as 30 do (6 replayed trials: the same in-hand poses).
+        coarse = dataclasses.replace(fine, voxel=2.0 * fine.voxel, final_distance=2.0 * fine.final_distance,
+                                     max_iterations=10)
 
         def scored(T0: Pose, config: Any) -> tuple[float, InHandResult] | None:
             try:
