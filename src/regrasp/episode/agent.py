@@ -68,8 +68,9 @@ class AgentConfig:
                           "after the in-hand correction.")
     lift_height: float = option(0.12, "Lift of the supportive hand after grasping (m, straight up).")
     retreat: float = option(0.10, "Retreat of a hand along its approach axis after releasing (m).")
-    stow_clearance: float = option(0.005, "Gap (m) the supportive hand's part-closed planning posture must keep "
-                                   "to the object it released before it is taken on the way home.")
+    stow_clearance: float = option(0.005, "Where the supportive arm cannot back away in full after its release, the "
+                                   "functional hand draws the object out until the supportive hand's part-closed "
+                                   "planning posture keeps this gap (m) to it.")
     preshape_margin: float = option(0.035, "The supportive hand opens this much wider than a grasp that carries no "
                                     "preshape width of its own (m); the sampler's grasps carry the pipeline's.")
     support_open: bool = option(
@@ -818,11 +819,10 @@ class RegraspAgent:
         self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held_f, endpoint_contact=True,
                    what="supportive arm home")
 
-    def _stow_check(self, q: dict[str, FloatArray], held: HeldObject, *, clearance: float | None = None) -> PathCheck:
-        """Whether the stowed supportive hand (the planning model's) at ``q`` keeps ``clearance`` (default
-        ``stow_clearance``) to the object ``held`` by the functional hand."""
-        margin = dataclasses.replace(self.config.motion,
-                                     clearance=self.config.stow_clearance if clearance is None else clearance)
+    def _stow_check(self, q: dict[str, FloatArray], held: HeldObject) -> PathCheck:
+        """Whether the stowed supportive hand (the planning model's) at ``q`` keeps ``stow_clearance`` to the
+        object ``held`` by the functional hand."""
+        margin = dataclasses.replace(self.config.motion, clearance=self.config.stow_clearance)
         # The arms' own clearance is not the question (two hands at a handover are near each other): only the
         # held object's, to the world and the arms (the supportive hand's stowed fingers among them).
         return check_path(self.world, {s: np.asarray(v, dtype=np.float64)[None] for s, v in q.items()}, held=held,
