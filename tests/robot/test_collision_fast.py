@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from regrasp.errors import ShapeError, UnknownNameError
 from regrasp.robot.collision import CollisionModel, never_colliding_pairs
 from regrasp.robot.kinematics import ArmKinematics
 
@@ -111,3 +112,37 @@ def test_fast_check_refines_fewer_candidates_than_the_reference(arms, model, mon
     model.check_reference(q)
     model.check(q)
     assert 0 < counts["fast"] < counts["ref"]
+
+
+@pytest.mark.parametrize("still", ["l", "r"])
+def test_an_arm_held_still_gives_the_row_by_row_results(arms, model, still):
+    # The still arm's frames and link bounds are computed once for the batch; checked one row at a time
+    # (B = 1, nothing shared) every clearance is the same to the bit, every floor verdict the same.
+    q = _configurations(arms, model, 11)
+    moving = "r" if still == "l" else "l"
+    rng = np.random.default_rng(3)
+    for pose in q[still][rng.choice(len(q[still]), 4, replace=False)]:
+        batch = {moving: q[moving][:120], still: np.repeat(pose[None], 120, axis=0)}
+        res = model.check(batch)
+        assert model._frames(batch)[list(model.arm_names).index(still)].strides[0] == 0  # the shared path ran
+        rows = np.array([model.check({s: v[i:i + 1] for s, v in batch.items()}).clearance[0] for i in range(120)])
+        np.testing.assert_array_equal(res.clearance, rows)
+        np.testing.assert_allclose(res.clearance, model.check_reference(batch).clearance, atol=TOL)
+        for floor in (0.0, 0.01):
+            fast = model.check(batch, floor=floor).clearance >= floor
+            one = np.array([model.check({s: v[i:i + 1] for s, v in batch.items()}, floor=floor).clearance[0]
+                            for i in range(120)]) >= floor
+            np.testing.assert_array_equal(fast, one)
+        # Frames given by the caller (as the motion planner passes them) give the same results.
+        frames = {s: arms[s].link_frames(v) for s, v in batch.items()}
+        np.testing.assert_array_equal(model.check(batch, link_frames=frames).clearance, res.clearance)
+
+
+def test_given_frames_of_the_wrong_shape_raise(arms, model):
+    q = {s: k.random_configurations(3, np.random.default_rng(0)) for s, k in arms.items()}
+    frames = {s: arms[s].link_frames(v) for s, v in q.items()}
+    frames["l"] = frames["l"][:2]
+    with pytest.raises(ShapeError):
+        model.check(q, link_frames=frames)
+    with pytest.raises(UnknownNameError):
+        model.check(q, link_frames={"l": frames["l"]})

@@ -183,6 +183,10 @@ class _Checker:
                 keep &= ~((cm.cluster_arm == self._arm_index[s]) & (cm.cluster_link > last[s] - near[s]))
             return np.flatnonzero(keep)
 
+        # The arms that hold still: their link frames (and a held object's grasp pose) once for every check.
+        self._still_frames = {s: world.kinematics[s].link_frames(self.fixed[s][None]) for s in self.sides
+                              if s not in moving}
+        self._still_grasp = {s: world.grasp_poses(s, self.fixed[s][None]) for s in self._still_frames}
         self.held = held
         if held is not None:
             hside = held.side or world.support_side
@@ -208,6 +212,27 @@ class _Checker:
             q[s] = x[:, 7 * i: 7 * i + 7]
         return q
 
+    def _frames(self, q: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
+        """Return side -> (B, L, 4, 4) link frames of configurations from :meth:`full` (still arms: a view)."""
+        B = q[self.sides[0]].shape[0]
+        out = {}
+        for s in self.sides:
+            F = self._still_frames.get(s)
+            out[s] = (np.broadcast_to(F, (B, *F.shape[1:])) if F is not None
+                      else self.world.kinematics[s].link_frames(q[s]))
+        return out
+
+    def _grasp(self, side: str, q: FloatArray) -> FloatArray:
+        """Return (B, 4, 4) world grasp poses of ``side`` for its configurations q: (B, 7) from :meth:`full`."""
+        T = self._still_grasp.get(side)
+        if T is not None:
+            return np.broadcast_to(T, (q.shape[0], 4, 4))
+        return self.world.grasp_poses(side, q)
+
+    def _arms(self, q: Mapping[str, FloatArray], frames: Mapping[str, FloatArray], floor: float | None) -> FloatArray:
+        """:meth:`PlanningWorld.arm_clearance` of ``q`` from its link frames (computed once for every part)."""
+        return self.world.collision.check(q, floor=floor, link_frames=frames).clearance
+
     def parts(self, q: Mapping[str, FloatArray], *, verdict: bool = False) -> dict[str, FloatArray]:
         """Return the gaps (B,) of every part of the check, by name.
 
@@ -219,12 +244,16 @@ class _Checker:
         q_s, q_f = q[w.support_side], q[w.functional_side]
         if verdict and not self.reference:
             return self._parts_verdict(q)
-        out = {_ARMS: w.arm_clearance(q_s, q_f, reference=self.reference)}
+        if self.reference:
+            out = {_ARMS: w.arm_clearance(q_s, q_f, reference=True)}
+            frames = {s: w.kinematics[s].link_frames(q[s]) for s in self.sides}  # (B, L, 4, 4) base frame
+        else:
+            frames = self._frames(q)
+            out = {_ARMS: self._arms(q, frames, None)}
         if self.held is None and self.obstacle is None:
             return out
-        frames = {s: w.kinematics[s].link_frames(q[s]) for s in self.sides}  # (B, L, 4, 4) base frame
         if self.held is not None:
-            T_base_grasp = w.T_base_world @ w.grasp_poses(self._held_side, q[self._held_side])
+            T_base_grasp = w.T_base_world @ self._grasp(self._held_side, q[self._held_side])
             T = T_base_grasp @ self._T_grasp_obj  # (B, 4, 4) base frame
             sph = self.held.spheres
             c = np.einsum("bij,kj->bki", T[:, :3, :3], sph.centers) + T[:, None, :3, 3]  # (B, K, 3)
@@ -246,7 +275,8 @@ class _Checker:
         w = self.world
         sides = (w.support_side, w.functional_side)
         floor = self.floors.get(_ARMS, self.threshold)
-        arms = w.arm_clearance(q[sides[0]], q[sides[1]], floor=floor)
+        frames = self._frames(q)
+        arms = self._arms(q, frames, floor)
         out = {_ARMS: arms}
         if self.held is None and self.obstacle is None:
             return out
@@ -262,9 +292,11 @@ class _Checker:
         if not len(live):
             return out
         ql = {s: q[s][live] for s in sides}
-        frames = {s: w.kinematics[s].link_frames(ql[s]) for s in sides}
+        if len(live) < B:
+            frames = {s: F[:1] if F.strides[0] == 0 else F[live] for s, F in frames.items()}  # still: one row
+            frames = {s: np.broadcast_to(F, (len(live), *F.shape[1:])) for s, F in frames.items()}
         if self.held is not None:
-            T = w.T_base_world @ w.grasp_poses(self._held_side, ql[self._held_side]) @ self._T_grasp_obj
+            T = w.T_base_world @ self._grasp(self._held_side, ql[self._held_side]) @ self._T_grasp_obj
             sph = self.held.spheres
             c = np.einsum("bij,kj->bki", T[:, :3, :3], sph.centers) + T[:, None, :3, 3]  # (b, K, 3)
             gap = np.full(len(live), np.inf)

@@ -878,8 +878,28 @@ class CollisionModel:
                 raise ShapeError(f"q['{name}']", expected=f"{B} configurations like the other arms",
                                  got=f"{qa.shape[0]}")
             B = qa.shape[0]
-            frames.append(kin.link_frames(qa))
+            if B > 1 and np.array_equal(qa[1:], np.broadcast_to(qa[0], (B - 1, qa.shape[1]))):
+                # An arm held still over the batch (the other arm moves): its frames once, shared by every
+                # row (read-only view). The chain is computed row by row, so the values are the same bits.
+                F1 = kin.link_frames(qa[:1])
+                frames.append(np.broadcast_to(F1, (B, *F1.shape[1:])))
+            else:
+                frames.append(kin.link_frames(qa))
         return frames
+
+    def _given_frames(self, frames: Mapping[str, FloatArray]) -> list[FloatArray]:
+        out: list[FloatArray] = []
+        for name, kin in self.arms.items():
+            if name not in frames:
+                raise UnknownNameError(f"frames of arm '{name}'", expected=f"keys {list(self.arms)}",
+                                       got=f"{sorted(frames)}")
+            F = frames[name]
+            B = out[0].shape[0] if out else F.shape[0]
+            if F.shape != (B, len(kin.link_names), 4, 4):
+                raise ShapeError(f"frames['{name}']", expected=f"({B}, {len(kin.link_names)}, 4, 4)",
+                                 got=str(F.shape))
+            out.append(F)
+        return out
 
     def _positions(self, frames: list[FloatArray], arm: np.ndarray, link: np.ndarray, local: FloatArray,
                    rows: np.ndarray | None = None) -> FloatArray:
@@ -986,18 +1006,26 @@ class CollisionModel:
     # Each configuration's most promising candidate is refined first, which attains a small value early.
     # With a floor only the verdict against it counts, and a configuration found below it is done.
 
-    def check(self, q: Mapping[str, object], *, floor: float | None = None) -> CollisionResult:
+    def check(self, q: Mapping[str, object], *, floor: float | None = None,
+              link_frames: Mapping[str, FloatArray] | None = None) -> CollisionResult:
         """Return collision flags and clearances for configurations ``{arm: (B, n)}`` of every arm.
 
         The clearances are those of :meth:`check_reference` (to rounding). With ``floor`` (m), only the
         verdict ``clearance >= floor`` is exact: a clearance at or above the floor is a lower bound of
         the reference's (still >= floor), one below it lies between the reference's and the floor.
 
+        An arm whose configuration is the same in every row is computed once for the batch (its frames,
+        its links' bounds against the static world): the results are those of checking row by row.
+
+        link_frames: the caller's ``ArmKinematics.link_frames`` of ``q`` per arm, (B, L, 4, 4) (a read-only
+            broadcast of one row for an arm held still), used instead of computing them again; ``q`` is
+            then not looked at (the caller validated it).
+
         Raises:
             UnknownNameError: an arm missing from ``q``.
             ShapeError, NonFiniteError: malformed configurations (all arms must share B).
         """
-        frames = self._frames(q)
+        frames = self._frames(q) if link_frames is None else self._given_frames(link_frames)
         B = frames[0].shape[0]
         h, st = self._hierarchy, self._static
         best = np.full(B, np.inf)  # per configuration: the smallest value attained so far
@@ -1006,8 +1034,9 @@ class CollisionModel:
 
         # Links: bounds at or above the margin are final values (as in the reference).
         link_levels = []
+        still = [F.strides[0] == 0 for F in frames]  # arms held still over the batch (see _frames)
         for f, (fld, links) in enumerate(zip(self.fields, h.field_links)):
-            coarse = fld._lookup(lpos[:, links].reshape(-1, 3)).reshape(B, -1) - h.link_radius[links]
+            coarse = self._link_bounds(fld, lpos, links, still)
             link_levels.append((f, coarse, 2.0 * st.field_slack[f]))
         if len(h.link_pairs):
             li, lj = h.link_pairs[:, 0], h.link_pairs[:, 1]
@@ -1071,6 +1100,21 @@ class CollisionModel:
                                                   _cap(best, floor)[r]))
                     np.minimum.at(best, r, fine)
         return CollisionResult(best < 0.0, best)
+
+    def _link_bounds(self, fld: DistanceField, lpos: FloatArray, links: np.ndarray, still: list[bool]) -> FloatArray:
+        """Return (B, len(links)) the links' bounding clearances to a field; those of arms held still once."""
+        h = self._hierarchy
+        B = lpos.shape[0]
+        fixed = np.array([still[a] for a in h.link_arm[links]], dtype=bool)
+        if B == 1 or not np.any(fixed):
+            return fld._lookup(lpos[:, links].reshape(-1, 3)).reshape(B, -1) - h.link_radius[links]
+        out = np.empty((B, len(links)))
+        lf, lm = links[fixed], links[~fixed]
+        # The lookup is per point: the first row's values are every row's where the arm is still.
+        out[:, fixed] = fld._lookup(lpos[0, lf]) - h.link_radius[lf]
+        if len(lm):
+            out[:, ~fixed] = fld._lookup(lpos[:, lm].reshape(-1, 3)).reshape(B, -1) - h.link_radius[lm]
+        return out
 
     @functools.cached_property
     def _static(self) -> _Static:
