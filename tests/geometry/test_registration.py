@@ -239,3 +239,23 @@ def test_coarse_points_pull_in_on_a_subset_and_end_on_every_point(part, target):
     np.testing.assert_array_equal(one.T_target_source, same.T_target_source)
     with pytest.raises(InputError):
         icp.register(src, target, T_init=T_init, coarse_points=3)
+
+
+@pytest.mark.parametrize("method", ["plane", "point"])
+def test_source_covariances_are_left_out_only_where_the_factor_ignores_them(part, target, method):
+    # Point-to-plane and point-to-point ICP read the target's normals and the source's points only: a
+    # source prepared without covariances aligns to the same pose bit for bit. GICP still gets them.
+    rng = np.random.default_rng(4)
+    src = view(part, rng, noise=0.001)
+    T_init = perturbed(T_OBJ_CAM, 15.0, 0.01, rng)
+    kind = icp.METHODS[method]
+    lean = icp._prepare_source(src, 0.005, 1, method=kind)
+    full = icp._prepare_source(src, 0.005, 1, method=icp.METHODS["gicp"])
+    assert np.any(np.asarray(full.cloud.covs())[:, :3, :3])  # GICP's copy has them
+    args = dict(method=kind, distances=[0.03, 0.01, 0.005], max_iterations=30, num_threads=1)
+    T_lean, it_lean, _ = icp._align(target, lean, T_init, **args)
+    T_full, it_full, _ = icp._align(target, full, T_init, **args)
+    np.testing.assert_array_equal(T_lean, T_full)
+    assert it_lean == it_full
+    err = object_error(T_lean, T_OBJ_CAM)
+    assert err.rot_deg < 1.0 and err.trans_m < 0.002, err

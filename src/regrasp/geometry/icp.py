@@ -233,7 +233,8 @@ class _Source:
 
 
 def _prepare_source(
-    source: FloatArray, voxel: float, num_threads: int, *, name: str = "source", max_points: int | None = None
+    source: FloatArray, voxel: float, num_threads: int, *, name: str = "source", max_points: int | None = None,
+    method: str = METHODS["gicp"],
 ) -> _Source:
     if voxel > 0.0:
         down = np.asarray(small_gicp.voxelgrid_sampling(source, voxel, num_threads=num_threads).points())[:, :3]
@@ -249,9 +250,13 @@ def _prepare_source(
         )
     down = np.ascontiguousarray(down, dtype=np.float64)
     cloud = small_gicp.PointCloud(down)
-    small_gicp.estimate_normals_covariances(
-        cloud, small_gicp.KdTree(cloud, num_threads=num_threads), num_neighbors=_NEIGHBOURS, num_threads=num_threads
-    )
+    if method == METHODS["gicp"]:
+        # Only GICP's factor reads the source's covariances; point-to-plane and point-to-point ICP use the
+        # target's normals and the source's points alone (the same poses without them, a k-d tree less).
+        small_gicp.estimate_normals_covariances(
+            cloud, small_gicp.KdTree(cloud, num_threads=num_threads), num_neighbors=_NEIGHBOURS,
+            num_threads=num_threads,
+        )
     return _Source(cloud=cloud, points=down)
 
 
@@ -404,14 +409,14 @@ def register(
     src, T0, dmax, vox, iters = _common_args(source, T_init, max_correspondence_distance, voxel, max_iterations)
     kind = _method(method)
     tgt = _as_target(target)
-    fine = _prepare_source(src, vox, num_threads)
+    fine = _prepare_source(src, vox, num_threads, method=kind)
     distances = _schedule(dmax, _positive("final_distance", final_distance), robust=robust)
     vp = None if viewpoint is None else check_array("viewpoint", viewpoint, (3,))
     if coarse_points is not None and not (isinstance(coarse_points, int | np.integer) and coarse_points >= MIN_POINTS):
         raise InputError("coarse_points", expected=f"None or an integer >= {MIN_POINTS}", got=repr(coarse_points))
     T, n_iter, cull_from = T0, 0, 1
     if coarse_points is not None and len(distances) > 1 and fine.points.shape[0] > coarse_points:
-        coarse = _prepare_source(fine.points, 0.0, num_threads, max_points=int(coarse_points))
+        coarse = _prepare_source(fine.points, 0.0, num_threads, max_points=int(coarse_points), method=kind)
         T, n_iter, _ = _align(tgt, coarse, T0, method=kind, distances=distances[:-1], max_iterations=iters,
                               num_threads=num_threads, viewpoint=vp)
         distances, cull_from = distances[-1:], 0  # the last stage culls, as it does in one schedule
@@ -519,10 +524,12 @@ def register_multi(
     vp = None if viewpoint is None else check_array("viewpoint", viewpoint, (3,))
 
     fine = _prepare_source(src, vox, num_threads, max_points=None if fine_points is None else max(int(fine_points),
-                                                                                                  MIN_POINTS))
+                                                                                                  MIN_POINTS),
+                           method=kind)
     try:
         coarse = _prepare_source(
-            src, cvox, num_threads, name="source (coarse copy)", max_points=max(int(coarse_points), MIN_POINTS)
+            src, cvox, num_threads, name="source (coarse copy)", max_points=max(int(coarse_points), MIN_POINTS),
+            method=kind,
         )
     except TooFewPointsError:
         coarse = fine  # a small cloud: rank on the fine copy
@@ -575,7 +582,7 @@ def register_multi(
     medium_inl = max(inl, vox)
     try:
         medium = _prepare_source(src, 2.0 * vox, num_threads, name="source (medium copy)",
-                                 max_points=max(int(medium_points), MIN_POINTS))
+                                 max_points=max(int(medium_points), MIN_POINTS), method=kind)
     except TooFewPointsError:
         medium = fine
     fine_dist = _schedule(dmax / 2.0, final, robust=True)
