@@ -35,7 +35,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-import scipy.optimize
 import small_gicp
 import trimesh
 from scipy.spatial import cKDTree
@@ -44,6 +43,7 @@ from scipy.spatial.transform import Rotation
 from regrasp.config import option
 from regrasp.errors import ConfigError, InvalidPoseError, RegistrationError
 from regrasp.shape.field import DeformationField, polar_rotation
+from regrasp.shape.lbfgs import minimize_lbfgsb
 from regrasp.shape.space import ShapeSpace
 from regrasp.typing import check_array, check_points
 
@@ -512,13 +512,10 @@ def _fit(
             pairs_obs, model.offset[pairs_idx], E, n_world[pairs_idx], state, pivot, cfg,
             free_shape=free_shape, weights=weights,
         )
-        res = scipy.optimize.minimize(
-            problem.cost_and_grad, problem.x0(), jac=True, method="L-BFGS-B",
-            options={"maxiter": cfg.inner_iterations},
-        )
-        new_state = problem.apply(res.x)
-        cost = float(res.fun)
-        rms = float(np.sqrt(np.mean(problem.residuals(res.x)[-1][: obs.shape[0]] ** 2)))
+        # SciPy's L-BFGS-B, the same iterates as scipy.optimize.minimize without its per-call wrappers.
+        x_opt, cost = minimize_lbfgsb(problem.cost_and_grad, problem.x0(), maxiter=cfg.inner_iterations)
+        new_state = problem.apply(x_opt)
+        rms = float(np.sqrt(np.mean(problem.residuals(x_opt)[-1][: obs.shape[0]] ** 2)))
         moved = _positions(model, new_state)  # also the next iteration's model
         motion = moved[idx] - world[idx]
         state = new_state
