@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 
 from regrasp.errors import InputError, RegistrationError, TooFewPointsError, UnknownNameError
 from regrasp.geometry.rotations import hypothesis_rotations
-from regrasp.geometry.transforms import check_pose
+from regrasp.geometry.transforms import check_pose, check_poses
 from regrasp.typing import FloatArray, Pose, check_array, check_points
 
 __all__ = [
@@ -514,8 +514,9 @@ def register_multi(
         R = check_array("hypotheses", hypotheses, ("K", 3, 3))
     if R.shape[0] == 0:
         raise InputError("hypotheses", expected="at least one rotation", got="none")
-    for k in range(R.shape[0]):
-        check_pose(f"hypotheses[{k}]", np.block([[R[k], np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]))
+    stack = np.repeat(np.eye(4)[None], R.shape[0], axis=0)
+    stack[:, :3, :3] = R
+    check_poses("hypotheses", stack)  # every rotation at once (one check each cost a tenth of the ranking)
     if not isinstance(top_k, int | np.integer) or top_k < 1:
         raise InputError("top_k", expected="a positive integer", got=repr(top_k))
     inl = _positive("inlier_distance", inlier_distance)
