@@ -39,6 +39,7 @@ import numpy as np
 
 from regrasp.config import option
 from regrasp.errors import ConfigError, NoPathError, OptionalDependencyError, UnknownNameError
+from regrasp.geometry.norms import vector_norms
 from regrasp.geometry.transforms import check_pose
 from regrasp.planning.feasibility import (
     _FUNCTIONAL_LINKS_NEAR_OBJECT,
@@ -339,7 +340,7 @@ class _Checker:
                 g = clusters[sel]
                 T = frames[s][:, cm.cluster_link[g]]  # (B, G, 4, 4)
                 cpos[:, sel] = np.einsum("bgij,gj->bgi", T[:, :, :3, :3], cm.cluster_center[g]) + T[:, :, :3, 3]
-        d = np.linalg.norm(centers[:, :, None, :] - cpos[:, None, :, :], axis=3)
+        d = vector_norms(centers[:, :, None, :] - cpos[:, None, :, :])
         bound = d - radii[None, :, None] - cm.cluster_radius[clusters][None, None, :]  # (B, K, G)
         near_cluster = bound.min(axis=1) < (self.threshold + cm.margin if floor is None else floor)  # (B, G)
         gap = np.where(near_cluster, np.inf, bound.min(axis=1)).min(axis=1, initial=np.inf)
@@ -358,7 +359,7 @@ class _Checker:
                     rows = np.broadcast_to(b_idx[:, None], m.shape)[sel]
                     T = frames[s][rows, link[sel]]  # (n, 4, 4)
                     pos[sel] = np.einsum("nij,nj->ni", T[:, :3, :3], cm.sphere_center[m[sel]]) + T[:, :3, 3]
-            dd = np.linalg.norm(centers[b_idx][:, :, None, :] - pos[:, None, :, :], axis=3)  # (R, K, Kmax)
+            dd = vector_norms(centers[b_idx][:, :, None, :] - pos[:, None, :, :])  # (R, K, Kmax)
             fine = dd - radii[None, :, None] - cm.sphere_radius[m][:, None, :]
             fine = np.where(valid[:, None, :], fine, np.inf).min(axis=(1, 2))
             np.minimum.at(gap, b_idx, fine)

@@ -43,6 +43,7 @@ import numpy as np
 from scipy import ndimage
 
 from regrasp.errors import ConfigError, RobotDescriptionError, ShapeError, UnknownNameError
+from regrasp.geometry.norms import vector_norms
 from regrasp.robot.kinematics import ArmKinematics, quat_wxyz_to_matrix
 from regrasp.typing import FloatArray, check_array, check_points
 
@@ -96,7 +97,7 @@ def geom_signed_distance(gtype: int, size: FloatArray, points: FloatArray) -> Fl
     """
     p = np.asarray(points, dtype=np.float64)
     if gtype == _SPHERE:
-        return np.linalg.norm(p, axis=1) - size[0]
+        return vector_norms(p) - size[0]
     if gtype == _CAPSULE:
         z = np.clip(p[:, 2], -size[1], size[1])
         return np.sqrt(p[:, 0] ** 2 + p[:, 1] ** 2 + (p[:, 2] - z) ** 2) - size[0]
@@ -108,7 +109,7 @@ def geom_signed_distance(gtype: int, size: FloatArray, points: FloatArray) -> Fl
         return p[:, 2].copy()
     else:
         raise ShapeError("geom type", expected="box, sphere, capsule, cylinder or plane", got=str(gtype))
-    outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+    outside = vector_norms(np.maximum(q, 0.0))
     inside = np.minimum(np.max(q, axis=1), 0.0)
     return outside + inside
 
@@ -441,7 +442,7 @@ class DistanceField:
         shape = np.array(self.values.shape)
         g = (p - self.origin) / self.voxel_size
         gc = np.clip(g, 0.0, shape - 1.0)
-        off_grid = np.linalg.norm(g - gc, axis=1) * self.voxel_size
+        off_grid = vector_norms(g - gc) * self.voxel_size
         i0 = np.minimum(np.floor(gc).astype(np.int64), np.maximum(shape - 2, 0))
         f = gc - i0
         i1 = np.minimum(i0 + 1, shape - 1)
@@ -1040,7 +1041,7 @@ class CollisionModel:
             link_levels.append((f, coarse, 2.0 * st.field_slack[f]))
         if len(h.link_pairs):
             li, lj = h.link_pairs[:, 0], h.link_pairs[:, 1]
-            gap = np.linalg.norm(lpos[:, li] - lpos[:, lj], axis=2) - h.link_radius[li] - h.link_radius[lj]
+            gap = vector_norms(lpos[:, li] - lpos[:, lj]) - h.link_radius[li] - h.link_radius[lj]
             link_levels.append((-1, gap, _PAIR_SLACK))
         for _, coarse, _ in link_levels:
             best = np.minimum(best, np.where(coarse < self.margin, np.inf, coarse).min(axis=1, initial=np.inf))
@@ -1065,7 +1066,7 @@ class CollisionModel:
                 rows = np.broadcast_to(b_idx[:, None], items.shape)[valid]
                 it = items[valid]
                 ci, cj = self.pairs[it, 0], self.pairs[it, 1]
-                value = (np.linalg.norm(cpos[rows, ci] - cpos[rows, cj], axis=1)
+                value = (vector_norms(cpos[rows, ci] - cpos[rows, cj])
                          - self.cluster_radius[ci] - self.cluster_radius[cj])
             near = value < self.margin
             np.minimum.at(best, rows[~near], value[~near])
@@ -1200,7 +1201,7 @@ class CollisionModel:
             if stype == _PLANE:
                 bound = (centre - sT[:3, 3]) @ sT[:3, 2] - reach
             else:
-                bound = np.linalg.norm(centre - sT[:3, 3], axis=1) - reach - _shape_radius(stype, ssize)
+                bound = vector_norms(centre - sT[:3, 3]) - reach - _shape_radius(stype, ssize)
             rows = np.flatnonzero(bound - _PAIR_SLACK < cap)
             if not len(rows):
                 continue
@@ -1260,14 +1261,14 @@ class CollisionModel:
         rows = b_idx[:, None]
         pi, pj = spos[rows, si_], spos[rows, sj_]  # (C, K, 3)
         ri, rj = self.sphere_radius[si_], self.sphere_radius[sj_]
-        bi = np.linalg.norm(pi - cpos[b_idx, cj][:, None], axis=2) - ri - self.cluster_radius[cj][:, None]
-        bj = np.linalg.norm(pj - cpos[b_idx, ci][:, None], axis=2) - rj - self.cluster_radius[ci][:, None]
+        bi = vector_norms(pi - cpos[b_idx, cj][:, None]) - ri - self.cluster_radius[cj][:, None]
+        bj = vector_norms(pj - cpos[b_idx, ci][:, None]) - rj - self.cluster_radius[ci][:, None]
         keep_i = vi & (bi - _PAIR_SLACK < cap[:, None])
         keep_j = vj & (bj - _PAIR_SLACK < cap[:, None])
         c, a, b = np.nonzero(keep_i[:, :, None] & keep_j[:, None, :])
         out = np.full(len(b_idx), np.inf)
         if len(c):
-            d = np.linalg.norm(pi[c, a] - pj[c, b], axis=1) - ri[c, a] - rj[c, b]
+            d = vector_norms(pi[c, a] - pj[c, b]) - ri[c, a] - rj[c, b]
             starts = np.concatenate([[0], np.flatnonzero(np.diff(c)) + 1])
             out[c[starts]] = np.minimum.reduceat(d, starts)
         if not (self.narrowphase and self.cluster_shapes):
@@ -1548,7 +1549,7 @@ def _sdf_rows(gtype: int, sizes: FloatArray, local: FloatArray) -> FloatArray:
     """Signed distances of points (C, 3) (each in its own primitive's frame) to primitives of sizes (C, 3)."""
     p = local
     if gtype == _SPHERE:
-        return np.linalg.norm(p, axis=1) - sizes[:, 0]
+        return vector_norms(p) - sizes[:, 0]
     if gtype == _CAPSULE:
         z = np.clip(p[:, 2], -sizes[:, 1], sizes[:, 1])
         return np.sqrt(p[:, 0] ** 2 + p[:, 1] ** 2 + (p[:, 2] - z) ** 2) - sizes[:, 0]
@@ -1558,7 +1559,7 @@ def _sdf_rows(gtype: int, sizes: FloatArray, local: FloatArray) -> FloatArray:
         q = np.stack([np.hypot(p[:, 0], p[:, 1]) - sizes[:, 0], np.abs(p[:, 2]) - sizes[:, 1]], axis=1)
     else:
         q = np.abs(p) - sizes
-    return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(np.max(q, axis=1), 0.0)
+    return vector_norms(np.maximum(q, 0.0)) + np.minimum(np.max(q, axis=1), 0.0)
 
 
 def _box_plane_clearance(T_box: FloatArray, half: FloatArray, T_plane: FloatArray) -> FloatArray:
@@ -1577,7 +1578,7 @@ def _boxes_overlap(Ta: FloatArray, ha: FloatArray, Tb: FloatArray, hb: FloatArra
     axes += [np.cross(A[:, :, i], B[:, :, j]) for i in range(3) for j in range(3)]
     overlap = np.ones(len(Ta), dtype=bool)
     for L in axes:
-        norm = np.linalg.norm(L, axis=1)
+        norm = vector_norms(L)
         ok = norm > 1e-9  # parallel edges give no axis
         Ln = L / np.where(ok, norm, 1.0)[:, None]
         ra = np.sum(ha * np.abs(np.einsum("cij,ci->cj", A, Ln)), axis=1)
