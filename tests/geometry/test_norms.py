@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from regrasp.geometry.norms import vector_norms
+from regrasp.geometry.norms import vector_dots, vector_norms
 
 _FLOATS = st.floats(-1e3, 1e3, allow_nan=False, width=64)
 
@@ -33,3 +33,11 @@ def test_batches_and_views_equal_linalg_norm_bitwise(shape):
 def test_other_lengths_fall_back():
     x = np.random.default_rng(0).normal(size=(9, 5))
     np.testing.assert_array_equal(vector_norms(x), np.linalg.norm(x, axis=-1))
+
+
+@settings(max_examples=60, deadline=None)
+@given(a=arrays(np.float64, st.tuples(st.integers(0, 30), st.integers(1, 3)), elements=_FLOATS), data=st.data())
+def test_row_dots_equal_numpy_sum_bitwise(a, data):
+    b = data.draw(arrays(np.float64, a.shape, elements=_FLOATS))
+    np.testing.assert_array_equal(vector_dots(a, b), np.sum(a * b, axis=-1))
+    np.testing.assert_array_equal(vector_dots(a, b[:1]), np.sum(a * b[:1], axis=-1))  # broadcast row

@@ -21,6 +21,7 @@ import numpy as np
 from regrasp.config import option
 from regrasp.errors import ConfigError, TooFewPointsError
 from regrasp.geometry.icp import RegistrationTarget, register, register_multi
+from regrasp.geometry.norms import vector_norms
 from regrasp.geometry.pointcloud import box_mask
 from regrasp.geometry.rotations import rotations_about_axis
 from regrasp.geometry.transforms import check_pose, invert
@@ -51,10 +52,10 @@ def _points_near(frame: RGBDFrame, centre: FloatArray, radius: float) -> FloatAr
     if cached is None or float(np.linalg.norm(centre - cached[0])) + radius > cached[1] - 1e-9:
         points = frame.points_world()
         big = radius + _NEIGHBOURHOOD_SLACK
-        cached = (centre.copy(), big, points[np.linalg.norm(points - centre, axis=1) < big])
+        cached = (centre.copy(), big, points[vector_norms(points - centre) < big])
         _NEIGHBOURHOODS[frame] = cached
     near = cached[2]
-    return near[np.linalg.norm(near - centre, axis=1) < radius]
+    return near[vector_norms(near - centre) < radius]
 
 
 @dataclass(frozen=True)
@@ -125,7 +126,7 @@ def refine_in_hand(
         check_array("model_points_obj", model_points_obj, ("M", 3)), voxel=0.003)
     # The object's neighbourhood: a ball around the expected pose of the model's centre.
     centre_world = T_exp[:3, :3] @ target.centroid + T_exp[:3, 3]
-    radius = float(np.max(np.linalg.norm(target.points - target.centroid, axis=1)))
+    radius = float(np.max(vector_norms(target.points - target.centroid)))
     points = _points_near(frame, centre_world, radius + config.crop_margin_m)
     if table_z is not None:
         if not np.isfinite(table_z):

@@ -42,6 +42,7 @@ from scipy.spatial.transform import Rotation
 
 from regrasp.config import option
 from regrasp.errors import ConfigError, InvalidPoseError, RegistrationError
+from regrasp.geometry.norms import vector_dots, vector_norms
 from regrasp.shape.field import DeformationField, polar_rotation
 from regrasp.shape.lbfgs import minimize_lbfgsb
 from regrasp.shape.space import ShapeSpace
@@ -364,9 +365,9 @@ class _Problem:
             a = (sp_world + self.state.t - self.pivot) @ Rw.T
         r = a + self.pivot + shift - self.obs
         # M r with M = a I + (1 - a) n n^T, without forming the (N, 3, 3) matrices.
-        nr = np.sum(self.normals * r, axis=1)
+        nr = vector_dots(self.normals, r)  # np.sum(normals * r, axis=1), the same bits, faster
         Mr = self.tangent * r + ((1.0 - self.tangent) * nr)[:, None] * self.normals
-        d = np.sqrt(np.maximum(np.sum(r * Mr, axis=1), 0.0))
+        d = np.sqrt(np.maximum(vector_dots(r, Mr), 0.0))
         return omega, Rw, s, z, sp_world, a, Mr, d
 
     def cost_and_grad(self, x: npt.NDArray[np.float64]) -> tuple[float, npt.NDArray[np.float64]]:
@@ -450,7 +451,7 @@ def _warped_normals(normals: npt.NDArray[np.float64], field_jac: npt.NDArray[np.
     # Normals move with the field: n' ~ (I + dD/dx)^-T n.
     J = np.eye(3) + (field_jac.reshape(-1, field_jac.shape[3]) @ np.concatenate([[1.0], z])).reshape(-1, 3, 3)
     out = np.linalg.solve(np.transpose(J, (0, 2, 1)), normals[:, :, None])[:, :, 0]
-    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
+    return out / np.maximum(vector_norms(out)[:, None], 1e-12)
 
 
 def _normals(model: _Model, z: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -485,7 +486,7 @@ def _fit(
         keep = np.arange(world.shape[0])
         if camera is not None:
             # Only the side facing the camera can have produced the observed points.
-            facing = np.flatnonzero(np.sum(n_world * (camera - world), axis=1) > 0.0)
+            facing = np.flatnonzero(vector_dots(n_world, camera - world) > 0.0)
             if facing.size >= MIN_OBSERVED_POINTS:
                 keep = facing
         idx = keep[_nearest(world[keep], obs)]
@@ -521,7 +522,7 @@ def _fit(
         state = new_state
         settled = abs(previous - cost) <= cfg.cost_tolerance * abs(cost)
         previous = cost
-        if float(np.max(np.linalg.norm(motion, axis=1))) < cfg.tolerance or settled:
+        if float(np.max(vector_norms(motion))) < cfg.tolerance or settled:
             converged = True
             break
     return state, cost, converged, it, rms
