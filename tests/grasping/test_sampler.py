@@ -100,7 +100,8 @@ def test_no_grasp_on_a_thin_rods_tip(gripper):
     shape = trimesh.boolean.union([body, rod])
     tip = 0.045 + 0.14 - 0.002
     assert shape.is_watertight
-    cfg = SupportSamplerConfig(max_grasps=40, quality_threshold=0.0)
+    # The rod is thinner than min_part_width's default: the pad test alone is checked here.
+    cfg = SupportSamplerConfig(max_grasps=40, quality_threshold=0.0, min_part_width=0.0)
     r = sample_support_grasps(shape, np.eye(4), rng=np.random.default_rng(3), gripper=gripper, config=cfg)
     ys = np.array([g.T_obj_grasp[1, 3] for g in r.grasps])
     on_rod = ys > 0.05
@@ -108,7 +109,8 @@ def test_no_grasp_on_a_thin_rods_tip(gripper):
     # The paired fingers sit 3.7 cm either side of the centre: none may hang off the tip.
     assert np.all(ys[on_rod] < tip - 0.037)
     # Without the pad-contact test the sampler does take the tip.
-    loose = SupportSamplerConfig(max_grasps=40, quality_threshold=0.0, min_pad_contact=0.0, min_pad_coverage=0.0)
+    loose = SupportSamplerConfig(max_grasps=40, quality_threshold=0.0, min_pad_contact=0.0, min_pad_coverage=0.0,
+                                 min_part_width=0.0)
     r2 = sample_support_grasps(shape, np.eye(4), rng=np.random.default_rng(3), gripper=gripper, config=loose)
     assert max(g.T_obj_grasp[1, 3] for g in r2.grasps) > tip - 0.037
     assert r.counts["pads"] > 0 and REJECTIONS.index("pads") in r.candidate_reason
@@ -192,8 +194,9 @@ def test_side_views_when_the_top_view_fails(gripper):
     assert shape.is_watertight
     with pytest.raises(NoSupportGraspError):
         sample_support_grasps(shape, np.eye(4), rng=np.random.default_rng(0), gripper=gripper,
-                              config=SupportSamplerConfig(extra_views=0))
-    cfg = SupportSamplerConfig(extra_views=2, side_elevation_deg=0.0)
+                              config=SupportSamplerConfig(extra_views=0, min_part_width=0.0))
+    # The 2.4 cm pole is thinner than min_part_width's default: the views alone are checked here.
+    cfg = SupportSamplerConfig(extra_views=2, side_elevation_deg=0.0, min_part_width=0.0)
     r = sample_support_grasps(shape, np.eye(4), rng=np.random.default_rng(0), gripper=gripper, config=cfg)
     assert r.counts["views"] == 3 and np.all(r.selected_view > 0)
     for g in r.grasps:
@@ -239,3 +242,100 @@ def test_tilted_views_approach_from_the_reference(gripper):
                               config=SupportSamplerConfig(top_view=False))
     with pytest.raises(ConfigError):
         SupportSamplerConfig(view_tilts_deg=(95.0,))
+
+
+def _hexagonal_prism_on_a_face(radius: float, length: float) -> trimesh.Trimesh:
+    """A hexagonal prism lying along the object's y axis on one of its faces: at mid-height a vertex edge on either
+    side, above and below it faces whose normals lie 30 degrees from the horizontal."""
+    prism = trimesh.creation.cylinder(radius=radius, height=length, sections=6)
+    prism.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, (1, 0, 0)))
+    prism.apply_translation((0.0, 0.0, -prism.bounds[0, 2]))
+    return prism
+
+
+def test_only_robust_force_closure_is_selectable(gripper):
+    """A grasp across a hexagon's side edges is in closure as sampled but loses it under pose noise (its faces lie 30
+    deg from the closing line, the cone atan(0.6) = 31 deg): a stricter min_closure_rate drops more of the same
+    candidates (the same draws: the rate is applied after scoring) and every grasp it keeps clears it."""
+    prism = _hexagonal_prism_on_a_face(0.035, 0.2)
+    rates: dict[float, list[float]] = {}
+    dropped: dict[float, int] = {}
+    for floor in (0.0, 0.8):
+        cfg = SupportSamplerConfig(min_closure_rate=floor)
+        r = sample_support_grasps(prism, np.eye(4), rng=np.random.default_rng(0), gripper=gripper, config=cfg)
+        rates[floor] = [g.info["force_closure_rate"] for g in r.grasps]
+        dropped[floor] = r.counts["no_closure"]
+        assert all(rate >= floor for rate in rates[floor])
+    assert min(rates[0.0]) < 0.8  # the loose floor keeps fragile grasps, the strict one drops them
+    assert dropped[0.8] > dropped[0.0]
+
+
+def test_min_closure_rate_is_a_fraction():
+    with pytest.raises(ConfigError):
+        SupportSamplerConfig(min_closure_rate=1.5)
+
+
+def _box_with_rod() -> trimesh.Trimesh:
+    """A 9 cm box with a rod 2 cm thick sticking 14 cm out of it along +y."""
+    body = box_on_table((0.09, 0.09, 0.06))
+    rod = trimesh.creation.box((0.02, 0.14, 0.025))
+    rod.apply_translation((0.0, 0.045 + 0.07 - 0.002, 0.0325))
+    return trimesh.boolean.union([body, rod])
+
+
+def test_thin_parts_are_the_last_resort(gripper):
+    """With min_part_width 3.5 cm no grasp takes the 2 cm rod while the box offers one (without the rule some do); a
+    rod alone is still grasped (the last resort), across its 2 cm."""
+    shape = _box_with_rod()
+    base = dict(max_grasps=40, quality_threshold=0.0)
+    loose = sample_support_grasps(shape, np.eye(4), rng=np.random.default_rng(3), gripper=gripper,
+                                  config=SupportSamplerConfig(**base, min_part_width=0.0))
+    assert any(g.T_obj_grasp[1, 3] > 0.05 for g in loose.grasps)
+    r = sample_support_grasps(shape, np.eye(4), rng=np.random.default_rng(3), gripper=gripper,
+                              config=SupportSamplerConfig(**base, min_part_width=0.035))
+    assert r.grasps and all(g.width >= 0.035 for g in r.grasps)
+    assert all(g.T_obj_grasp[1, 3] < 0.05 for g in r.grasps)
+    rod = box_on_table((0.02, 0.2, 0.025))
+    alone = sample_support_grasps(rod, np.eye(4), rng=np.random.default_rng(0), gripper=gripper,
+                                  config=SupportSamplerConfig(min_part_width=0.035))
+    assert alone.grasps and all(abs(g.width - 0.02) < 0.003 for g in alone.grasps)
+
+
+def test_min_part_width_is_a_length():
+    with pytest.raises(ConfigError):
+        SupportSamplerConfig(min_part_width=-0.01)
+
+
+class _RodOnlyArm:
+    """Reaches only grasps whose centre lies beyond ``y_min`` (on the rod of :func:`_box_with_rod`); hands always
+    clear of the table."""
+
+    T_world_functional = None
+
+    def __init__(self, y_min: float) -> None:
+        self.y_min = y_min
+
+    def hand_clear(self, T_world_grasp: np.ndarray) -> np.ndarray:
+        return np.ones(len(T_world_grasp), dtype=bool)
+
+    def hand_free(self, T_world_grasp: np.ndarray) -> np.ndarray:
+        return self.hand_clear(T_world_grasp)
+
+    def reachable(self, T_world_grasp: np.ndarray, *, rng: np.random.Generator) -> np.ndarray:
+        return T_world_grasp[:, 1, 3] > self.y_min
+
+
+def test_the_fallback_takes_a_thin_part_only_when_nothing_wider_is_reached(gripper):
+    """The arm reaches the box: no grasp of the 2 cm rod is selected. It reaches only the rod: the first pass (thin
+    parts left out) reaches nothing, the fallback takes the rod and its grasps come first."""
+    shape = _box_with_rod()
+    cfg = SupportSamplerConfig(extra_views=0, variant_tilts_deg=(), min_part_width=0.035)
+    kw = dict(gripper=gripper, table_z=0.0, config=cfg)
+    box = sample_support_grasps(shape, np.eye(4), rng=np.random.default_rng(3), reach=_RodOnlyArm(-1.0), **kw)
+    assert "fallback" not in box.counts  # reached at once: no second pass
+    assert all(g.width >= 0.035 for g in box.grasps)
+    rod = sample_support_grasps(shape, np.eye(4), rng=np.random.default_rng(3), reach=_RodOnlyArm(0.05), **kw)
+    assert rod.counts["fallback"] == 1
+    reached = [g for g in rod.grasps if g.info["reachable"] > 0]
+    assert reached and all(g.T_obj_grasp[1, 3] > 0.05 and g.width < 0.035 for g in reached)
+    assert rod.grasps[0].info["reachable"] > 0

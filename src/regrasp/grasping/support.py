@@ -21,15 +21,19 @@ Pipeline (each step in its own module):
    robot (``functional_hand_test``: or overlap the functional hand at its grasp) in both turns are dropped
    here, before the random subset of the mesh stage is drawn.
 3. :mod:`.quality` -- on the mesh: finger-pad contact area (no grasp by a thin tip), then the robust
-   antipodal margin under pose noise times a gravity-torque factor (replacing GQ-CNN's prior).
+   antipodal margin under pose noise times a gravity-torque factor (replacing GQ-CNN's prior). With
+   ``min_part_width`` / ``min_closure_rate`` (off by default), parts thinner than it (a can's spout or
+   handle) and grasps in force closure under fewer of the pose perturbations are left to the fallback of
+   step 4: the last resort.
 4. With a ``reach``: the best separated candidates are asked whether the arm reaches them (IK, both turns),
    until a few pass in a few places (``reach_regions``: a retry excludes the grasps near the failed one);
    the selection takes those first (on the settled scenes of the trials every selected grasp of 11-22 of
    90 watering cans and mugs was out of the arm's reach). Candidates near grasps that failed before
    (``exclude_obj``) are neither tested nor selected.
    With fewer than ``fallback_below`` reached (apart from the functional grasp), everything once more with
-   candidates whose hand fails the image stage's hand test lifted off the table (``fallback_hand_lifts``)
-   and the reach's larger IK budget (``reach.fallback()``), that set taken when it reached more.
+   candidates whose hand fails the image stage's hand test lifted off the table (``fallback_hand_lifts``),
+   thin parts and fragile closures allowed (with ``min_part_width`` / ``min_closure_rate``), and the reach's
+   larger IK budget (``reach.fallback()``), that set taken when it reached more.
 5. :mod:`.selection` -- greedy choice with 1 cm horizontal separation (among the grasps of one view
    with ``separate_views``), threshold stop after ten grasps, every view keeping at least
    ``min_grasps_per_view``, each grasp doubled by its 180-degree turn about the approach axis.
@@ -68,7 +72,8 @@ from regrasp.typing import FloatArray, check_array
 #: hand would hit the table or the robot (with ``functional_hand_test``: or overlap the functional hand at its
 #: grasp), in both turns of the grasp),
 #: then the finger-pad contact test
-#: (thin tips, edges) and no force closure of the nominal grasp or a width outside the gripper's range.
+#: (thin tips, edges) and no robust force closure (fewer than ``min_closure_rate`` of the pose perturbations in
+#: closure) or a width outside the gripper's range.
 REJECTIONS: tuple[str, ...] = IMAGE_REJECTIONS + ("pads", "no_closure")
 
 __all__ = ["REJECTIONS", "GraspReach", "SupportSamplerConfig", "SupportGraspResult", "sample_support_grasps"]
@@ -110,6 +115,25 @@ class SupportSamplerConfig:
     sigma_translation: float = option(0.003, "Std of the grasp-centre noise per axis (m).")
     sigma_rotation_deg: float = option(5.0, "Std of the grasp-rotation noise per axis (deg).")
     torque_length: float = option(0.04, "Length scale of the gravity-torque factor (m).")
+    min_part_width: float = option(
+        0.0, "Least width (m) of a supportive grasp, above the gripper's own least (1.4 cm), except in the fallback "
+        "pass (fallback_below: where no wider grasp is reached) or, without a reach test, where nothing else is found: "
+        "a part thinner than this (a watering can's spout or handle, 2-3 cm) lies between the pads only where the "
+        "registration's error (1-2 cm) spares it. Traced evaluation trials: all 6 supportive grasps of can spouts and "
+        "handles 2.0-3.0 cm wide closed on nothing (the can pushed 7-43 mm, the re-plan from there found no grasp); "
+        "15 of 20 on bodies 6-14 cm held, their 5 misses after registration errors of 28-161 mm or a 30 cm push. Off "
+        "by default: with 0.035 (and min_closure_rate 0.5) bench plan --rest on 90 cans planned 0.856 against 0.889 "
+        "(the fallback taken in 20 scenes, sampling CPU median 0.54 against 0.45 s), 0.811 without the fallback's "
+        "relaxation, and 5 replayed can trials ended no better (3 that had succeeded failed further on with other "
+        "grasps). The image stage pairs edges only at the widths kept.")
+    min_closure_rate: float = option(
+        0.0, "Least fraction of the pose perturbations (nominal included) in force closure for a candidate to be "
+        "selectable, except in the fallback pass (fallback_below) or, without a reach test, where nothing else is "
+        "found: a grasp in closure only as sampled has no hold to spare for the registration's error (the "
+        "evaluation's supportive grasps with 1 of 8 in closure, robust margin 0.00-0.01, closed on nothing on a spray "
+        "bottle and a watering can). Off by default, see min_part_width (0.5 alone, 10 replayed trials: the spray "
+        "bottle's then found no grasp, the same failure, the can's took another fragile one; of 7 that had "
+        "succeeded, 2 failed further on with other grasps).")
     min_pad_contact: float = option(0.25, "Least fraction of a finger pad's rays touching the object.")
     min_pad_coverage: float = option(0.4, "Least fraction of a finger pad's width touching the object (two of its "
                                      "five columns: a paired finger may overhang the end of a short body, a mug "
@@ -207,7 +231,7 @@ class SupportSamplerConfig:
                 raise ConfigError(name, expected="a finite value > 0", got=repr(v))
         if not 0.0 < self.depth_fraction <= 1.0:
             raise ConfigError("depth_fraction", expected="in (0, 1]", got=repr(self.depth_fraction))
-        for name in ("min_pad_contact", "min_pad_coverage"):
+        for name in ("min_pad_contact", "min_pad_coverage", "min_closure_rate"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ConfigError(name, expected="a fraction in [0, 1]", got=repr(v))
@@ -227,6 +251,8 @@ class SupportSamplerConfig:
         if not (np.isfinite(self.pad_slide_step) and self.pad_slide_step > 0) or self.pad_slide_steps < 0:
             raise ConfigError("pad sliding", expected="pad_slide_step > 0 m and pad_slide_steps >= 0",
                               got=f"{self.pad_slide_step}, {self.pad_slide_steps}")
+        if not (np.isfinite(self.min_part_width) and self.min_part_width >= 0):
+            raise ConfigError("min_part_width", expected="a finite length >= 0 m", got=repr(self.min_part_width))
         if self.fallback_below < 0:
             raise ConfigError("fallback_below", expected=">= 0", got=repr(self.fallback_below))
         if self.min_grasps_per_view < 0:
@@ -512,13 +538,15 @@ def sample_support_grasps(
     first = _useful_reached(result, reach, T_world_obj, cfg) if reach is not None else 0
     if reach is not None and cfg.fallback_hand_lifts and not cfg.hand_lifts and first < cfg.fallback_below:
         # (Almost) nothing reached apart from the functional grasp: once more with the hands lifted off the table
-        # (a low, flat body), the reach's larger IK budget (its fallback()) and new draws, taken only when that
-        # reaches more, so that every scene reaching fallback_below candidates keeps exactly its first set.
+        # (a low, flat body), the reach's larger IK budget (its fallback()), thin parts and fragile closures allowed
+        # (min_part_width, min_closure_rate: the last resort) and new draws, taken only when that reaches more, so
+        # that every scene reaching fallback_below candidates keeps exactly its first set.
         more = getattr(reach, "fallback", None)
         try:
             lifted: SupportGraspResult | None = sample_support_grasps(
                 caster, T_world_obj, rng=_independent(rng), table_z=table_z, gripper=grip,
-                config=dataclasses.replace(cfg, hand_lifts=cfg.fallback_hand_lifts), reference_world=reference_world,
+                config=dataclasses.replace(cfg, hand_lifts=cfg.fallback_hand_lifts, min_part_width=0.0,
+                                           min_closure_rate=0.0), reference_world=reference_world,
                 reach=more() if more is not None else reach, exclude_obj=exclude_obj, exclude_radius=exclude_radius)
         except NoSupportGraspError:
             lifted = None
@@ -529,6 +557,12 @@ def sample_support_grasps(
             result = lifted
         result.timings["total"] = time.perf_counter() - t0
         grasps = result.grasps
+    if not grasps and reach is None and (cfg.min_part_width > 0.0 or cfg.min_closure_rate > 0.0):
+        # Without a reach test there is no fallback pass: thin parts and fragile closures, the last resort, here.
+        return sample_support_grasps(caster, T_world_obj, rng=rng, table_z=table_z, gripper=grip,
+                                     config=dataclasses.replace(cfg, min_part_width=0.0, min_closure_rate=0.0),
+                                     reference_world=reference_world, exclude_obj=exclude_obj,
+                                     exclude_radius=exclude_radius)
     if not grasps:
         steps = ", ".join(f"{k} {v}" for k, v in counts.items())
         err = NoSupportGraspError("supportive grasp sampling", expected="at least one grasp in force closure",
@@ -749,7 +783,11 @@ def _score_view(
             test = reach.hand_free if cfg.functional_hand_test else reach.hand_clear
             return np.asarray(test(Tw) | test(Tw @ _TURN), dtype=bool)
 
-    cands = sample_image_candidates(view, grip, cfg.image_params(tilted=tilted), rng, caster=caster,
+    # The image stage pairs edges only at widths the mesh stage may keep, so that its random subset is drawn from them.
+    lo, hi = _width_range(grip, cfg)
+    grip_image = grip if (lo, hi) == (grip.min_width, grip.max_width) else dataclasses.replace(
+        grip, min_width=lo, max_width=hi)
+    cands = sample_image_candidates(view, grip_image, cfg.image_params(tilted=tilted), rng, caster=caster,
                                     hand_clear=hand_clear)
     for key, value in {**cands.counts, "pads": 0, "slid": 0, "no_closure": 0}.items():  # "hand" among the image's
         counts[key] = counts.get(key, 0) + value
@@ -782,10 +820,12 @@ def _score_view(
     centre_k = contacts.mean(axis=1)
     width_k = np.linalg.norm(contacts[:, 1] - contacts[:, 0], axis=1)
     T_k = _frames(centre_k, x[keep], z[keep])
-    fits = (width_k >= grip.min_width) & (width_k <= grip.max_width)
+    fits = (width_k >= lo) & (width_k <= hi)
     q = robust_quality(caster, T_k, width_k, grip, cfg.quality_params(), centre_of_mass=centre_of_mass,
                        up_obj=up_obj, rng=rng)
-    score = np.where(fits, q.quality, 0.0)
+    # Robust, not nominal, force closure (Dex-Net's label): a grasp that holds only where it was sampled is dropped
+    # here, so that the reach test goes on to grasps that hold (it stops once reach_wanted are reached).
+    score = np.where(fits & (q.force_closure_rate >= cfg.min_closure_rate), q.quality, 0.0)
     quality_all[todo[keep]] = score
     reason[todo[keep[score <= 0]]] = REJECTIONS.index("no_closure")
     counts["no_closure"] += int((score <= 0).sum())
@@ -793,6 +833,11 @@ def _score_view(
     info = {"robust_margin": q.robust_margin, "force_closure_rate": q.force_closure_rate,
             "torque_factor": q.torque_factor, "pad_contact": pads.fraction[keep], "pad_coverage": pads.coverage[keep]}
     return _ViewScores(T_k, width_k, score, contacts, info, cands.uv, quality_all, reason, cands.edges_uv)
+
+
+def _width_range(grip: SupportGripper, cfg: SupportSamplerConfig) -> tuple[float, float]:
+    """The widths (m) a supportive grasp may have: the gripper's range, and at least ``min_part_width``."""
+    return max(grip.min_width, cfg.min_part_width), grip.max_width
 
 
 def _centre_of_mass(mesh: trimesh.Trimesh) -> FloatArray:
