@@ -136,3 +136,34 @@ def test_a_pipeline_with_no_worker_thread_is_refused() -> None:
 
     with pytest.raises(ConfigError, match="workers"):
         RegraspPipeline(RobotModel.default(), "spray_bottle", PipelineConfig(workers=0))
+
+
+@pytest.mark.parametrize("prior, expect_turned", [(0.0, True), (0.07, False)])
+def test_a_turned_copy_must_beat_the_expected_pose_by_the_turn_prior(monkeypatch: pytest.MonkeyPatch, prior: float,
+                                                                     expect_turned: bool) -> None:
+    """Fit and free space nearly tie (a can whose spout the gripper hides): the prior keeps the expected pose."""
+    import dataclasses
+
+    import regrasp.perception.consistency as consistency
+    import regrasp.perception.inhand as inhand
+
+    T_exp = np.eye(4)
+    T_exp[:3, 3] = (0.5, 0.0, 1.0)
+
+    def half_turn(T: np.ndarray) -> bool:
+        return _angle_deg(T, T_exp) > 150.0
+
+    def refine(frame: object, target: object, T0: np.ndarray, T_hand: object, **kwargs: object) -> inhand.InHandResult:
+        # The ICP leaves each start where it is; the half-turned copies fit 0.03 better (out of 1).
+        return inhand.InHandResult(np.asarray(T0), np.eye(4), 0.80 if half_turn(T0) else 0.77, 500)
+
+    def consistent(frame: object, points: object, T: np.ndarray, **kwargs: object) -> consistency.Consistency:
+        return consistency.Consistency(free_space=0.0, below_table=0.0)
+
+    monkeypatch.setattr(inhand, "refine_in_hand", refine)
+    monkeypatch.setattr(consistency, "view_consistency", consistent)
+    pipeline = _pipeline()
+    pipeline.config = dataclasses.replace(pipeline.config, inhand_turn_prior=prior)
+    points = np.random.default_rng(0).normal(size=(200, 3)) * 0.03
+    res = pipeline._consistent_in_hand(None, SimpleNamespace(model_points=points), T_exp, np.eye(4))  # type: ignore[arg-type]
+    assert half_turn(res.T_world_obj) == expect_turned

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -119,6 +120,14 @@ class PipelineConfig:
         "the winner by fit less free-space violations; off: the best fit of the in-hand refinement's own "
         "hypotheses. On 12 can and mug trials it chose better twice (mugs 61 -> 4 mm, 175 -> 11 deg), worse once "
         "(a can 17 -> 206 mm) and the same 9 times.")
+    inhand_turn_prior: float = option(
+        0.07, "In-hand ICP ranking (inhand_consistency): a turned copy's score loses this much per half turn away "
+        "from the expected pose (the first view's, carried by the grasp). Where the gripper hides a can's spout, "
+        "fit and free space tie between the can and the can turned about its axis: of 27 in-hand measurements "
+        "of 20 novel watering cans, the ranking without it left 20 within 30 deg of the truth, with 0.07 22 (two "
+        "turned-round picks kept as expected, no first-view flip left undone), with 0.1 22 (one undone), 0.4 24 "
+        "(one undone); on 9 mug measurements 0.07 chose as 0 did, 0.4 worse twice. It stays below the 0.076 by "
+        "which a mug's handle, in clear view, tells the true pose from the half-turned one.")
     inhand_registration: bool = option(
         False, "After the in-hand ICP, register the shape space again to the in-hand view. Off: on 12 can and mug "
         "trials it helped where the in-hand ICP was poor (a mug handle 12 -> 1 mm, a can 39 -> 23 mm of functional "
@@ -621,7 +630,9 @@ class RegraspPipeline:
             except RegistrationError:  # this turn leaves no observed point near the model: not a candidate
                 return None
             free = view_consistency(frame, perceived.model_points, res.T_world_obj, table_z=None).free_space
-            return res.inlier_fraction - 2.0 * free, res
+            cos = (float(np.trace(res.T_world_obj[:3, :3] @ T_exp[:3, :3].T)) - 1.0) / 2.0
+            turn = math.acos(min(1.0, max(-1.0, cos))) / math.pi  # 0: as expected .. 1: turned half round
+            return res.inlier_fraction - 2.0 * free - self.config.inhand_turn_prior * turn, res
 
         starts = []
         for R in turns:
