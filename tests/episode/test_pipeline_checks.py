@@ -74,8 +74,8 @@ def test_a_retry_leaves_the_failed_grasps_out_of_the_sampling_itself(monkeypatch
     planned: list[list[Grasp]] = []
     world = SimpleNamespace(support_shoulder=None, grasp_poses=None)
     pipe = SimpleNamespace(world=world, table_z=0.8, gripper=None, config=SimpleNamespace(plan_resamples=0),
-                           _handover=lambda T, grasps, perceived, rng: planned.append(grasps) or
-                           SimpleNamespace(grasp=grasps[0]))
+                           category="spray_bottle", _handover=lambda T, grasps, perceived, rng: planned.append(grasps)
+                           or SimpleNamespace(grasp=grasps[0]))
     import regrasp.planning.support_reach as reach_module
     monkeypatch.setattr(reach_module, "SupportReach", lambda world, T_world_functional: "reach")
     perceived = SimpleNamespace(mesh=None, T_world_obj=np.eye(4), T_obj_functional=np.eye(4), spheres=None)
@@ -83,6 +83,8 @@ def test_a_retry_leaves_the_failed_grasps_out_of_the_sampling_itself(monkeypatch
     RegraspPipeline.plan_initial(pipe, perceived, rng=np.random.default_rng(0), timer=StageTimer(),  # type: ignore[arg-type]
                                  exclude=(failed,), exclude_radius=0.025)
     assert np.allclose(seen["exclude_obj"], failed[None]) and seen["exclude_radius"] == 0.025
+    # The category's sampler rules (SUPPORT_RULES) reach the sampler: a spray bottle's thin parts are a last resort.
+    assert seen["config"].min_part_width == 0.035 and seen["config"].min_closure_rate == 0.5
     assert [g.T_obj_grasp[0, 3] for g in planned[0]] == [0.1]
     # A first plan excludes nothing.
     RegraspPipeline.plan_initial(pipe, perceived, rng=np.random.default_rng(0), timer=StageTimer())  # type: ignore[arg-type]
@@ -122,7 +124,7 @@ def test_a_failed_plan_is_sampled_again_from_a_fresh_stream(monkeypatch) -> None
         outcomes[:] = script
         streams.clear()
         pipe = SimpleNamespace(world=SimpleNamespace(support_shoulder=None), table_z=0.8, gripper=None,
-                               config=SimpleNamespace(plan_resamples=resamples), _handover=handover)
+                               config=SimpleNamespace(plan_resamples=resamples), category="mug", _handover=handover)
         rng = np.random.default_rng(0)
         return rng, RegraspPipeline.plan_initial(pipe, perceived, rng=rng, timer=StageTimer())  # type: ignore[arg-type]
 

@@ -148,6 +148,14 @@ class PipelineConfig:
 #: Registration candidates per category where PipelineConfig.registration_candidates is 0 (others: 4).
 REGISTRATION_CANDIDATES = {"spray_bottle": 2}
 
+#: Supportive sampler rules per category (:class:`regrasp.grasping.support.SupportSamplerConfig` fields). Thin parts
+#: and fragile closures are left to the sampler's fallback: of 24 supportive grasps traced in spray and can trials,
+#: 7 of 7 on parts 2-3 cm wide and 4 of 4 in force closure under at most 2 of 8 pose perturbations closed on
+#: nothing, and the push left the re-plan without a grasp. On spray bottles (bench plan --rest, 90 scenes) they
+#: planned 0.911 against 0.900 and two failed trials (21 @ +45, 22 @ -45) became functional; on cans 0.856
+#: against 0.889 (a can's handle and spout are its thin parts, and its body is often out of reach), so not there.
+SUPPORT_RULES: dict[str, dict[str, float]] = {"spray_bottle": {"min_part_width": 0.035, "min_closure_rate": 0.5}}
+
 
 def trigger_aim_pose(aim: tuple[float, ...]) -> Pose:
     """Return the (4, 4) offset T_functional_aim of :attr:`PipelineConfig.trigger_aim` (x, y, z m; x, y, z deg)."""
@@ -500,7 +508,7 @@ class RegraspPipeline:
             NoSupportGraspError, NoFeasibleHandoverError, UnreachableError: a stage found nothing.
         """
         from regrasp.errors import NoFeasibleHandoverError, NoSupportGraspError, UnreachableError
-        from regrasp.grasping.support import sample_support_grasps
+        from regrasp.grasping.support import SupportSamplerConfig, sample_support_grasps
         from regrasp.planning.support_reach import SupportReach
         from regrasp.planning.view_pose import plan_view_pose
 
@@ -522,7 +530,8 @@ class RegraspPipeline:
                                                     table_z=self.table_z, gripper=self.gripper,
                                                     reference_world=self.world.support_shoulder, reach=reach,
                                                     exclude_obj=np.stack(exclude) if exclude else None,
-                                                    exclude_radius=exclude_radius)
+                                                    exclude_radius=exclude_radius,
+                                                    config=SupportSamplerConfig(**SUPPORT_RULES.get(self.category, {})))
                 grasps = [g for g in support.grasps
                           if all(np.linalg.norm(g.T_obj_grasp[:3, 3] - T[:3, 3]) > exclude_radius for T in exclude)]
                 with timer("handover_pose_computation"):
