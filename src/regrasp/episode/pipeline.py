@@ -154,7 +154,7 @@ REGISTRATION_CANDIDATES = {"spray_bottle": 2}
 #: nothing, and the push left the re-plan without a grasp. On spray bottles (bench plan --rest, 90 scenes) they
 #: planned 0.911 against 0.900 and two failed trials (21 @ +45, 22 @ -45) became functional; on cans 0.856
 #: against 0.889 (a can's handle and spout are its thin parts, and its body is often out of reach), so not there.
-SUPPORT_RULES: dict[str, dict[str, float]] = {"spray_bottle": {"min_part_width": 0.035, "min_closure_rate": 0.5}}
+SUPPORT_RULES: dict[str, dict[str, Any]] = {"spray_bottle": {"min_part_width": 0.035, "min_closure_rate": 0.5}}
 
 
 def trigger_aim_pose(aim: tuple[float, ...]) -> Pose:
