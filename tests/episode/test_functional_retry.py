@@ -26,6 +26,9 @@ class _Hands:
     def hand_closure(self, side: str) -> float:
         return self.closure
 
+    def hold_hand(self, side: str) -> None:
+        self.commands.append((side, "hold"))
+
 
 def _agent(monkeypatch: pytest.MonkeyPatch, io: _Hands) -> tuple[RegraspAgent, list[tuple[str, np.ndarray]]]:
     hand = SimpleNamespace(close={"right_fingers": 1.0}, open={"right_fingers": 0.0}, index_actuator=None)
@@ -150,3 +153,18 @@ def test_a_blocked_supportive_retreat_gives_way_to_the_functional_hand_drawing_t
     assert tried.count("functional withdrawal") == 11  # 10 checked ones (5 distances, 2 directions), then 10 cm
     (side, end), = chosen
     assert side == "right" and np.linalg.norm(end[-1][:3]) == pytest.approx(agent.config.retreat)
+
+
+@pytest.mark.parametrize("trigger", [True, False])
+def test_the_supportive_fingers_stop_squeezing_as_the_hand_closes_on_a_trigger_grip(
+        monkeypatch: pytest.MonkeyPatch, trigger: bool) -> None:
+    io = _Hands(closure=0.9)
+    agent, _ = _agent(monkeypatch, io)
+    monkeypatch.setattr(agent, "_has_trigger", lambda: trigger)
+    perceived, corr = _correction()
+    agent._handover(io, AgentRun(), perceived, corr, np.random.default_rng(0))  # type: ignore[arg-type]
+    close = io.commands.index(("right", "close"))
+    if trigger:  # held just before the functional close, released after it
+        assert io.commands[close - 1] == ("left", "hold") and ("left", "open") in io.commands[close:]
+    else:  # a handle: the gripper keeps squeezing (held cans slipped out)
+        assert ("left", "hold") not in io.commands

@@ -99,6 +99,12 @@ class AgentConfig:
         "closing and held), or preshape (fingers half way: 18 of 23 touched first, which pushes a held mug round "
         "in the supportive gripper, and 2 of 9 can approaches did not hold). A trigger's approach is always preshaped "
         "(the trigger aim is measured with it).", choices=("open", "preshape"))
+    hold_support_on_close: bool = option(
+        True, "Trigger grasps: the supportive gripper's fingers hold where they are (stop squeezing) as the functional "
+        "hand closes. Closing sweeps the grip toward the wrist, and a bottle the gripper squeezes cannot follow but "
+        "turns about its axis instead (11 to 22 deg, measured from saved handover states). On 30 novel spray bottles "
+        "at yaw 0: functional 23 -> 24, trials ending more than 15 deg off 7 -> 4 (those under 5 deg 11 -> 4: the "
+        "free bottle settles where the hand puts it). Not for handles: cans slipped out of the held gripper (2 of 6).")
     functional_retries: int = option(
         1, "Times the functional hand, closed on nothing at the handover (its closure at least functional_empty), "
         "opens, backs off to its pregrasp and tries again after a new in-hand measurement, instead of releasing "
@@ -749,6 +755,8 @@ class RegraspAgent:
         if self._has_trigger() and hand.index_actuator is not None:
             lo, hi = _index_range(self.world.robot, self.fun)
             close[hand.index_actuator] = lo + self.config.index_rest * (hi - lo)
+        if self._has_trigger() and self.config.hold_support_on_close:
+            io.hold_hand(self.sup)
         io.hand(self.fun, close)
         run.functional_closure = io.hand_closure(self.fun)
         if retry_empty and run.functional_closure >= self.config.functional_empty:

@@ -53,6 +53,11 @@ class RobotInterface(Protocol):
         """Command a hand ("open", "preshape", "close", a mode, or actuator targets) and wait for it."""
         ...
 
+    def hold_hand(self, side: str) -> None:
+        """Hold the hand's fingers where they are now (targets = their measured positions): the grip keeps its
+        shape but stops squeezing. Takes effect at once; the next command's wait lets it act."""
+        ...
+
     def hand_width(self, side: str, width: float) -> None:
         """Open the hand's preshape to ``width`` (m) and wait."""
         ...

@@ -119,6 +119,14 @@ class SimRobot:
         name = command if isinstance(command, str) else "targets"
         self._monitor(f"hand:{self.robot.arm(side).side}:{name}")
 
+    def hold_hand(self, side: str) -> None:
+        from regrasp.robot.hands import Hand
+
+        hand = Hand(self.robot, side)
+        data = self._world.data
+        hand.apply(data, {name: float(data.actuator_length[i]) for name, i in hand.actuator_ids.items()})
+        self._monitor(f"hand:{self.robot.arm(side).side}:hold")
+
     def hand_width(self, side: str, width: float) -> None:
         self._world.hand_width(side, width)
         self._monitor(f"hand:{self.robot.arm(side).side}:width")

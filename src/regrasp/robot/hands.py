@@ -49,6 +49,11 @@ class Hand:
         self._grasp_id = robot.arm_index(self.arm.side).grasp_site_id
 
     @property
+    def actuator_ids(self) -> dict[str, int]:
+        """The hand's actuators: name -> MuJoCo actuator id."""
+        return dict(self._ids)
+
+    @property
     def type(self) -> str:
         """The hand type named in the description."""
         return self.description.type
