@@ -168,3 +168,16 @@ def test_the_supportive_fingers_stop_squeezing_as_the_hand_closes_on_a_trigger_g
         assert io.commands[close - 1] == ("left", "hold") and ("left", "open") in io.commands[close:]
     else:  # a handle: the gripper keeps squeezing (held cans slipped out)
         assert ("left", "hold") not in io.commands
+
+
+def test_a_trigger_grip_closed_on_nothing_squeezes_the_supportive_gripper_again_before_backing_off(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    io = _Hands(closure=1.0)
+    agent, straight = _agent(monkeypatch, io)
+    monkeypatch.setattr(agent, "_has_trigger", lambda: True)
+    perceived, corr = _correction()
+    with pytest.raises(_EmptyHand):
+        agent._handover(io, AgentRun(), perceived, corr, np.random.default_rng(0), retry_empty=True)  # type: ignore[arg-type]
+    i = io.commands.index(("left", "hold"))
+    assert io.commands[i + 1:] == [("right", "close"), ("left", "close"), ("right", "preshape")]
+    assert straight[-1][0] == "functional hand backing off" and ("left", "open") not in io.commands

@@ -755,13 +755,17 @@ class RegraspAgent:
         if self._has_trigger() and hand.index_actuator is not None:
             lo, hi = _index_range(self.world.robot, self.fun)
             close[hand.index_actuator] = lo + self.config.index_rest * (hi - lo)
-        if self._has_trigger() and self.config.hold_support_on_close:
+        held_still = self._has_trigger() and self.config.hold_support_on_close
+        if held_still:
             io.hold_hand(self.sup)
         io.hand(self.fun, close)
         run.functional_closure = io.hand_closure(self.fun)
         if retry_empty and run.functional_closure >= self.config.functional_empty:
             # Released now, the object would fall (the fingers closed beside a handle, or pushed it away):
-            # the hand opens and backs out along its approach while the supportive hand still holds it.
+            # the hand opens and backs out along its approach while the supportive hand still holds it
+            # (squeezing again where it only held its fingers still).
+            if held_still:
+                io.hand(self.sup, "close")
             io.hand(self.fun, "preshape" if self._has_trigger() else self.config.handle_hand)
             self._straight(io, run, {self.fun: approach[::-1]}, held=held, touching=True, leaving=2,
                            from_contact=True, endpoint_contact=True, what="functional hand backing off")
