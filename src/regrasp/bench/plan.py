@@ -194,6 +194,10 @@ def run(config: Config) -> dict[str, Any]:
     category = get_category(config.category)
     shoulder = world.support_shoulder
     scfg = SupportSamplerConfig() if config.fallback else SupportSamplerConfig(fallback_below=0)
+    # The category's rules as the pipeline samples with them (regrasp.episode.pipeline.SUPPORT_RULES).
+    from regrasp.episode.pipeline import SUPPORT_RULES
+
+    scfg = dataclasses.replace(scfg, **SUPPORT_RULES.get(config.category, {}))
     rows: list[dict[str, Any]] = []
     sim_s = 0.0
     only = _scene_filter(config.scenes)
