@@ -426,3 +426,38 @@ def test_a_pouring_tilt_is_checked_alone_at_its_goal_and_reached_no_nearer_than_
     agent.use(io, run, rng=np.random.default_rng(0))  # type: ignore[arg-type]
     assert len(goals) == 1 and goals[0][1] is True and goals[0][0] > 0.05  # moved there, relaxed to the start
     assert len(checked) > 1 and all(p["right"][0, 0] <= 0.05 for p in checked[:-1])  # the colliding ones skipped
+
+
+@pytest.mark.parametrize("retries", [0, 1])
+def test_a_functional_hand_empty_at_every_attempt_puts_the_object_down_instead_of_dropping_it(
+        monkeypatch: pytest.MonkeyPatch, retries: int) -> None:
+    import regrasp.planning.view_pose as view_pose_module
+
+    calls: list[str] = []
+    world = SimpleNamespace(support_side="left", functional_side="right", home={"left": np.zeros(7),
+                                                                                "right": np.zeros(7)})
+    pipeline = SimpleNamespace(world=world, self_filter=lambda frame, q, timer: frame, config=PipelineConfig())
+    pipeline.measure_in_hand = lambda *a, **k: (SimpleNamespace(T_world_obj=np.eye(4), inlier_fraction=0.9),
+                                                np.eye(4))
+    pipeline.handover_for_grasp = lambda *a, **k: ("grasp", "handover")
+    agent = RegraspAgent(pipeline, AgentConfig(support_retries=0, functional_retries=retries))  # type: ignore[arg-type]
+    initial = SimpleNamespace(handover=SimpleNamespace(grasp_index=0, grasp=SimpleNamespace(T_obj_grasp=np.eye(4))))
+    perceived = SimpleNamespace(spheres=None, T_obj_functional=np.eye(4), mesh=SimpleNamespace(centroid=np.zeros(3)))
+    monkeypatch.setattr(agent, "_perceive_and_plan", lambda io, run, rng, exclude: (perceived, initial))
+    monkeypatch.setattr(agent, "_take", lambda io, run, p, i, rng: (np.eye(4), np.ones(7)))
+    monkeypatch.setattr(agent, "_holding", lambda io: True)
+    monkeypatch.setattr(agent, "_goto", lambda *a, what, **k: calls.append(what))
+    monkeypatch.setattr(view_pose_module, "plan_view_pose", lambda *a, **k: SimpleNamespace(q_support=np.zeros(7)))
+
+    def handover(io, run, perceived, corr, rng, *, retry_empty=False):
+        assert retry_empty  # every attempt checks the closure before the supportive hand lets go
+        calls.append("handover")
+        raise agent_module._EmptyHand("the functional hand closed on nothing (closure 1.00)")
+    monkeypatch.setattr(agent, "_handover", handover)
+    monkeypatch.setattr(agent, "_put_down", lambda io, run, q_lift, p, held, rng: calls.append(f"put down {q_lift[0]}"))
+    run = AgentRun()
+    with pytest.raises(AgentFailure) as failure:
+        agent.regrasp(_Camera(), rng=np.random.default_rng(0), run=run)  # type: ignore[arg-type]
+    assert failure.value.reason == "functional_miss" and "back on the table" in failure.value.detail
+    assert calls.count("handover") == 1 + retries and calls[-1] == "put down 1.0"  # from above where it was taken
+    assert run.retries == retries

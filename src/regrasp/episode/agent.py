@@ -108,7 +108,9 @@ class AgentConfig:
     functional_retries: int = option(
         1, "Times the functional hand, closed on nothing at the handover (its closure at least functional_empty), "
         "opens, backs off to its pregrasp and tries again after a new in-hand measurement, instead of releasing "
-        "the object to fall (0: no retry).")
+        "the object to fall (0: no retry). Closed on nothing at the last attempt, it backs off and the supportive "
+        "hand puts the object back on the table (failure functional_miss): of 90 cans 7 and of 90 mugs 4 were "
+        "released that way to fall.")
     functional_empty: float = option(
         0.975, "A functional hand closed at least this far (fraction of its closed-on-nothing posture) holds "
         "nothing: of 90 watering-can and 90 mug trials, every held object left it at most 0.97, and 17 of the 41 "
@@ -714,8 +716,18 @@ class RegraspAgent:
                 run.log("in_hand", f"correction {np.linalg.norm(moved) * 1000:.0f} mm / {turn:.0f} deg in the hand, "
                                    f"inliers {corr.measurement.inlier_fraction:.2f}")
                 try:
-                    self._handover(io, run, perceived, corr, rng, retry_empty=attempt < cfg.functional_retries)
+                    self._handover(io, run, perceived, corr, rng, retry_empty=True)
                 except _EmptyHand as exc:
+                    if attempt >= cfg.functional_retries:  # the last attempt: put the object back, do not drop it
+                        run.retry_log.append(f"{exc}: backed off, putting the object down")
+                        held = HeldObject(perceived.spheres, corr.T_grasp_obj)
+                        try:
+                            self._put_down(io, run, q_lift, perceived, held, rng)
+                        except AgentFailure as down:
+                            raise AgentFailure("functional_miss", f"{exc} at every attempt; putting the object "
+                                               f"down failed ({down.detail})") from None
+                        raise AgentFailure("functional_miss", f"{exc} at every attempt: the object is back on "
+                                           "the table") from None
                     run.retries += 1
                     run.retry_log.append(f"{exc}: backed off, measuring the object in the hand again")
                     T_grasp_obj = corr.T_grasp_obj  # the measured grasp, the prior of the next view
