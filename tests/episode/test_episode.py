@@ -61,6 +61,9 @@ def test_a_short_episode_records_its_outcome(trial: tuple[TrialOutcome, Path]) -
     # Success implies its conditions; the metrics say how far perception was off.
     assert not out.functional_success or out.grasp_success
     assert "perceived_functional_mm" in out.metrics
+    if "functional_closure" in out.metrics:  # the functional hand closed: where it was placed is measured
+        assert 0.0 <= out.metrics["placement_centre_mm"] < 100.0
+        assert 0.0 <= out.metrics["placement_angle_deg"] <= 180.0
     for name in ("observation", "segmentation", "registration", "final"):
         assert (folder / out.pictures[name]).is_file()
     again = TrialOutcome.from_json(json.loads(json.dumps(out.to_json())))

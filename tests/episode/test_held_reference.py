@@ -26,3 +26,20 @@ def test_closing_at_the_annotated_handle_grasp_sweeps_the_handle_and_holds_it_th
     # Still in the hand: the bar stays within the hand's reach, and the result is reproducible.
     again = held_reference(robot, world, inst, "right", close=close)
     np.testing.assert_allclose(again, T, atol=1e-6)
+
+
+def test_a_perfectly_placed_hand_closing_on_a_free_can_keeps_its_handle_within_the_criterion() -> None:
+    # The criterion's bounds on the closed hand (regrasp.episode.handle_metric) hold for a hand placed exactly
+    # at the annotated grasp and closed on a free object, the case with the largest sweep.
+    from regrasp.episode.handle_metric import handle_errors
+    from regrasp.episode.trial import EpisodeConfig
+
+    robot = RobotModel.default()
+    world = PlanningWorld.for_robot(robot)
+    cfg = EpisodeConfig()
+    close = dict(robot.arm("right").hand.close)
+    for seed in (1, 7):
+        inst = get_category("watering_can").generate(seed)
+        h = handle_errors(held_reference(robot, world, inst, "right", close=close), inst.T_obj_functional)
+        assert h.along_mm <= 1000 * cfg.handle_tolerance
+        assert 20.0 < h.across_mm <= 1000 * cfg.handle_across

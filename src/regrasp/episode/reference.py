@@ -8,7 +8,10 @@ pipeline did. Compared with the annotation itself, even a perfect grasp misses a
 
 :func:`held_reference` closes the hand on the instance at its annotated grasp in a separate physics
 world (gravity off, the object free, the arm holding the annotated pose) and returns where the object
-then sits in the hand's grasp frame; the trial compares its final grasp with that, like with like. The
+then sits in the hand's grasp frame. It was the handle criterion's reference until it proved to match
+no trial's physics (the supportive hand's grip holds the object while the functional hand closes); the
+trial still reports the distance to it (``held_*``) for comparison, and judges a handle grasp by
+:mod:`regrasp.episode.handle_metric`. The
 spray bottle's trigger criterion needs no such reference: its trigger is made for the settled grasp
 (``regrasp.objects.spray_bottle``), and the index fingertip is measured against the trigger itself.
 """

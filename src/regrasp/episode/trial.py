@@ -11,10 +11,11 @@ truth what the issue asks:
 * ``functional_success``: grasp success, and the hand within tolerance of the instance's ground-truth
   functional grasp: for a trigger, the index fingertip within ``trigger_tolerance`` of the trigger point;
   and the hand's orientation within ``angle_tolerance_deg`` of the functional grasp's; for a handle, the
-  object in the closed hand within ``handle_tolerance`` (the annotated grasp origin) and
-  ``angle_tolerance_deg`` of where a hand closed at the annotated grasp holds it
-  (:mod:`regrasp.episode.reference`: closing sweeps a handle 35-45 mm from the open hand's grasp origin,
-  so the annotation itself is no reference for a closed hand);
+  open hand placed within ``handle_tolerance`` and ``angle_tolerance_deg`` of the annotated grasp as its
+  fingers start closing, and the handle still in the closed hand after the hold test: within
+  ``handle_tolerance`` of the grasp centre along the bar, ``handle_across`` across it
+  (:mod:`regrasp.episode.handle_metric`: where closing takes a handle depends on what holds the object
+  meanwhile, so no closed-hand pose is a reference);
 * ``functional_use``: the trigger turned through at least ``use_trigger_fraction`` of its range while
   held, or the object tilted by at least ``use_tilt_deg`` without dropping.
 """
@@ -33,6 +34,7 @@ import numpy as np
 
 from regrasp.config import option
 from regrasp.episode.agent import AgentConfig, AgentFailure, AgentRun, RegraspAgent
+from regrasp.episode.handle_metric import handle_errors, placement_errors, pose_angle_deg
 from regrasp.episode.outcome import TrialOutcome, TrialSpec
 from regrasp.episode.pipeline import PipelineConfig, RegraspPipeline
 from regrasp.errors import AnnotationError, MeshError, RegraspError, UnknownNameError
@@ -52,9 +54,11 @@ class EpisodeConfig:
     hold_seconds: float = option(2.0, "Hold test: seconds the functional hand alone holds the object.")
     hold_tolerance: float = option(0.01, "Hold test: largest motion of the object relative to the hand (m).")
     trigger_tolerance: float = option(0.015, "Functional grasp: index fingertip to the trigger point at most (m).")
-    handle_tolerance: float = option(0.02, "Functional grasp of a handle: the annotated grasp origin, in the closed "
-                                     "hand, at most this far from where a hand closed at the annotated grasp holds it "
-                                     "(m).")
+    handle_tolerance: float = option(0.02, "Functional grasp of a handle: the open hand placed at most this far from "
+                                     "the annotated grasp as it starts closing, and the closed hand's grasp centre at "
+                                     "most this far from it along the bar (m).")
+    handle_across: float = option(0.05, "Functional grasp of a handle: the annotated grasp point at most this far "
+                                  "from the closed hand's grasp centre across the bar (m): still in the fingers.")
     angle_tolerance_deg: float = option(20.0, "Functional grasp: hand orientation error at most (deg).")
     use_trigger_fraction: float = option(0.5, "Use: fraction of the trigger's range it must turn through.")
     use_tilt_deg: float = option(45.0, "Use: tilt of a can or mug at least (deg).")
@@ -100,11 +104,6 @@ def load_instance(spec: TrialSpec) -> Any:
     return get_category(spec.category).generate(spec.instance_seed)
 
 
-def _angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
-    c = (np.trace(R_a.T @ R_b) - 1.0) / 2.0
-    return math.degrees(math.acos(float(np.clip(c, -1.0, 1.0))))
-
-
 class _Monitor:
     """Ground-truth measurements and overview snapshots after every action (the agent never sees them)."""
 
@@ -118,6 +117,8 @@ class _Monitor:
         self.max_tilt = 0.0
         self.use_started: Pose | None = None
         self.dropped_in_use = False
+        self.placement: Pose | None = None  # T_grasp_obj of the functional hand as its fingers start closing
+        self._before: Pose | None = None
 
     def snap(self, name: str, *, close_up: bool = False) -> None:
         """Take an overview picture (or a close-up of the functional hand) named ``name``."""
@@ -134,6 +135,12 @@ class _Monitor:
 
     def __call__(self, label: str = "") -> None:
         w = self.world
+        # The functional hand closes on explicit targets (the agent's grip) and only then: the object in its
+        # grasp frame after the action before is where the open hand was placed.
+        if label == f"hand:{self.fun}:targets":
+            self.placement = self._before
+        else:
+            self._before = invert(w.robot.T_world_grasp(w.data, self.fun)) @ w.T_world_obj_true()
         if label == f"hand:{self.sup}:close" and "supportive_grasp" not in self.snapshots:
             self.snap("supportive_grasp")
         if self.use_started is None:
@@ -147,7 +154,7 @@ class _Monitor:
             if f > self.max_trigger:
                 self.max_trigger = f
                 self.snap("use", close_up=True)
-        tilt = _angle_deg(self.use_started[:3, :3], w.T_world_obj_true()[:3, :3])
+        tilt = pose_angle_deg(self.use_started[:3, :3], w.T_world_obj_true()[:3, :3])
         if not w.has_trigger and tilt > self.max_tilt:
             self.max_tilt = tilt
             self.snap("use", close_up=True)
@@ -205,26 +212,34 @@ def _hold_test(world: SimWorld, fun: str, sup: str, seconds: float) -> tuple[boo
     return True, worst, ""
 
 
-def _functional_errors(world: SimWorld, instance: Any, fun: str, T_grasp_obj_held: Pose | None = None
-                       ) -> dict[str, float]:
+def _functional_errors(world: SimWorld, instance: Any, fun: str, T_grasp_obj_held: Pose | None = None,
+                       placement: Pose | None = None) -> dict[str, float]:
     """Position and orientation errors of the functional hand against the instance's ground truth.
 
-    ``functional_*``: against the annotated grasp (where the open hand goes). ``held_*`` (with
-    ``T_grasp_obj_held``, see :mod:`regrasp.episode.reference`): the object in the hand's grasp frame against
-    where a hand closed at the annotated grasp holds it; the annotated grasp origin's distance, and the angle.
+    ``functional_*``: the closed hand now against the annotated grasp (where the open hand goes).
+    ``placement_*`` (with ``placement``, the object in the hand's grasp frame as its fingers started
+    closing) and ``handle_*`` (the handle in the closed hand): :mod:`regrasp.episode.handle_metric`.
+    ``held_*`` (with ``T_grasp_obj_held``, see :mod:`regrasp.episode.reference`): the object in the hand's
+    grasp frame against where a hand closed at the annotated grasp on a free object holds it (the annotated
+    grasp origin's distance, and the angle); reported for comparison with earlier evaluations.
     """
     from regrasp.robot.hands import Hand
 
     T_obj = world.T_world_obj_true()
     T_true = T_obj @ instance.T_obj_functional
     T_hand = world.robot.T_world_grasp(world.data, fun)
-    out = {"functional_angle_deg": _angle_deg(T_true[:3, :3], T_hand[:3, :3]),
+    out = {"functional_angle_deg": pose_angle_deg(T_true[:3, :3], T_hand[:3, :3]),
            "functional_centre_mm": 1000.0 * float(np.linalg.norm(T_true[:3, 3] - T_hand[:3, 3]))}
+    if placement is not None:
+        out["placement_centre_mm"], out["placement_angle_deg"] = placement_errors(placement, instance.T_obj_functional)
+    if instance.trigger is None:
+        h = handle_errors(invert(T_hand) @ T_obj, instance.T_obj_functional)
+        out["handle_along_mm"], out["handle_across_mm"], out["handle_axis_deg"] = h.along_mm, h.across_mm, h.axis_deg
     if T_grasp_obj_held is not None:
         T_now = invert(T_hand) @ T_obj
         origin = np.append(instance.T_obj_functional[:3, 3], 1.0)
         out["held_centre_mm"] = 1000.0 * float(np.linalg.norm((T_now @ origin - T_grasp_obj_held @ origin)[:3]))
-        out["held_angle_deg"] = _angle_deg(T_now[:3, :3], T_grasp_obj_held[:3, :3])
+        out["held_angle_deg"] = pose_angle_deg(T_now[:3, :3], T_grasp_obj_held[:3, :3])
     if instance.trigger is not None:
         hand = Hand(world.robot, fun)
         names = list(hand.description.fingertip_sites)
@@ -304,7 +319,7 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
             T_est = first.T_world_obj @ pipeline.functional_transfer(first.fit).T_obj_functional  # without the aim
             T_gt = T_world_obj_rest @ instance.T_obj_functional
             out.metrics["perceived_functional_mm"] = 1000.0 * float(np.linalg.norm(T_est[:3, 3] - T_gt[:3, 3]))
-            out.metrics["perceived_functional_deg"] = _angle_deg(T_est[:3, :3], T_gt[:3, :3])
+            out.metrics["perceived_functional_deg"] = pose_angle_deg(T_est[:3, :3], T_gt[:3, :3])
         if run.functional_closure is not None:
             out.metrics["functional_closure"] = run.functional_closure
         if out.detail == "":
@@ -314,7 +329,7 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
             out.metrics["hold_slip_mm"] = 1000.0 * slip
             out.grasp_success = held
             T_held = None if instance.trigger is not None else _held_reference(pipeline, instance, fun)
-            errs = _functional_errors(world, instance, fun, T_held)
+            errs = _functional_errors(world, instance, fun, T_held, monitor.placement)
             out.metrics.update(errs)
             if not held:
                 out.failure_reason, out.detail = "drop", why
@@ -322,9 +337,12 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
                 if instance.trigger is not None:
                     ok = (errs["index_to_trigger_mm"] <= 1000 * cfg.trigger_tolerance
                           and errs["functional_angle_deg"] <= cfg.angle_tolerance_deg)
-                else:  # like with like: the closed hand against a hand closed at the annotated grasp
-                    ok = (errs["held_centre_mm"] <= 1000 * cfg.handle_tolerance
-                          and errs["held_angle_deg"] <= cfg.angle_tolerance_deg)
+                else:  # the placement against the annotation, and the handle still in the hand (handle_metric)
+                    ok = ("placement_centre_mm" in errs
+                          and errs["placement_centre_mm"] <= 1000 * cfg.handle_tolerance
+                          and errs["placement_angle_deg"] <= cfg.angle_tolerance_deg
+                          and errs["handle_along_mm"] <= 1000 * cfg.handle_tolerance
+                          and errs["handle_across_mm"] <= 1000 * cfg.handle_across)
                 out.functional_success = ok
                 if not out.functional_success:
                     out.failure_reason = "functional_miss"
