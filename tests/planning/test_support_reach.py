@@ -185,3 +185,35 @@ def test_fallback_reach_has_the_larger_budget_and_reaches_at_least_as_much(world
     rng = np.random.default_rng(0)
     small, big = reach.reachable(T, rng=rng), more.reachable(T, rng=rng)
     assert big.sum() >= small.sum() and not np.any(big & ~more.hand_free(T))
+
+
+def _hand_clear_by_pose(reach: SupportReach, T: np.ndarray) -> np.ndarray:
+    """The hand test one pose at a time, every cluster below the tolerance looked into (no early exits)."""
+    from regrasp.planning.support_reach import TIP_DEPTH
+
+    world, tol = reach.world, reach.tolerance
+    out = np.ones(len(T), dtype=bool)
+    for n, Tw in enumerate(T):
+        Tb = world.T_base_world @ Tw
+        R, t = Tb[:3, :3], Tb[:3, 3]
+        for fld in world.collision.fields:
+            tips = reach._tips @ R.T + t
+            if fld.distance(tips).min() < -TIP_DEPTH:
+                out[n] = False
+            bound = fld.distance(reach._cluster_centres @ R.T + t) - reach._cluster_radii
+            for g in np.flatnonzero(bound < -tol):
+                m = reach._member_valid[g]
+                d = fld.distance(reach._member_centres[g][m] @ R.T + t) - reach._member_radii[g][m]
+                if d.min() < -tol:
+                    out[n] = False
+    return out
+
+
+def test_hand_clear_is_the_per_pose_test(world):
+    """Poses about a table object, many with the hand in the table: the batched test's verdicts are the per-pose
+    ones (its order of tests and early exits change nothing)."""
+    reach = SupportReach(world)
+    T = _poses(150, (0.42, 0.06, TABLE_HEIGHT + 0.07), 11)
+    got = reach.hand_clear(T)
+    assert 0 < got.sum() < len(T)
+    np.testing.assert_array_equal(got, _hand_clear_by_pose(reach, T))

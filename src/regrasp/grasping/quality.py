@@ -33,6 +33,7 @@ paired fingers past the tip), on a corner or across a narrow rim fails this.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,7 +120,8 @@ def _close_rays(
 
 
 def pad_contact(
-    caster: MeshRayCaster, T_obj_grasp: FloatArray, width: FloatArray, gripper: SupportGripper, params: QualityParams
+    caster: MeshRayCaster, T_obj_grasp: FloatArray, width: FloatArray, gripper: SupportGripper, params: QualityParams,
+    *, failed_detail: bool = True,
 ) -> PadContact:
     """Return the finger-pad contact test of grasps ``T_obj_grasp`` (N, 4, 4) of nominal ``width`` (N,).
 
@@ -130,6 +132,11 @@ def pad_contact(
     touching within ``compliance`` of it cover ``min_pad_coverage`` of its width and
     ``min_pad_contact`` of its rays. The test must pass for the grasp and for its 180-degree turn
     (the doubling of V-B puts the single finger on the other side).
+
+    ``failed_detail=False``: the fingers are cast one at a time, each only for the grasps that every finger
+    before it held (most candidates fail at their first or second finger: some 2 % of a sampler call's pass),
+    and ``fraction`` and ``coverage`` of the grasps that fail are NaN; ``ok``, ``contacts``, ``normals`` and the
+    values of the grasps that pass are the same as with True.
     """
     n = len(T_obj_grasp)
     x, y, z = T_obj_grasp[:, :3, 0], T_obj_grasp[:, :3, 1], T_obj_grasp[:, :3, 2]
@@ -137,6 +144,8 @@ def pad_contact(
     reach = 0.5 * gripper.preshape_opening(width)
     # Central closing line: the contacts that define width, centre and force closure.
     dist0, points0, normals0 = _close_rays(caster, centre, x, reach, np.zeros((n, 1, 3)))
+    if not failed_detail:
+        return _pad_contact_cascade(caster, centre, x, y, z, reach, dist0, points0, normals0, gripper, params)
     minus, plus = np.asarray(gripper.fingers_minus_x), np.asarray(gripper.fingers_plus_x)
     # Finger positions (grasp y) used on each side: as sampled, and turned by 180 degrees (y -> -y).
     ys = np.unique(np.concatenate([minus, plus, -minus, -plus]))
@@ -176,9 +185,74 @@ def pad_contact(
                       coverage=worst_coverage)
 
 
+@functools.lru_cache(maxsize=16)
+def _pad_grid(gripper: SupportGripper, params: QualityParams) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray,
+                                                                       np.ndarray]:
+    """The pad rays of :func:`pad_contact`: finger positions ys (F,), columns (C,), rows (Rw,), the grid (F*C*R, 3)
+    (finger y, column, row) and the fingers each side uses (2, F) bool (-x side, +x side; grasp or its turn)."""
+    minus, plus = np.asarray(gripper.fingers_minus_x), np.asarray(gripper.fingers_plus_x)
+    ys = np.unique(np.concatenate([minus, plus, -minus, -plus]))
+    n_cols = max(int(params.pad_columns), 1)
+    cols = ((np.arange(n_cols) + 0.5) / n_cols - 0.5) * gripper.pad_width
+    rows = (np.linspace(-1.0, 1.0, params.pad_rows) if params.pad_rows > 1 else np.zeros(1)) * gripper.pad_height / 4
+    grid = np.array([(f, c, r) for f in ys for c in cols for r in rows])
+    used = np.stack([np.isin(ys, minus) | np.isin(ys, -plus), np.isin(ys, plus) | np.isin(ys, -minus)])
+    for a in (ys, cols, rows, grid, used):  # shared by every call with these (frozen) settings
+        a.flags.writeable = False
+    return ys, cols, rows, grid, used
+
+
+def _pad_contact_cascade(
+    caster: MeshRayCaster, centre: FloatArray, x: FloatArray, y: FloatArray, z: FloatArray, reach: FloatArray,
+    dist0: FloatArray, points0: FloatArray, normals0: FloatArray, gripper: SupportGripper, params: QualityParams,
+) -> PadContact:
+    """:func:`pad_contact` with ``failed_detail=False``: finger by finger, each for the grasps still holding.
+
+    Every ray is the one :func:`_close_rays` casts in the full test (same origin, direction and per-grasp cut),
+    and a finger's verdict depends on its own rays only, so the grasps that pass get the same values.
+    """
+    n = len(centre)
+    ys, cols, rows, grid, used = _pad_grid(gripper, params)
+    per = len(cols) * len(rows)
+    sign = np.array([-1.0, 1.0])
+    fraction = np.full(n, np.nan)
+    coverage = np.full(n, np.nan)
+    alive = np.flatnonzero(np.isfinite(dist0[:, :, 0]).all(axis=1))
+    worst_f = np.ones(len(alive))
+    worst_c = np.ones(len(alive))
+    # The outer fingers first (they overhang a short part's ends), the two sides in turn.
+    order = sorted(((side, f) for side in range(2) for f in range(len(ys)) if used[side, f]),
+                   key=lambda sf: (-abs(float(ys[sf[1]])), sf[1], sf[0]))
+    for side, f in order:
+        if not len(alive):
+            break
+        g = grid[f * per: (f + 1) * per]
+        yk, zk, ck, rk = y[alive], z[alive], centre[alive], reach[alive]
+        offsets = (g[None, :, 0, None] + g[None, :, 1, None]) * yk[:, None, :] + g[None, :, 2, None] * zk[:, None, :]
+        s = sign[side]
+        origins = ck[:, None, :] + s * rk[:, None, None] * x[alive][:, None, :] + offsets
+        dirs = np.broadcast_to(-s * x[alive][:, None, :], origins.shape)
+        hits = caster.cast(origins.reshape(-1, 3), dirs.reshape(-1, 3), cutoff=float(2.0 * rk.max()))
+        dist = hits.distance.reshape(len(alive), per)
+        dist = np.where(dist <= 2.0 * rk[:, None], dist, np.inf)
+        first = dist.min(axis=1)
+        touch = (np.isfinite(dist) & (dist <= first[:, None] + params.compliance)).reshape(len(alive), len(cols),
+                                                                                         len(rows))
+        frac = touch.mean(axis=(1, 2))
+        cov = touch.any(axis=2).mean(axis=1)
+        firm = (first < rk) & (frac >= params.min_pad_contact) & (cov >= params.min_pad_coverage)
+        worst_f, worst_c = np.minimum(worst_f, frac)[firm], np.minimum(worst_c, cov)[firm]
+        alive = alive[firm]
+    ok = np.zeros(n, dtype=bool)
+    ok[alive] = True
+    fraction[alive], coverage[alive] = worst_f, worst_c
+    return PadContact(ok=ok, contacts=points0[:, :, 0], normals=normals0[:, :, 0], fraction=fraction,
+                      coverage=coverage)
+
+
 def slide_to_pads(
     caster: MeshRayCaster, T_obj_grasp: FloatArray, width: FloatArray, gripper: SupportGripper, params: QualityParams,
-    shifts: FloatArray,
+    shifts: FloatArray, *, failed_detail: bool = True,
 ) -> tuple[FloatArray, FloatArray, PadContact]:
     """Slide grasps along their y axis (across the closing plane) until the pad contact test passes.
 
@@ -193,11 +267,11 @@ def slide_to_pads(
 
     Returns:
         T: (N, 4, 4) the grasps at the chosen places; shift: (N,) the offset taken (0 where none passed);
-        pads: the :class:`PadContact` there.
+        pads: the :class:`PadContact` there (``failed_detail``: see :func:`pad_contact`).
     """
     T_out = np.array(T_obj_grasp, dtype=np.float64, copy=True)
     width = np.asarray(width, dtype=np.float64)
-    pads = pad_contact(caster, T_out, width, gripper, params)
+    pads = pad_contact(caster, T_out, width, gripper, params, failed_detail=failed_detail)
     ok, contacts, normals = pads.ok.copy(), pads.contacts.copy(), pads.normals.copy()
     fraction, coverage = pads.fraction.copy(), pads.coverage.copy()
     taken = np.zeros(len(T_out))
@@ -207,7 +281,8 @@ def slide_to_pads(
             break
         T_try = T_out[todo].copy()
         T_try[:, :3, 3] += offset * T_try[:, :3, 1]
-        p = pad_contact(caster, T_try, width[todo], gripper, params)
+        # Only the grasps that hold here are taken from this test.
+        p = pad_contact(caster, T_try, width[todo], gripper, params, failed_detail=False)
         hold = todo[p.ok]
         T_out[hold] = T_try[p.ok]
         taken[hold] = offset

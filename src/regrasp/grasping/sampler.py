@@ -16,6 +16,7 @@ rejected on the depth image.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -109,6 +110,15 @@ def edge_pixels(view: TopView, *, edge_slope: float) -> tuple[np.ndarray, FloatA
     return np.stack([v, u], axis=1), n
 
 
+@functools.lru_cache(maxsize=8)
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """All pairs (i < j) of n points: ``np.triu_indices(n, k=1)``, read-only (the same few sizes every view)."""
+    i, j = np.triu_indices(n, k=1)
+    i.flags.writeable = False
+    j.flags.writeable = False
+    return i, j
+
+
 def _grid(n: int) -> FloatArray:
     return np.linspace(-1.0, 1.0, n) if n > 1 else np.zeros(1)
 
@@ -158,16 +168,21 @@ def sample_image_candidates(
     empty = ImageCandidates(np.zeros((0, 2, 2)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
                             np.zeros(0, dtype=np.int64), uv, counts)
 
-    i, j = np.triu_indices(len(uv), k=1)
+    i, j = _pairs(len(uv))
     counts["pairs"] = len(i)
     delta = xy[j] - xy[i]
     dist = np.linalg.norm(delta, axis=1)
     ok = dist > 1e-9
     axis = np.zeros_like(delta)
-    axis[ok] = delta[ok] / dist[ok, None]
-    # Outward normals facing away from each other, each within the friction cone of the contact axis.
+    np.divide(delta, dist[:, None], out=axis, where=ok[:, None])
+    # Outward normals facing away from each other, each within the friction cone of the contact axis: the
+    # second contact's cone is tested only on the pairs whose first contact passes (most pairs fail there).
     cos_cone = np.cos(np.arctan(params.friction_coef))
-    ok &= (np.einsum("ij,ij->i", normals[i], axis) <= -cos_cone) & (np.einsum("ij,ij->i", normals[j], axis) >= cos_cone)
+    n_i = normals[i]
+    k = np.flatnonzero(ok & (n_i[:, 0] * axis[:, 0] + n_i[:, 1] * axis[:, 1] <= -cos_cone))
+    n_j, axis_k = normals[j[k]], axis[k]
+    ok = np.zeros(len(i), dtype=bool)
+    ok[k[n_j[:, 0] * axis_k[:, 0] + n_j[:, 1] * axis_k[:, 1] >= cos_cone]] = True
     counts["antipodal"] = int(ok.sum())
     ok &= (dist >= gripper.min_width) & (dist <= gripper.max_width)
     counts["width"] = int(ok.sum())
@@ -211,31 +226,38 @@ def sample_image_candidates(
 
     K = view.intrinsics
 
-    def sample(along: FloatArray, across: FloatArray) -> tuple[FloatArray, np.ndarray]:
-        """Depth, and whether it is the background (table), at grasp-plane offsets (N, A) along the axis x
-        (N, B) across it from each centre: (N, A*B) each."""
+    def sample(along: FloatArray, across: FloatArray) -> FloatArray:
+        """Depth at grasp-plane offsets (N, A) along the axis x (N, B) across it from each centre: (N, A*B)."""
+        return view.depth_at(pixels(along, across)).reshape(n, -1)
+
+    def sample_table(along: FloatArray, across: FloatArray) -> tuple[FloatArray, np.ndarray]:
+        """:func:`sample`, and whether the depth there is the background (table): (N, A*B) each."""
+        uvp = pixels(along, across)
+        background = view.background_at(uvp)  # once, for the depth off the image and the table test
+        d = view.depth_at(uvp, background=background)
+        return d.reshape(n, -1), (d >= background - 1e-9).reshape(n, -1)
+
+    def pixels(along: FloatArray, across: FloatArray) -> FloatArray:
         p = (mid[:, None, None, :] + along[:, :, None, None] * axis[:, None, None, :]
              + across[:, None, :, None] * side[:, None, None, :])
-        uvp = p * (K.fx / depth_ref)[:, None, None, None] + np.array([K.cx, K.cy])
-        d = view.depth_at(uvp)
-        return d.reshape(n, -1), (d >= view.background_at(uvp) - 1e-9).reshape(n, -1)
+        return p * (K.fx / depth_ref)[:, None, None, None] + np.array([K.cx, K.cy])
 
     depth_ref = np.minimum(depth[i], depth[j])
     half_w = 0.5 * dist
     along = half_w[:, None] * _grid(7)[None, :]
     across = np.broadcast_to(0.5 * gripper.pad_width * _grid(3), (n, 3))
-    z_top = sample(along, across)[0].min(axis=1)
+    z_top = sample(along, across).min(axis=1)
     palm_along = np.broadcast_to(0.5 * gripper.palm_size[0] * _grid(7), (n, 7))
     palm_across = np.broadcast_to(0.5 * gripper.palm_size[1] * _grid(7), (n, 7))
-    palm_min = sample(palm_along, palm_across)[0].min(axis=1)
+    palm_min = sample(palm_along, palm_across).min(axis=1)
     # Fingers descend open (width + margin) outside each contact, one pixel further out (the edge
     # pixels lie up to a pixel inside the silhouette): their tips must stay short of what lies there,
     # object or table.
     inner = 0.5 * gripper.preshape_opening(2.0 * half_w) + depth_ref / K.fx
     t = np.linspace(0.0, 1.0, 3)
     strip = inner[:, None] + t[None, :] * gripper.finger_thickness
-    strip_a, bg_a = sample(-strip, across)
-    strip_b, bg_b = sample(strip, across)
+    strip_a, bg_a = sample_table(-strip, across)
+    strip_b, bg_b = sample_table(strip, across)
     strips, strips_bg = np.concatenate([strip_a, strip_b], axis=1), np.concatenate([bg_a, bg_b], axis=1)
     k_min = np.argmin(strips, axis=1)
     strip_min = strips[np.arange(n), k_min]

@@ -390,6 +390,31 @@ def sample_support_grasps(
         NoSupportGraspError: no candidate survived; the message says where they were lost and the
             error's ``result`` attribute holds the (empty) :class:`SupportGraspResult` for a picture.
     """
+    return _sample(mesh, T_world_obj, rng=rng, table_z=table_z, gripper=gripper, config=config,
+                   reference_world=reference_world, reach=reach, exclude_obj=exclude_obj, exclude_radius=exclude_radius,
+                   rendered={})
+
+
+#: A rendered view's key in :func:`_sample`'s ``rendered``: viewing direction, image size, camera height, margin.
+_ViewKey = tuple[bytes, int, float, float]
+
+
+def _sample(
+    mesh: trimesh.Trimesh | MeshRayCaster,
+    T_world_obj: object,
+    *,
+    rng: np.random.Generator,
+    table_z: float | None,
+    gripper: SupportGripper | None,
+    config: SupportSamplerConfig | None,
+    reference_world: object | None,
+    reach: GraspReach | None,
+    exclude_obj: object | None,
+    exclude_radius: float,
+    rendered: dict[_ViewKey, TopView],
+) -> SupportGraspResult:
+    """:func:`sample_support_grasps`; ``rendered``: the views rendered so far for this mesh, pose and table (the
+    fallback pass looks along the same directions as the first: its images are the first pass's, drawn once)."""
     t0 = time.perf_counter()
     cfg = config if config is not None else SupportSamplerConfig()
     T_world_obj = check_pose("T_world_obj", T_world_obj)
@@ -428,8 +453,7 @@ def sample_support_grasps(
     while k < len(planned):
         direction, size, tilted = planned[k]
         tv = time.perf_counter()
-        view = render_view(caster, T_world_obj, table_z=float(table_z), direction=direction,
-                           image_size=size, camera_height=cfg.camera_height, fov_margin=cfg.fov_margin)
+        view = _render(rendered, caster, T_world_obj, float(table_z), direction, size, cfg)
         _add_time(timings, "render", time.perf_counter() - tv)
         views.append(view)
         scored.append(apart(_score_view(view, caster, grip, cfg, rng, up_obj=up_obj, centre_of_mass=com,
@@ -488,8 +512,7 @@ def sample_support_grasps(
             for direction, size, tilted in _planned_views(caster, T_world_obj, dataclasses.replace(cfg, top_view=False),
                                                           reference_world, steeper):
                 tv = time.perf_counter()
-                view = render_view(caster, T_world_obj, table_z=float(table_z), direction=direction, image_size=size,
-                                   camera_height=cfg.camera_height, fov_margin=cfg.fov_margin)
+                view = _render(rendered, caster, T_world_obj, float(table_z), direction, size, cfg)
                 _add_time(timings, "render", time.perf_counter() - tv)
                 views.append(view)
                 v = apart(_score_view(view, caster, grip, cfg, rng, up_obj=up_obj, centre_of_mass=com, counts=counts,
@@ -543,11 +566,12 @@ def sample_support_grasps(
         # that every scene reaching fallback_below candidates keeps exactly its first set.
         more = getattr(reach, "fallback", None)
         try:
-            lifted: SupportGraspResult | None = sample_support_grasps(
+            lifted: SupportGraspResult | None = _sample(
                 caster, T_world_obj, rng=_independent(rng), table_z=table_z, gripper=grip,
                 config=dataclasses.replace(cfg, hand_lifts=cfg.fallback_hand_lifts, min_part_width=0.0,
                                            min_closure_rate=0.0), reference_world=reference_world,
-                reach=more() if more is not None else reach, exclude_obj=exclude_obj, exclude_radius=exclude_radius)
+                reach=more() if more is not None else reach, exclude_obj=exclude_obj, exclude_radius=exclude_radius,
+                rendered=rendered)
         except NoSupportGraspError:
             lifted = None
         counts["fallback"] = 0
@@ -559,10 +583,10 @@ def sample_support_grasps(
         grasps = result.grasps
     if not grasps and reach is None and (cfg.min_part_width > 0.0 or cfg.min_closure_rate > 0.0):
         # Without a reach test there is no fallback pass: thin parts and fragile closures, the last resort, here.
-        return sample_support_grasps(caster, T_world_obj, rng=rng, table_z=table_z, gripper=grip,
-                                     config=dataclasses.replace(cfg, min_part_width=0.0, min_closure_rate=0.0),
-                                     reference_world=reference_world, exclude_obj=exclude_obj,
-                                     exclude_radius=exclude_radius)
+        return _sample(caster, T_world_obj, rng=rng, table_z=table_z, gripper=grip,
+                       config=dataclasses.replace(cfg, min_part_width=0.0, min_closure_rate=0.0),
+                       reference_world=reference_world, reach=None, exclude_obj=exclude_obj,
+                       exclude_radius=exclude_radius, rendered=rendered)
     if not grasps:
         steps = ", ".join(f"{k} {v}" for k, v in counts.items())
         err = NoSupportGraspError("supportive grasp sampling", expected="at least one grasp in force closure",
@@ -571,6 +595,18 @@ def sample_support_grasps(
         err.result = result  # type: ignore[attr-defined]  # diagnostics for a picture of what went wrong
         raise err
     return result
+
+
+def _render(rendered: dict[_ViewKey, TopView], caster: MeshRayCaster, T_world_obj: FloatArray, table_z: float,
+            direction: FloatArray, size: int, cfg: SupportSamplerConfig) -> TopView:
+    """The view along ``direction`` (:func:`render_view`), from ``rendered`` when it was drawn before (the caller
+    keeps one ``rendered`` per mesh, pose and table height)."""
+    key = (np.asarray(direction, dtype=np.float64).tobytes(), int(size), float(cfg.camera_height),
+           float(cfg.fov_margin))
+    if key not in rendered:
+        rendered[key] = render_view(caster, T_world_obj, table_z=table_z, direction=direction, image_size=size,
+                                    camera_height=cfg.camera_height, fov_margin=cfg.fov_margin)
+    return rendered[key]
 
 
 def _independent(rng: np.random.Generator) -> np.random.Generator:
@@ -696,7 +732,8 @@ def _tilted_variants(caster: MeshRayCaster, grip: SupportGripper, cfg: SupportSa
         inside = (hits.hit & (hits.normal @ d[0] > 0.0)).reshape(len(Tv), -1).any(axis=1)
         keep = np.flatnonzero(~inside)
         if len(keep):
-            keep = keep[pad_contact(caster, Tv[keep], width[keep], grip, cfg.quality_params()).ok]
+            keep = keep[pad_contact(caster, Tv[keep], width[keep], grip, cfg.quality_params(),
+                                     failed_detail=False).ok]
         if not len(keep):
             continue
         vinfo = {k: v[keep] for k, v in info.items()}
@@ -781,7 +818,12 @@ def _score_view(
             # With functional_hand_test, clear of the functional hand too, before the random subset of the mesh
             # stage is drawn: a grasp whose hand overlaps it can never be handed over (a mug's body by its handle).
             test = reach.hand_free if cfg.functional_hand_test else reach.hand_clear
-            return np.asarray(test(Tw) | test(Tw @ _TURN), dtype=bool)
+            ok = np.asarray(test(Tw), dtype=bool).copy()
+            # The turn is asked only where the grasp itself fails: the test is per pose, so the verdict is the same.
+            fail = np.flatnonzero(~ok)
+            if len(fail):
+                ok[fail] = np.asarray(test(Tw[fail] @ _TURN), dtype=bool)
+            return ok
 
     # The image stage pairs edges only at widths the mesh stage may keep, so that its random subset is drawn from them.
     lo, hi = _width_range(grip, cfg)
@@ -807,8 +849,9 @@ def _score_view(
     z = np.broadcast_to(R_obj_cam[:, 2], x.shape)
     step = cfg.pad_slide_step
     shifts = np.array([sign * step * (i + 1) for i in range(cfg.pad_slide_steps) for sign in (1.0, -1.0)])
+    # Only the candidates that pass are scored: the pad values of the others are not needed.
     _, shift, pads = slide_to_pads(caster, _frames(centre, x, z), cands.width[todo], grip, cfg.quality_params(),
-                                   shifts)
+                                   shifts, failed_detail=False)
     reason[todo[~pads.ok]] = REJECTIONS.index("pads")
     counts["pads"] += int((~pads.ok).sum())
     counts["slid"] = counts.get("slid", 0) + int((pads.ok & (shift != 0.0)).sum())

@@ -84,13 +84,22 @@ class TopView:
             t = (self.table_z - eye_z) / w_z
         return np.where((w_z < -1e-12) & (t > 0), np.minimum(t, FAR_DEPTH), FAR_DEPTH)
 
-    def depth_at(self, uv: FloatArray) -> FloatArray:
-        """Return the depth (...) at pixel coordinates (..., 2) (nearest pixel; the table outside the image)."""
+    def depth_at(self, uv: FloatArray, *, background: FloatArray | None = None) -> FloatArray:
+        """Return the depth (...) at pixel coordinates (..., 2) (nearest pixel; the table outside the image).
+
+        ``background``: (...) :meth:`background_at` of ``uv``, when the caller has it already.
+        """
         H, W = self.depth.shape
         u = np.rint(uv[..., 0]).astype(np.int64)
         v = np.rint(uv[..., 1]).astype(np.int64)
         inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
-        out = np.asarray(self.background_at(uv), dtype=np.float64).copy()
+        if background is not None:
+            out = np.array(background, dtype=np.float64, copy=True)
+        else:  # the table's depth only where the image ends (per point: the same values as for all points)
+            out = np.empty(inside.shape)
+            outside = ~inside
+            if outside.any():
+                out[outside] = self.background_at(np.asarray(uv, dtype=np.float64)[outside])
         out[inside] = self.depth[v[inside], u[inside]]
         return out
 

@@ -219,36 +219,49 @@ class SupportReach:
         Tb = world.T_base_world @ T
         ok = np.ones(len(T), dtype=bool)
         tol = self.tolerance
+        # The verdict is the conjunction of per-pose tests (the fingertips, then each field's spheres), so their order
+        # and the batch a pose is tested in change nothing: the cheap fingertip test goes first.
+        # The open hand's fingertips, which reach further than the planning posture's, clear of the table.
+        if len(T):
+            tips = np.einsum("nij,kj->nki", Tb[:, :3, :3], self._tips) + Tb[:, None, :3, 3]
+            gap = np.full(len(T), np.inf)
+            for fld in world.collision.fields:
+                gap = np.minimum(gap, fld.distance(tips.reshape(-1, 3)).reshape(len(T), -1).min(axis=1))
+            ok[gap < -TIP_DEPTH] = False
         for fld in world.collision.fields:
-            near = np.flatnonzero(ok & (fld.distance(Tb[:, :3, 3]) < self._ball))
+            live = np.flatnonzero(ok)
+            if not len(live):
+                break
+            near = live[fld.distance(Tb[live, :3, 3]) < self._ball]
             if not len(near):
                 continue
             R, t = Tb[near, :3, :3], Tb[near, :3, 3]
             c = np.einsum("nij,gj->ngi", R, self._cluster_centres) + t[:, None]
             bound = fld.distance(c.reshape(-1, 3)).reshape(len(near), -1) - self._cluster_radii
-            # Clusters deepest first, grasp by grasp: a colliding grasp is usually found by its first
-            # cluster, a clear one once its next cluster's bound clears the tolerance.
-            rank = np.argsort(bound, axis=1)
-            open_ = np.arange(len(near))
-            for k in range(rank.shape[1]):
-                g = rank[open_, k]
-                open_, g = open_[bound[open_, g] < -tol], g[bound[open_, g] < -tol]
-                if not len(open_):
-                    break
-                p = np.einsum("kij,kmj->kmi", R[open_], self._member_centres[g]) + t[open_, None]
-                d = fld.distance(p.reshape(-1, 3)).reshape(len(open_), -1) - self._member_radii[g]
-                deep = np.where(self._member_valid[g], d, np.inf).min(axis=1) < -tol
+            # A pose collides when the members of one of its clusters whose bound is below the tolerance reach
+            # deeper: first its deepest cluster (usually the one that collides), then all the others at once.
+            g = np.argmin(bound, axis=1)
+            open_ = np.flatnonzero(bound[np.arange(len(near)), g] < -tol)
+            g = g[open_]
+            if len(open_):
+                deep = self._members_deep(fld, R[open_], t[open_], g, tol)
                 ok[near[open_[deep]]] = False
                 open_ = open_[~deep]
-        # The open hand's fingertips, which reach further than the planning posture's, clear of the table.
-        live = np.flatnonzero(ok)
-        if len(live):
-            tips = np.einsum("nij,kj->nki", Tb[live, :3, :3], self._tips) + Tb[live, None, :3, 3]
-            gap = np.full(len(live), np.inf)
-            for fld in world.collision.fields:
-                gap = np.minimum(gap, fld.distance(tips.reshape(-1, 3)).reshape(len(live), -1).min(axis=1))
-            ok[live[gap < -TIP_DEPTH]] = False
+            if len(open_):
+                below = bound[open_] < -tol
+                below[np.arange(len(open_)), np.argmin(bound[open_], axis=1)] = False
+                rows, g = np.nonzero(below)
+                if len(rows):
+                    deep = self._members_deep(fld, R[open_[rows]], t[open_[rows]], g, tol)
+                    ok[near[open_[rows[deep]]]] = False
         return ok
+
+    def _members_deep(self, fld: object, R: FloatArray, t: FloatArray, g: np.ndarray, tol: float) -> np.ndarray:
+        """(K,) whether a member sphere of cluster g (K,) of hands at R (K, 3, 3), t (K, 3) (base frame) lies deeper
+        than ``tol`` in the field ``fld``."""
+        p = np.einsum("kij,kmj->kmi", R, self._member_centres[g]) + t[:, None]
+        d = fld.distance(p.reshape(-1, 3)).reshape(len(g), -1) - self._member_radii[g]  # type: ignore[attr-defined]
+        return np.asarray(np.where(self._member_valid[g], d, np.inf).min(axis=1) < -tol)
 
     def reachable(self, T_world_grasp: object, *, rng: np.random.Generator) -> np.ndarray:
         """Return (N,) whether the supportive arm reaches grasp poses T_world_grasp (N, 4, 4) clear of the world.
