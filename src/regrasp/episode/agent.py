@@ -693,6 +693,12 @@ class RegraspAgent:
                                                        @ meas.T_view)
                             run.log("in_hand", "registered again in hand, rms "
                                                f"{perceived.fit.rms_distance * 1000:.1f} mm")
+                    centred = self.pipeline.centre_handle(frame, perceived, meas.T_world_obj, timer=run.timer)
+                    if centred is not None:  # a handle: its grasp moved along the bar to the bar in view
+                        perceived, centring = centred
+                        run.perceived = perceived
+                        run.log("in_hand", f"handle grasp moved {centring.shift * 1000:+.0f} mm along the bar ({centring.source})"
+                                if centring.applied else f"handle grasp as registered ({centring.reason})")
                 try:
                     grasp, handover = self.pipeline.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj_meas,
                                                                        rng=rng, timer=run.timer,

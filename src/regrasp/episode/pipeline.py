@@ -136,6 +136,11 @@ class PipelineConfig:
     inhand_registration_max_shift: float = option(
         0.03, "The in-hand registration is kept only if it moves the functional grasp at most this far (m) from "
         "where the in-hand ICP put it.")
+    handle_centring: bool = option(
+        True, "After the in-hand ICP, move a handle grasp (a category without a trigger) along its bar to where the "
+        "in-hand view shows the bar (regrasp.perception.handle_centre): the registration places the handle's "
+        "middle poorly along the bar, and on the watering cans of an evaluation the open hand reached the "
+        "handle 14-30 mm from it on most misses.")
     workers: int = option(
         1, "Threads that register the pose candidates and run the in-hand ICP turns side by side (1: one after "
         "the other; the results are the same). On the idle 2-core machine two threads gained nothing (the demo "
@@ -661,6 +666,29 @@ class RegraspPipeline:
         res = best[1]
         return InHandResult(T_world_obj=res.T_world_obj, T_view=res.T_world_obj @ invert(T_exp),
                             inlier_fraction=res.inlier_fraction, n_points=res.n_points)
+
+    def centre_handle(self, frame: RGBDFrame, perceived: Perceived, T_world_obj: Pose, *,
+                      timer: StageTimer) -> tuple[Perceived, Any] | None:
+        """Return the object with its handle grasp centred on the bar the in-hand view shows, and the
+        :class:`regrasp.perception.handle_centre.HandleCentring`; None for a trigger grasp or with
+        ``handle_centring`` off. ``T_world_obj``: the object's measured pose in hand (the in-hand ICP's).
+        """
+        if self._trigger or not self.config.handle_centring:
+            return None
+        from regrasp.perception.handle_centre import HandleCentreConfig, centre_handle_grasp
+
+        T = check_pose("T_world_obj", T_world_obj)
+        with timer("in_hand_pose_correction"):
+            # Only the points near the bar's expected middle: the box's longest diagonal around it.
+            cfg = HandleCentreConfig()
+            T_world_f = T @ perceived.T_obj_functional
+            reach = float(np.linalg.norm([cfg.across, cfg.half_length, max(cfg.front, cfg.behind)]))
+            points = frame.points_world()
+            points = points[np.linalg.norm(points - T_world_f[:3, 3], axis=1) < reach]
+            out = centre_handle_grasp(points, T, perceived.T_obj_functional, perceived.model_points, config=cfg)
+        if not out.applied:
+            return perceived, out
+        return dataclasses.replace(perceived, T_obj_functional=out.T_obj_functional), out
 
     @_one_blas_thread
     def handover_for_grasp(self, perceived: Perceived, T_world_obj: Pose, T_grasp_obj: Pose, *,
