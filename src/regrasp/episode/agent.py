@@ -697,8 +697,9 @@ class RegraspAgent:
                     if centred is not None:  # a handle: its grasp moved along the bar to the bar in view
                         perceived, centring = centred
                         run.perceived = perceived
-                        run.log("in_hand", f"handle grasp moved {centring.shift * 1000:+.0f} mm along the bar ({centring.source})"
-                                if centring.applied else f"handle grasp as registered ({centring.reason})")
+                        run.log("in_hand", f"handle grasp moved {centring.shift * 1000:+.0f} mm along the bar "
+                                f"({centring.source})" if centring.applied
+                                else f"handle grasp as registered ({centring.reason})")
                 try:
                     grasp, handover = self.pipeline.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj_meas,
                                                                        rng=rng, timer=run.timer,
