@@ -170,23 +170,27 @@ def sample_image_candidates(
 
     i, j = _pairs(len(uv))
     counts["pairs"] = len(i)
-    delta = xy[j] - xy[i]
-    dist = np.linalg.norm(delta, axis=1)
+    # Coordinate by coordinate (1-D arrays: several times faster than rows of two), the same arithmetic as
+    # np.linalg.norm and a row-wise dot product of the (M, 2) vectors.
+    x_, y_ = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    dx, dy = x_[j] - x_[i], y_[j] - y_[i]
+    dist = np.sqrt(dx * dx + dy * dy)
     ok = dist > 1e-9
-    axis = np.zeros_like(delta)
-    np.divide(delta, dist[:, None], out=axis, where=ok[:, None])
+    ax, ay = np.zeros_like(dx), np.zeros_like(dy)
+    np.divide(dx, dist, out=ax, where=ok)
+    np.divide(dy, dist, out=ay, where=ok)
     # Outward normals facing away from each other, each within the friction cone of the contact axis: the
     # second contact's cone is tested only on the pairs whose first contact passes (most pairs fail there).
     cos_cone = np.cos(np.arctan(params.friction_coef))
-    n_i = normals[i]
-    k = np.flatnonzero(ok & (n_i[:, 0] * axis[:, 0] + n_i[:, 1] * axis[:, 1] <= -cos_cone))
-    n_j, axis_k = normals[j[k]], axis[k]
+    nx, ny = np.ascontiguousarray(normals[:, 0]), np.ascontiguousarray(normals[:, 1])
+    k = np.flatnonzero(ok & (nx[i] * ax + ny[i] * ay <= -cos_cone))
+    jk = j[k]
     ok = np.zeros(len(i), dtype=bool)
-    ok[k[n_j[:, 0] * axis_k[:, 0] + n_j[:, 1] * axis_k[:, 1] >= cos_cone]] = True
+    ok[k[nx[jk] * ax[k] + ny[jk] * ay[k] >= cos_cone]] = True
     counts["antipodal"] = int(ok.sum())
     ok &= (dist >= gripper.min_width) & (dist <= gripper.max_width)
     counts["width"] = int(ok.sum())
-    i, j, axis, dist = i[ok], j[ok], axis[ok], dist[ok]
+    i, j = i[ok], j[ok]
     if len(i) == 0:
         return empty
 

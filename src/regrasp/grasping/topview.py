@@ -92,15 +92,12 @@ class TopView:
         H, W = self.depth.shape
         u = np.rint(uv[..., 0]).astype(np.int64)
         v = np.rint(uv[..., 1]).astype(np.int64)
-        inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
-        if background is not None:
-            out = np.array(background, dtype=np.float64, copy=True)
-        else:  # the table's depth only where the image ends (per point: the same values as for all points)
-            out = np.empty(inside.shape)
-            outside = ~inside
-            if outside.any():
-                out[outside] = self.background_at(np.asarray(uv, dtype=np.float64)[outside])
-        out[inside] = self.depth[v[inside], u[inside]]
+        inside = (u.view(np.uint64) < W) & (v.view(np.uint64) < H)  # negative indices wrap to huge ones
+        out = np.asarray(self.depth, dtype=np.float64).ravel().take(np.where(inside, v * W + u, 0))
+        outside = ~inside
+        if outside.any():  # the table's depth only where the image ends (per point: the values of all points)
+            out[outside] = (np.asarray(background, dtype=np.float64)[outside] if background is not None
+                            else self.background_at(np.asarray(uv, dtype=np.float64)[outside]))
         return out
 
 
