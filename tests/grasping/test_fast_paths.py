@@ -100,3 +100,17 @@ def test_a_view_is_rendered_once_per_direction():
                         camera_height=cfg.camera_height, fov_margin=cfg.fov_margin)
     np.testing.assert_array_equal(b.depth, fresh.depth)
     np.testing.assert_array_equal(b.T_world_cam, fresh.T_world_cam)
+
+
+def test_slide_to_pads_without_shifts_or_grasps(gripper):
+    caster = MeshRayCaster(_mug_body())
+    T = _grasps(20, 7, 0.03)
+    for detail in (True, False):
+        T_a, s_a, p_a = slide_to_pads(caster, T, np.full(20, 0.08), gripper, QualityParams(), np.zeros(0),
+                                      failed_detail=detail)
+        np.testing.assert_array_equal(T_a, T)
+        assert not s_a.any()
+        np.testing.assert_array_equal(p_a.ok, pad_contact(caster, T, np.full(20, 0.08), gripper, QualityParams()).ok)
+        T_e, s_e, p_e = slide_to_pads(caster, T[:0], np.zeros(0), gripper, QualityParams(), np.array([0.006]),
+                                      failed_detail=detail)
+        assert T_e.shape == (0, 4, 4) and len(s_e) == 0 and len(p_e.ok) == 0

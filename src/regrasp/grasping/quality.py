@@ -271,24 +271,37 @@ def slide_to_pads(
     """
     T_out = np.array(T_obj_grasp, dtype=np.float64, copy=True)
     width = np.asarray(width, dtype=np.float64)
-    pads = pad_contact(caster, T_out, width, gripper, params, failed_detail=failed_detail)
+    offsets = np.asarray(shifts, dtype=np.float64).ravel()
+    n, S = len(T_out), len(offsets)
+    # Every place of every grasp in one test (a few calls instead of one per place; the test is per grasp, so each
+    # place's verdict is the one it gets alone): the grasp's own place first, unless its failures are wanted in
+    # detail, then the shifts in order; the first place that passes is taken.
+    own = not failed_detail
+    rows = np.arange(n)
+    if failed_detail:
+        pads = pad_contact(caster, T_out, width, gripper, params, failed_detail=True)
+        rows = np.flatnonzero(~pads.ok)
+    tries = np.broadcast_to(T_out[rows], (int(own) + S, len(rows), 4, 4)).copy()
+    tries[int(own):, :, :3, 3] += offsets[:, None, None] * tries[int(own):, :, :3, 1]
+    p = pad_contact(caster, tries.reshape(-1, 4, 4), np.tile(width[rows], int(own) + S), gripper, params,
+                    failed_detail=False)
+    if own:
+        pads = PadContact(ok=p.ok[:n], contacts=p.contacts[:n], normals=p.normals[:n], fraction=p.fraction[:n],
+                          coverage=p.coverage[:n])
     ok, contacts, normals = pads.ok.copy(), pads.contacts.copy(), pads.normals.copy()
     fraction, coverage = pads.fraction.copy(), pads.coverage.copy()
-    taken = np.zeros(len(T_out))
-    for offset in np.asarray(shifts, dtype=np.float64).ravel():  # a few places, each for the grasps still failing
-        todo = np.flatnonzero(~ok)
-        if len(todo) == 0:
-            break
-        T_try = T_out[todo].copy()
-        T_try[:, :3, 3] += offset * T_try[:, :3, 1]
-        # Only the grasps that hold here are taken from this test.
-        p = pad_contact(caster, T_try, width[todo], gripper, params, failed_detail=False)
-        hold = todo[p.ok]
-        T_out[hold] = T_try[p.ok]
-        taken[hold] = offset
+    taken = np.zeros(n)
+    passed = p.ok.reshape(int(own) + S, len(rows))[int(own):]
+    slid = np.flatnonzero(passed.any(axis=0) & ~ok[rows]) if S else np.zeros(0, dtype=np.int64)
+    if len(slid):
+        first = np.argmax(passed, axis=0)
+        k = (int(own) + first[slid]) * len(rows) + slid  # the first place that passes, in the flat test
+        hold = rows[slid]
+        T_out[hold] = tries.reshape(-1, 4, 4)[k]
+        taken[hold] = offsets[first[slid]]
         ok[hold] = True
-        contacts[hold], normals[hold] = p.contacts[p.ok], p.normals[p.ok]
-        fraction[hold], coverage[hold] = p.fraction[p.ok], p.coverage[p.ok]
+        contacts[hold], normals[hold] = p.contacts[k], p.normals[k]
+        fraction[hold], coverage[hold] = p.fraction[k], p.coverage[k]
     return T_out, taken, PadContact(ok=ok, contacts=contacts, normals=normals, fraction=fraction, coverage=coverage)
 
 
