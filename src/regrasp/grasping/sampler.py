@@ -232,19 +232,24 @@ def sample_image_candidates(
 
     def sample(along: FloatArray, across: FloatArray) -> FloatArray:
         """Depth at grasp-plane offsets (N, A) along the axis x (N, B) across it from each centre: (N, A*B)."""
-        return view.depth_at(pixels(along, across)).reshape(n, -1)
+        return view.depth_at_components(*pixels(along, across)).reshape(n, -1)
 
     def sample_table(along: FloatArray, across: FloatArray) -> tuple[FloatArray, np.ndarray]:
         """:func:`sample`, and whether the depth there is the background (table): (N, A*B) each."""
-        uvp = pixels(along, across)
-        background = view.background_at(uvp)  # once, for the depth off the image and the table test
-        d = view.depth_at(uvp, background=background)
+        pu, pv = pixels(along, across)
+        background = view.background_at(np.stack([pu, pv], axis=-1))  # once, for off the image and the table test
+        d = view.depth_at_components(pu, pv, background=background)
         return d.reshape(n, -1), (d >= background - 1e-9).reshape(n, -1)
 
-    def pixels(along: FloatArray, across: FloatArray) -> FloatArray:
-        p = (mid[:, None, None, :] + along[:, :, None, None] * axis[:, None, None, :]
-             + across[:, None, :, None] * side[:, None, None, :])
-        return p * (K.fx / depth_ref)[:, None, None, None] + np.array([K.cx, K.cy])
+    def pixels(along: FloatArray, across: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Pixel coordinates u and v (N, A, B) of the offsets, one coordinate at a time (contiguous arrays)."""
+        scale = (K.fx / depth_ref)[:, None, None]
+        out = []
+        for c, k0 in ((K.cx, 0), (K.cy, 1)):
+            p = mid[:, k0, None, None] + along[:, :, None] * axis[:, k0, None, None]
+            p = p + across[:, None, :] * side[:, k0, None, None]
+            out.append(p * scale + c)
+        return out[0], out[1]
 
     depth_ref = np.minimum(depth[i], depth[j])
     half_w = 0.5 * dist

@@ -89,15 +89,20 @@ class TopView:
 
         ``background``: (...) :meth:`background_at` of ``uv``, when the caller has it already.
         """
+        return self.depth_at_components(uv[..., 0], uv[..., 1], background=background)
+
+    def depth_at_components(self, u: FloatArray, v: FloatArray, *, background: FloatArray | None = None) -> FloatArray:
+        """:meth:`depth_at` of the pixel coordinates given as two arrays (...) of u and of v."""
         H, W = self.depth.shape
-        u = np.rint(uv[..., 0]).astype(np.int64)
-        v = np.rint(uv[..., 1]).astype(np.int64)
-        inside = (u.view(np.uint64) < W) & (v.view(np.uint64) < H)  # negative indices wrap to huge ones
-        out = np.asarray(self.depth, dtype=np.float64).ravel().take(np.where(inside, v * W + u, 0))
+        ui = np.rint(u).astype(np.int64)
+        vi = np.rint(v).astype(np.int64)
+        inside = (ui.view(np.uint64) < W) & (vi.view(np.uint64) < H)  # negative indices wrap to huge ones
+        out = np.asarray(self.depth, dtype=np.float64).ravel().take(np.where(inside, vi * W + ui, 0))
         outside = ~inside
         if outside.any():  # the table's depth only where the image ends (per point: the values of all points)
             out[outside] = (np.asarray(background, dtype=np.float64)[outside] if background is not None
-                            else self.background_at(np.asarray(uv, dtype=np.float64)[outside]))
+                            else self.background_at(np.stack([np.asarray(u, dtype=np.float64)[outside],
+                                                              np.asarray(v, dtype=np.float64)[outside]], axis=-1)))
         return out
 
 
