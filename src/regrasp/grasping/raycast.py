@@ -128,14 +128,15 @@ class _EmbreeScene:
     def first_hits(self, origins: FloatArray, unit_dirs: FloatArray, cutoff: float) -> RayHits:
         """First hits of rays (N, 3) each with unit directions, up to ``cutoff``."""
         n = len(origins)
-        o32 = np.ascontiguousarray(origins - self.centre, dtype=np.float32)
+        o32 = np.empty((n, 3), dtype=np.float32)
+        np.subtract(origins, self.centre, out=o32, casting="same_kind")  # in float64, rounded once to float32
         d32 = np.ascontiguousarray(unit_dirs, dtype=np.float32)
         dists = None
         if np.isfinite(cutoff):
             # Embree's far limit in float32, a little loose: the exact cut happens below in float64.
             dists = np.full(n, cutoff * (1.0 + 1e-5) + 1e-7, dtype=np.float32)
         out: dict[str, Any] = self.scene.run(o32, d32, dists=dists, output=1)
-        prim = np.asarray(out["primID"], dtype=np.int64)
+        prim = np.asarray(out["primID"])
         idx = np.flatnonzero(prim >= 0)
         tri = prim[idx]
         normal = self.face_normal[tri]
@@ -143,7 +144,8 @@ class _EmbreeScene:
         cos = np.einsum("ij,ij->i", d, normal)
         grazing = np.abs(cos) < _GRAZING_COS
         t = np.einsum("ij,ij->i", self.plane_point[tri] - o, normal) / np.where(grazing, 1.0, cos)
-        t = np.where(grazing, np.asarray(out["tfar"], dtype=np.float64)[idx], t)
+        if grazing.any():
+            t = np.where(grazing, np.asarray(out["tfar"], dtype=np.float64)[idx], t)
         # A hit within float32 rounding behind the origin is the face the ray starts on: distance 0.
         t = np.maximum(t, 0.0)
         degenerate = self.degenerate[tri]

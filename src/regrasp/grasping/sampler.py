@@ -326,18 +326,23 @@ def sample_image_candidates(
             c = np.concatenate([mid[passed] * (z[passed] / depth_ref[passed])[:, None], z[passed, None]], axis=1)
             a3 = np.concatenate([axis[passed], np.zeros((len(passed), 1))], axis=1)
             reason[passed[~np.asarray(hand_clear(c, a3), dtype=bool)]] = REJECTIONS.index("hand")
-        for lift in params.hand_lifts:
-            # Raised toward the camera (smaller z), the contacts still min_contact_depth under the top.
-            up = np.flatnonzero((reason == REJECTIONS.index("hand")) & (z - lift >= z_top + params.min_contact_depth))
-            if not len(up):
-                continue
-            zl = z[up] - lift
+        # Raised toward the camera (smaller z), the contacts still min_contact_depth under the top, each candidate
+        # to the first lift that passes. Every lift of every candidate in one test (it is per pose).
+        failed = np.flatnonzero(reason == REJECTIONS.index("hand"))
+        lifts = np.asarray(params.hand_lifts, dtype=np.float64)
+        at, up = np.nonzero(z[failed][None] - lifts[:, None] >= (z_top[failed] + params.min_contact_depth)[None])
+        if len(up):
+            up = failed[up]
+            zl = z[up] - lifts[at]
             c = np.concatenate([mid[up] * (zl / depth_ref[up])[:, None], zl[:, None]], axis=1)
             a3 = np.concatenate([axis[up], np.zeros((len(up), 1))], axis=1)
             ok_up = np.asarray(hand_clear(c, a3), dtype=bool)
-            z[up[ok_up]] = zl[ok_up]
-            reason[up[ok_up]] = 0
-            counts["lifted"] = counts.get("lifted", 0) + int(ok_up.sum())
+            # np.nonzero lists the tries lift by lift: the first passing try of a candidate is its lowest lift.
+            won = np.flatnonzero(ok_up)
+            won = won[np.unique(up[won], return_index=True)[1]]
+            z[up[won]] = zl[won]
+            reason[up[won]] = 0
+            counts["lifted"] = counts.get("lifted", 0) + len(won)
     for code, name in enumerate(REJECTIONS[1:], start=1):
         counts[name] = int((reason == code).sum())
     counts["image_ok"] = int((reason == 0).sum())
