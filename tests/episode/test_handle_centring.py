@@ -50,7 +50,7 @@ def test_a_can_grasp_registered_off_the_handle_middle_is_moved_back_along_the_ba
     out = _pipeline(trigger=False).centre_handle(frame, perceived, T_world_obj, timer=_timer)  # type: ignore[arg-type]
     assert out is not None
     centred, centring = out
-    assert centring.applied and centring.source == "view", centring.reason
+    assert centring.applied and centring.source == "view+model", centring.reason
     error = (invert(inst.T_obj_functional) @ centred.T_obj_functional)[:3, 3]
     assert abs(error[1]) < 0.006  # back near the middle (18 mm off before)
     np.testing.assert_allclose(error[[0, 2]], 0.0, atol=1e-9)  # only along the bar

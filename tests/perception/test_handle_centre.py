@@ -33,8 +33,8 @@ def _to_world(T_world_obj: np.ndarray, p_grasp: np.ndarray) -> np.ndarray:
     return p_grasp @ T[:3, :3].T + T[:3, 3]
 
 
-def _model_obj(rng: np.random.Generator, half: float = 0.05) -> np.ndarray:
-    p = _arc(rng, centre=0.0, half=half)
+def _model_obj(rng: np.random.Generator, half: float = 0.05, centre: float = 0.0) -> np.ndarray:
+    p = _arc(rng, centre=centre, half=half)
     return p @ T_OBJ_F[:3, :3].T + T_OBJ_F[:3, 3]
 
 
@@ -42,14 +42,15 @@ T_WORLD_OBJ = np.eye(4)
 T_WORLD_OBJ[:3, 3] = (0.5, 0.1, 1.1)
 
 
-@pytest.mark.parametrize("offset", [-0.021, -0.008, 0.0, 0.013, 0.027])
-def test_the_grasp_moves_along_the_bar_to_the_apex_of_the_arch_in_view(offset: float) -> None:
+@pytest.mark.parametrize("offset", [-0.021, -0.008, 0.0, 0.013, 0.022])
+def test_the_grasp_moves_along_the_bar_to_the_apexes_of_the_arches_in_view_and_on_the_mesh(offset: float) -> None:
     rng = np.random.default_rng(3)
     seen = _to_world(T_WORLD_OBJ, _arc(rng, centre=offset, half=0.05, front_only=True)
                      + rng.normal(0.0, 0.001, (6000, 3)))
-    out = centre_handle_grasp(seen, T_WORLD_OBJ, T_OBJ_F, _model_obj(rng))
-    assert out.applied and out.source == "view", out.reason
-    assert out.shift == pytest.approx(offset, abs=0.002)
+    # The registered mesh's own handle 6 mm farther along than the view shows it: the mean of the two.
+    out = centre_handle_grasp(seen, T_WORLD_OBJ, T_OBJ_F, _model_obj(rng, centre=offset + 0.006))
+    assert out.applied and out.source == "view+model" and out.reason == ""
+    assert out.shift == pytest.approx(offset + 0.003, abs=0.002)
     # Only along the grasp's own bar axis: the orientation and the other two coordinates stay.
     moved = np.linalg.inv(T_OBJ_F) @ out.T_obj_functional
     np.testing.assert_allclose(moved[:3, :3], np.eye(3), atol=1e-12)
@@ -60,8 +61,8 @@ def test_the_grasp_moves_along_the_bar_to_the_apex_of_the_arch_in_view(offset: f
 def test_a_bar_running_out_of_the_box_or_longer_than_the_model_is_still_centred_on_its_apex() -> None:
     rng = np.random.default_rng(4)
     seen = _to_world(T_WORLD_OBJ, _arc(rng, centre=0.01, half=0.12, front_only=True))
-    out = centre_handle_grasp(seen, T_WORLD_OBJ, T_OBJ_F, _model_obj(rng, half=0.05))
-    assert out.applied and out.source == "view", out.reason
+    out = centre_handle_grasp(seen, T_WORLD_OBJ, T_OBJ_F, _model_obj(rng, half=0.05, centre=0.01))
+    assert out.applied and out.source == "view+model", out.reason
     assert out.shift == pytest.approx(0.01, abs=0.002)
 
 
@@ -88,6 +89,7 @@ def test_an_apex_beyond_the_largest_shift_is_not_taken() -> None:
     seen = _to_world(T_WORLD_OBJ, _arc(rng, centre=0.05, half=0.05, front_only=True))
     out = centre_handle_grasp(seen, T_WORLD_OBJ, T_OBJ_F, _model_obj(rng))
     assert out.source == "model" and "more than 30 mm" in out.reason
+    assert out.shift == pytest.approx(0.0, abs=0.002)
 
 
 def test_bad_config() -> None:

@@ -12,14 +12,15 @@ At the observation pose the camera sees the bar. The view's points in a box arou
 expected centreline (``across`` it, ``front`` of and ``behind`` it, not as far as the body,
 ``half_length`` along it) trace the arch: per bin of ``bin`` metres along the bar, the median depth
 toward the body follows the bar's centreline, which bends toward the body on both sides of its
-middle. A parabola fitted to that profile has its vertex at the arch's apex, the bar's middle,
-wherever the registration put the grasp and however far the bar runs out of the box (five traced
-cans: the vertex 1-7 mm, mean 3.5 mm, from where the registered grasp was 4-22 mm off along the bar).
-The grasp moves there along its own bar axis (+y), nothing else. Where the view shows too little of
-the bar (``min_bins``: hidden by the supportive hand) or no arch (a curvature under
-``min_curvature``), the registered mesh's own bar in the same box gives the vertex (its apex lay
-1-9 mm, mean 4.3 mm, from the true middle on the same cans); where neither does, or the vertex is
-farther than ``max_shift``, the grasp stays as it was, with the reason.
+middle. A parabola fitted to that profile has its vertex near the arch's apex, the bar's middle,
+wherever the registration put the grasp; the registered mesh's own bar in the same box gives a
+second vertex. Seven traced cans (the grasp 0-22 mm, mean 11.3, off along the bar): the view's vertex
+was 0-16 mm (mean 6.4) from the true middle, the mesh's 0-10 mm (mean 5.0), their mean 2-8 mm (mean
+4.2; the worst single estimates, 16 and 10 mm, were on a long, nearly straight bar and on a short
+one). The grasp moves to the mean of the vertices found, along its own bar axis (+y), nothing else.
+A profile with too few bins (``min_bins``: the bar hidden by the supportive hand), no arch (a
+curvature under ``min_curvature``) or a vertex farther than ``max_shift`` gives no vertex; with
+neither, the grasp stays as it was, with the reason.
 """
 
 from __future__ import annotations
@@ -70,10 +71,11 @@ class HandleCentring(NamedTuple):
     Attributes:
         T_obj_functional: (4, 4) the grasp moved along its bar axis by ``shift`` (the input where not applied).
         shift: metres along the grasp's +y (0 where not applied).
-        source: what gave the bar's middle: "view", "model" (the registered mesh), or "" where nothing did.
+        source: what gave the bar's middle: "view+model" (the mean of both vertices), "view", "model" (the
+            registered mesh's), or "" where neither did.
         n_points: the view's points in the box.
         applied: whether the grasp was moved.
-        reason: why the view (or both) gave no middle ("" where the view did).
+        reason: why the view or the mesh gave no vertex ("" where both did).
     """
 
     T_obj_functional: Pose
@@ -117,7 +119,8 @@ def bar_arch(points_grasp: FloatArray, config: HandleCentreConfig) -> BarArch | 
 
 def centre_handle_grasp(points_world: FloatArray, T_world_obj: Pose, T_obj_functional: Pose,
                         model_points_obj: FloatArray, *, config: HandleCentreConfig | None = None) -> HandleCentring:
-    """Return the handle grasp moved along its bar to the apex of its arch (:class:`HandleCentring`).
+    """Return the handle grasp moved along its bar to the apex of its arch (:class:`HandleCentring`): the mean of
+    the vertices of the view's and the registered mesh's arches, where found.
 
     Args:
         points_world: (N, 3) the in-hand view's points (world; the robot's own removed).
@@ -135,6 +138,7 @@ def centre_handle_grasp(points_world: FloatArray, T_world_obj: Pose, T_obj_funct
     in_box = int(np.count_nonzero((np.abs(seen[:, 0]) <= cfg.across) & (seen[:, 2] >= -cfg.front)
                                   & (seen[:, 2] <= cfg.behind) & (np.abs(seen[:, 1]) < cfg.half_length)))
     why: list[str] = []
+    found: dict[str, float] = {}
     for source, points in (("view", seen), ("model", transform_points(invert(T_obj_f), model))):
         arch = bar_arch(points, cfg)
         if arch is None:
@@ -145,7 +149,10 @@ def centre_handle_grasp(points_world: FloatArray, T_world_obj: Pose, T_obj_funct
             why.append(f"{source}: the apex {arch.apex * 1000:+.0f} mm along the bar, more than "
                        f"{cfg.max_shift * 1000:.0f} mm")
         else:
-            M = np.eye(4)
-            M[1, 3] = arch.apex
-            return HandleCentring(T_obj_f @ M, arch.apex, source, in_box, True, "; ".join(why))
+            found[source] = arch.apex
+    if found:
+        shift = float(np.mean(list(found.values())))
+        M = np.eye(4)
+        M[1, 3] = shift
+        return HandleCentring(T_obj_f @ M, shift, "+".join(found), in_box, True, "; ".join(why))
     return HandleCentring(T_obj_f.copy(), 0.0, "", in_box, False, "; ".join(why))
