@@ -119,6 +119,14 @@ def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return i, j
 
 
+def _kept(n: int, passed: np.ndarray, chosen: np.ndarray) -> np.ndarray:
+    """Return the sorted indices of range(n) left when the ``passed`` ones not ``chosen`` (a subset) are dropped."""
+    keep = np.ones(n, dtype=bool)
+    keep[passed] = False
+    keep[chosen] = True
+    return np.flatnonzero(keep)
+
+
 def _grid(n: int) -> FloatArray:
     return np.linspace(-1.0, 1.0, n) if n > 1 else np.zeros(1)
 
@@ -196,11 +204,11 @@ def sample_image_candidates(
 
     # The closing segment must stay on the object (no gap between the fingers).
     s = np.linspace(0.1, 0.9, 9)
-    seg = uv[i, None, :] + s[None, :, None] * (uv[j] - uv[i])[:, None, :]
     H, W = view.mask.shape
-    su = np.clip(np.rint(seg[..., 0]).astype(np.int64), 0, W - 1)
-    sv = np.clip(np.rint(seg[..., 1]).astype(np.int64), 0, H - 1)
-    inside = view.mask[sv, su].mean(axis=1) >= params.min_inside_fraction
+    uu, vv = np.ascontiguousarray(uv[:, 0]), np.ascontiguousarray(uv[:, 1])  # coordinate by coordinate, as above
+    su = np.clip(np.rint(uu[i][:, None] + s[None, :] * (uu[j] - uu[i])[:, None]).astype(np.int64), 0, W - 1)
+    sv = np.clip(np.rint(vv[i][:, None] + s[None, :] * (vv[j] - vv[i])[:, None]).astype(np.int64), 0, H - 1)
+    inside = view.mask.ravel().take(sv * W + su).mean(axis=1) >= params.min_inside_fraction
     counts["inside"] = int(inside.sum())
     i, j = i[inside], j[inside]
     if len(i) == 0:
@@ -299,8 +307,7 @@ def sample_image_candidates(
     passed = np.flatnonzero(reason == 0) if params.overhang_test else np.zeros(0, dtype=np.int64)
     cap = params.overhang_test_factor * params.max_candidates
     if len(passed) > cap:  # the overhang test on a random subset big enough for the later stages' shares
-        drop = np.setdiff1d(passed, rng.choice(passed, cap, replace=False))
-        keep = np.setdiff1d(np.arange(n), drop)
+        keep = _kept(n, passed, rng.choice(passed, cap, replace=False))
         i, j, reason = i[keep], j[keep], reason[keep]
         axis, dist, mid, z, depth_ref, z_top = (a[keep] for a in (axis, dist, mid, z, depth_ref, z_top))
         side = side[keep]
@@ -315,8 +322,7 @@ def sample_image_candidates(
         passed = np.flatnonzero(reason == 0)
         cap = params.hand_test_factor * params.max_candidates
         if len(passed) > cap:  # the hand test on a random subset big enough for the mesh stage's share
-            drop = np.setdiff1d(passed, rng.choice(passed, cap, replace=False))
-            keep = np.setdiff1d(np.arange(n), drop)
+            keep = _kept(n, passed, rng.choice(passed, cap, replace=False))
             i, j, reason = i[keep], j[keep], reason[keep]
             axis, dist, mid, z, depth_ref, z_top = (a[keep] for a in (axis, dist, mid, z, depth_ref, z_top))
             side = side[keep]
@@ -350,8 +356,7 @@ def sample_image_candidates(
     # (the rejected ones stay for the diagnostics picture).
     passed = np.flatnonzero(reason == 0)
     if len(passed) > params.max_candidates:
-        drop = np.setdiff1d(passed, rng.choice(passed, params.max_candidates, replace=False))
-        keep = np.setdiff1d(np.arange(n), drop)
+        keep = _kept(n, passed, rng.choice(passed, params.max_candidates, replace=False))
         i, j, reason = i[keep], j[keep], reason[keep]
         axis, dist, mid, z, depth_ref = (a[keep] for a in (axis, dist, mid, z, depth_ref))
         n = len(i)
