@@ -331,3 +331,28 @@ def test_rrt_connect_counts_iterations_so_a_slower_machine_finds_the_same_path(
     with pytest.raises(NoPathError, match="RRT-Connect within 1 iterations"):
         plan_motion(world, _both(world, a), _both(world, b), rng=np.random.default_rng(2),
                     config=MotionConfig(planner_time=5.0, planner_iterations=1))
+
+
+def test_the_allowance_out_of_a_start_contact_shrinks_away_from_the_start(world: PlanningWorld) -> None:
+    # A hand with its fingers in the table may lift out of it, but not slide along the table in it: the
+    # allowance is gone ARMS_START_RADIUS from the start (a hand went home through a bottle that way).
+    from regrasp.planning.motion import ARMS_START_RADIUS
+
+    sup, fun = world.support_side, world.functional_side
+    ys = np.linspace(0.2, 0.05, 6)  # along the table, the fingers 1 cm in it the whole way
+    T = np.stack([_tilted_pose((TABLE_FRONT_X + 0.15, y, TABLE_HEIGHT + 0.03), (0.0, 0.0, -1.0)) for y in ys])
+    rng = np.random.default_rng(0)
+    q = [world.solve(sup, T[:1], rng=rng).q[0]]
+    for k in range(1, len(ys)):
+        q.append(world.solve(sup, T[k: k + 1], rng=rng, seeds=q[-1][None]).q[0])
+    q = np.stack(q)
+    home = np.repeat(world.home[fun][None], len(q), axis=0)
+    gaps = world.arm_clearance(q, home)
+    assert np.all(gaps < 0.0)  # in the table at every pose
+    assert np.max(np.abs(q[-1] - q[0])) > ARMS_START_RADIUS  # and the slide goes past the allowance
+    slide = check_path(world, {sup: q, fun: home}, arms_from_start=True)
+    assert not slide.ok and slide.blocking.startswith("arms with each other")
+    # The first short step of the same slide, well within the radius, is still allowed.
+    near = int(np.flatnonzero(np.max(np.abs(q - q[0]), axis=1) < 0.25 * ARMS_START_RADIUS)[-1])
+    if near > 0 and gaps[near] >= gaps[0] - 0.001:
+        assert check_path(world, {sup: q[: near + 1], fun: home[: near + 1]}, arms_from_start=True).ok

@@ -62,6 +62,11 @@ _REFINE_ROWS = 2048
 _ARMS = "arms with each other and the world"
 #: With ``check_path(arms_from_start=True)``: how much nearer than at the start the arms may come (m).
 ARMS_START_SLACK = 0.002
+#: ... and within how far of the start (rad, the largest joint's displacement): the allowance shrinks linearly to
+#: nothing there, so that a path out of a contact must leave it, not slide along in it (a supportive hand going
+#: home from a handover at -38 mm was let through at -40 mm the whole way, and pushed the bottle out of the
+#: functional hand).
+ARMS_START_RADIUS = 0.2
 #: States in the first batch of a segment scan (then 2x, 4x, ...).
 _FIRST_SCAN = 8
 
@@ -172,6 +177,7 @@ class _Checker:
         self.moving = moving
         self.threshold = threshold
         self.floors: dict[str, float] = {}  # part name -> smallest valid gap, where not the threshold
+        self._arms_start: tuple[FloatArray, float] | None = None  # (x0, the arms' floor there): allow_arms_from
         cm = world.collision
         self._arm_index = {s: cm.arm_names.index(s) for s in self.sides}
         near = {world.support_side: _SUPPORT_LINKS_NEAR_OBJECT, world.functional_side: _FUNCTIONAL_LINKS_NEAR_OBJECT}
@@ -275,9 +281,14 @@ class _Checker:
         """:meth:`parts` for verdicts: each part's check stops at its floor, and only still-valid rows go on."""
         w = self.world
         sides = (w.support_side, w.functional_side)
-        floor = self.floors.get(_ARMS, self.threshold)
+        B0 = q[sides[0]].shape[0]
+        floor = self._arms_floor(np.concatenate([q[s] for s in self.moving], axis=1) if self.moving
+                                 else np.zeros((B0, 0)))
         frames = self._frames(q)
-        arms = self._arms(q, frames, floor)
+        # The check stops at a single floor (only its verdict is exact): rows with floors of their own (near a
+        # start in contact) are checked exactly.
+        top = float(floor.max()) if len(floor) else self.threshold
+        arms = self._arms(q, frames, top if np.all(floor == top) else None)
         out = {_ARMS: arms}
         if self.held is None and self.obstacle is None:
             return out
@@ -380,17 +391,33 @@ class _Checker:
             if name != _ARMS and low < self.threshold:
                 self.floors[name] = low - slack
 
-    def allow_arms_from(self, arms_gap: float, slack: float) -> None:
-        """Let the arms' own clearance go as low as ``arms_gap`` (at the start), less ``slack``, if below the
-        threshold plus the slack (``arms_from_start``)."""
+    def allow_arms_from(self, arms_gap: float, slack: float, x0: FloatArray) -> None:
+        """Let the arms' own clearance go as low as ``arms_gap`` (at the start ``x0``, (d,)), less ``slack``, if
+        below the threshold plus the slack (``arms_from_start``), the allowance shrinking to nothing within
+        ``ARMS_START_RADIUS`` of the start (:meth:`_arms_floor`)."""
         if arms_gap < self.threshold + slack:  # in contact or within the slack of it
-            self.floors[_ARMS] = min(self.threshold, arms_gap) - slack
+            self._arms_start = (np.asarray(x0, dtype=np.float64).copy(), min(self.threshold, arms_gap) - slack)
 
-    def margin_of(self, parts: Mapping[str, FloatArray], row: int) -> tuple[float, float, str]:
-        """Return (margin, gap, name) of the part nearest to its floor in row ``row`` of exact part gaps."""
-        name = min(parts, key=lambda k: float(parts[k][row]) - self.floors.get(k, self.threshold))
+    def _arms_floor(self, x: FloatArray) -> FloatArray:
+        """Return (B,) the arms' own floor at moving-arm states x: (B, d): the threshold, or after
+        :meth:`allow_arms_from` the start's floor rising linearly to it over ``ARMS_START_RADIUS`` (rad)."""
+        if self._arms_start is None:
+            return np.full(x.shape[0], self.floors.get(_ARMS, self.threshold))
+        x0, low = self._arms_start
+        reach = np.minimum(1.0, np.max(np.abs(x - x0[None]), axis=1) / ARMS_START_RADIUS)
+        return low + (self.threshold - low) * reach
+
+    def _floor(self, name: str, x: FloatArray) -> FloatArray | float:
+        """Return part ``name``'s floor at moving-arm states x: (B, d) ((B,) for the arms' own part)."""
+        return self._arms_floor(x) if name == _ARMS else self.floors.get(name, self.threshold)
+
+    def margin_of(self, parts: Mapping[str, FloatArray], row: int, x: FloatArray) -> tuple[float, float, str]:
+        """Return (margin, gap, name) of the part nearest to its floor in row ``row`` of exact part gaps, the
+        row's state being x: (d,)."""
+        floors = {k: float(np.asarray(self._floor(k, x[None])).ravel()[0]) for k in parts}
+        name = min(parts, key=lambda k: float(parts[k][row]) - floors[k])
         gap = float(parts[name][row])
-        return gap - self.floors.get(name, self.threshold), gap, name
+        return gap - floors[name], gap, name
 
     def evaluate(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Return (gap, margin) (B,) of moving-arm states x: (B, d), in batches.
@@ -400,10 +427,10 @@ class _Checker:
         """
         gap, margin = np.empty(x.shape[0]), np.empty(x.shape[0])
         for b0 in range(0, x.shape[0], _BATCH):
-            parts = self.parts(self.full(x[b0: b0 + _BATCH]))
+            xb = x[b0: b0 + _BATCH]
+            parts = self.parts(self.full(xb))
             gap[b0: b0 + _BATCH] = np.min(np.stack(list(parts.values())), axis=0)
-            margin[b0: b0 + _BATCH] = np.min(np.stack([v - self.floors.get(k, self.threshold)
-                                                       for k, v in parts.items()]), axis=0)
+            margin[b0: b0 + _BATCH] = np.min(np.stack([v - self._floor(k, xb) for k, v in parts.items()]), axis=0)
         return gap, margin
 
     def decide(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -416,10 +443,10 @@ class _Checker:
             return self.evaluate(x)
         gap, margin = np.empty(x.shape[0]), np.empty(x.shape[0])
         for b0 in range(0, x.shape[0], _BATCH):
-            parts = self.parts(self.full(x[b0: b0 + _BATCH]), verdict=True)
+            xb = x[b0: b0 + _BATCH]
+            parts = self.parts(self.full(xb), verdict=True)
             gap[b0: b0 + _BATCH] = np.min(np.stack(list(parts.values())), axis=0)
-            margin[b0: b0 + _BATCH] = np.min(np.stack([v - self.floors.get(k, self.threshold)
-                                                       for k, v in parts.items()]), axis=0)
+            margin[b0: b0 + _BATCH] = np.min(np.stack([v - self._floor(k, xb) for k, v in parts.items()]), axis=0)
         return gap, margin
 
     def valid(self, x: FloatArray) -> np.ndarray:
@@ -432,17 +459,14 @@ class _Checker:
             return self.evaluate(x)[1] >= 0.0
         ok = np.empty(x.shape[0], dtype=bool)
         for b0 in range(0, x.shape[0], _BATCH):
-            parts = self.parts(self.full(x[b0: b0 + _BATCH]), verdict=True)
-            ok[b0: b0 + _BATCH] = np.all(np.stack([v >= self.floors.get(k, self.threshold)
-                                                   for k, v in parts.items()]), axis=0)
+            xb = x[b0: b0 + _BATCH]
+            parts = self.parts(self.full(xb), verdict=True)
+            ok[b0: b0 + _BATCH] = np.all(np.stack([v >= self._floor(k, xb) for k, v in parts.items()]), axis=0)
         return ok
 
     def describe(self, x: FloatArray) -> tuple[float, float, str]:
         """Return (margin, gap, name) of the part of one state x: (d,) nearest to its floor."""
-        parts = self.parts(self.full(x[None]))
-        name = min(parts, key=lambda k: float(parts[k][0]) - self.floors.get(k, self.threshold))
-        gap = float(parts[name][0])
-        return gap - self.floors.get(name, self.threshold), gap, name
+        return self.margin_of(self.parts(self.full(x[None])), 0, x)
 
     def segment_samples(self, a: FloatArray, b: FloatArray, resolution: float) -> FloatArray:
         """Return (n, d) states from a to b (a excluded, b included), largest joint step <= resolution."""
@@ -520,9 +544,10 @@ def _configurations(world: PlanningWorld, name: str, value: Mapping[str, Any]) -
     return out
 
 
-def _require_valid(checker: _Checker, name: str, parts: Mapping[str, FloatArray], row: int) -> float:
-    """Return the smallest gap of row ``row`` of exact part gaps (:meth:`_Checker.parts`); raise where invalid."""
-    margin, gap, part = checker.margin_of(parts, row)
+def _require_valid(checker: _Checker, name: str, parts: Mapping[str, FloatArray], row: int, x: FloatArray) -> float:
+    """Return the smallest gap of row ``row`` (state x: (d,)) of exact part gaps (:meth:`_Checker.parts`); raise
+    where invalid."""
+    margin, gap, part = checker.margin_of(parts, row, x)
     if not margin >= 0.0:
         hint = ("pass endpoint_contact=True where the object is meant to touch there (lying on the table, a hand "
                 "at its pregrasp), ignore_hand_object=True for a hand's own grasp" if part != _ARMS
@@ -571,7 +596,9 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
             path's first row, less ``ARMS_START_SLACK``, where that is below ``config.clearance`` plus the
             slack (the collision spheres are conservative; a hand closed on an object rests there): a short
             segment out of a contact the robot is already in (fingers closed down to the table after a grasp,
-            two hands together on the object at a handover). Without it such a path is refused at its start.
+            two hands together on the object at a handover). The allowance shrinks linearly to nothing over
+            ``ARMS_START_RADIUS`` (rad, the largest joint displacement from the first row): the path must leave
+            the contact, not move along in it. Without it such a path is refused at its start.
         config: resolution and clearance.
     """
     cfg = config or MotionConfig()
@@ -592,7 +619,7 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
         if endpoint_contact:
             checker.relax_to_parts(ends, cfg.contact_slack)
         if arms_from_start:
-            checker.allow_arms_from(float(ends[_ARMS][0]), ARMS_START_SLACK)
+            checker.allow_arms_from(float(ends[_ARMS][0]), ARMS_START_SLACK, X[0])
     samples = [X[:1]]
     row_of = [np.zeros(1, dtype=np.int64)]
     for i in range(1, len(X)):
@@ -637,7 +664,8 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
         arms_from_start: the start is where the robot measurably is: the arms' own clearance may be as small as
             there, less ``ARMS_START_SLACK``, where that is below the clearance plus the slack (as in
             :func:`check_path`; the conservative spheres read a hair of overlap, -0.1 mm, at an arm resting
-            where a retreat from a contact left it). The goal must keep the clearance that is then allowed.
+            where a retreat from a contact left it), the allowance shrinking to nothing over
+            ``ARMS_START_RADIUS`` from the start. The goal must keep the clearance that is then allowed there.
         rng: seeds the planner's sampling.
         config: resolution, clearance, time limits.
 
@@ -661,12 +689,12 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
     if endpoint_contact:
         checker.relax_to_parts(ends, cfg.contact_slack)
     if arms_from_start and moving:
-        checker.allow_arms_from(float(ends[_ARMS][0]), ARMS_START_SLACK)
-    gap0 = _require_valid(checker, "start", ends, 0)
+        checker.allow_arms_from(float(ends[_ARMS][0]), ARMS_START_SLACK, x0)
+    gap0 = _require_valid(checker, "start", ends, 0, x0)
     if not moving:
         path = {s: np.stack([q0[s], q1[s]]) for s in sides}
         return MotionPlan(path, "straight", time.perf_counter() - t0, gap0)
-    _require_valid(checker, "goal", ends, 1)
+    _require_valid(checker, "goal", ends, 1, x1)
     straight, straight_margin = checker.scan(checker.segment_samples(x0, x1, cfg.resolution),
                                              exact=cfg.exact_clearance)
     if straight_margin >= 0.0:
