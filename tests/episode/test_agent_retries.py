@@ -440,6 +440,7 @@ def test_a_functional_hand_empty_at_every_attempt_puts_the_object_down_instead_o
     pipeline.measure_in_hand = lambda *a, **k: (SimpleNamespace(T_world_obj=np.eye(4), inlier_fraction=0.9),
                                                 np.eye(4))
     pipeline.handover_for_grasp = lambda *a, **k: ("grasp", "handover")
+    pipeline.centre_handle = lambda *a, **k: None  # a trigger grasp: nothing to centre
     agent = RegraspAgent(pipeline, AgentConfig(support_retries=0, functional_retries=retries))  # type: ignore[arg-type]
     initial = SimpleNamespace(handover=SimpleNamespace(grasp_index=0, grasp=SimpleNamespace(T_obj_grasp=np.eye(4))))
     perceived = SimpleNamespace(spheres=None, T_obj_functional=np.eye(4), mesh=SimpleNamespace(centroid=np.zeros(3)))
