@@ -885,20 +885,28 @@ class RegraspAgent:
         if np.linalg.norm(spout) < 1e-6:
             raise AgentFailure("use_failed", "the spout points straight up or down: no pouring direction")
         spout /= np.linalg.norm(spout)
-        axis = np.cross(np.array([0.0, 0.0, 1.0]), spout)  # turning about it by +angle tips the spout down
         centre = T_obj[:3, :3] @ run.perceived.mesh.centroid + T_obj[:3, 3]
         held = HeldObject(run.perceived.spheres, run.T_grasp_obj_functional, side=self.fun)
         last: AgentFailure | None = None
         # Tilted where it was handed over, a long spout may dip into the table or the torso: the can is then
-        # raised and moved out in front first (the same tilt about the moved centre).
-        for shift in ((0.0, 0.0, 0.0), (0.0, 0.0, 0.12), (0.1, 0.0, 0.12), (0.1, 0.0, 0.0), (-0.08, -0.08, 0.0),
-                      (0.0, -0.1, 0.1)):
+        # raised and moved out in front first (the same tilt about the moved centre). Where none of those is
+        # reachable and clear (5 of 90 cans held functionally: the tilted can in the forearm, or no IK), the
+        # spout is tipped a little to either side as well, and the can moved farther out and up.
+        tips = [(0.0, (0.0, 0.0, 0.0)), (0.0, (0.0, 0.0, 0.12)), (0.0, (0.1, 0.0, 0.12)), (0.0, (0.1, 0.0, 0.0)),
+                (0.0, (-0.08, -0.08, 0.0)), (0.0, (0.0, -0.1, 0.1))]
+        tips += [(side_deg, shift) for side_deg in (-30.0, 30.0)
+                 for shift in ((0.0, 0.0, 0.0), (0.0, 0.0, 0.12), (0.1, 0.0, 0.12))]
+        tips += [(0.0, (0.15, 0.0, 0.18)), (0.0, (0.1, -0.1, 0.18))]
+        for side_deg, shift in tips:
+            heading = _axis_angle(np.array([0.0, 0.0, 1.0]), math.radians(side_deg)) @ spout
+            axis = np.cross(np.array([0.0, 0.0, 1.0]), heading)  # turning about it by +angle tips the spout down
             for deg in (self.config.tilt_deg, 0.8 * self.config.tilt_deg, 0.7 * self.config.tilt_deg):
                 R = _axis_angle(axis, math.radians(deg))
                 moved = centre + np.asarray(shift)
                 M = np.eye(4)
                 M[:3, :3], M[:3, 3] = R, moved - R @ centre
-                what = f"pour ({deg:.0f} deg" + (f", moved {np.round(shift, 2).tolist()} m)" if any(shift) else ")")
+                what = (f"pour ({deg:.0f} deg" + (f", {side_deg:+.0f} deg aside" if side_deg else "")
+                        + (f", moved {np.round(shift, 2).tolist()} m)" if any(shift) else ")"))
                 try:
                     q_tilt = self._ik_far(self.fun, M @ T_grasp, q, rng, "pouring tilt")
                     # The can's conservative sphere cover may already overlap the holding arm's forearm where
