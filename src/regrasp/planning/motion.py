@@ -62,10 +62,10 @@ _REFINE_ROWS = 2048
 _ARMS = "arms with each other and the world"
 #: With ``check_path(arms_from_start=True)``: how much nearer than at the start the arms may come (m).
 ARMS_START_SLACK = 0.002
-#: ... and within how far of the start (rad, the largest joint's displacement): the allowance shrinks linearly to
-#: nothing there, so that a path out of a contact must leave it, not slide along in it (a supportive hand going
-#: home from a handover at -38 mm was let through at -40 mm the whole way, and pushed the bottle out of the
-#: functional hand).
+#: ... and within how far of the start (rad, the largest joint's displacement) the start's depth below the clearance
+#: is allowed: it shrinks linearly to nothing there (the slack stays), so that a path out of a contact must leave
+#: it, not slide along in it (a supportive hand going home from a spray-bottle handover at -38 mm was let through
+#: at -40 mm the whole way).
 ARMS_START_RADIUS = 0.2
 #: States in the first batch of a segment scan (then 2x, 4x, ...).
 _FIRST_SCAN = 8
@@ -177,7 +177,8 @@ class _Checker:
         self.moving = moving
         self.threshold = threshold
         self.floors: dict[str, float] = {}  # part name -> smallest valid gap, where not the threshold
-        self._arms_start: tuple[FloatArray, float] | None = None  # (x0, the arms' floor there): allow_arms_from
+        # (x0, the arms' floor there, the floor from ARMS_START_RADIUS on): allow_arms_from
+        self._arms_start: tuple[FloatArray, float, float] | None = None
         cm = world.collision
         self._arm_index = {s: cm.arm_names.index(s) for s in self.sides}
         near = {world.support_side: _SUPPORT_LINKS_NEAR_OBJECT, world.functional_side: _FUNCTIONAL_LINKS_NEAR_OBJECT}
@@ -393,19 +394,22 @@ class _Checker:
 
     def allow_arms_from(self, arms_gap: float, slack: float, x0: FloatArray) -> None:
         """Let the arms' own clearance go as low as ``arms_gap`` (at the start ``x0``, (d,)), less ``slack``, if
-        below the threshold plus the slack (``arms_from_start``), the allowance shrinking to nothing within
-        ``ARMS_START_RADIUS`` of the start (:meth:`_arms_floor`)."""
+        below the threshold plus the slack (``arms_from_start``); the depth below the threshold is allowed only
+        near the start, shrinking to nothing at ``ARMS_START_RADIUS`` from it, the slack everywhere
+        (:meth:`_arms_floor`)."""
         if arms_gap < self.threshold + slack:  # in contact or within the slack of it
-            self._arms_start = (np.asarray(x0, dtype=np.float64).copy(), min(self.threshold, arms_gap) - slack)
+            self._arms_start = (np.asarray(x0, dtype=np.float64).copy(), min(self.threshold, arms_gap) - slack,
+                                self.threshold - slack)
 
     def _arms_floor(self, x: FloatArray) -> FloatArray:
         """Return (B,) the arms' own floor at moving-arm states x: (B, d): the threshold, or after
-        :meth:`allow_arms_from` the start's floor rising linearly to it over ``ARMS_START_RADIUS`` (rad)."""
+        :meth:`allow_arms_from` the start's floor rising linearly over ``ARMS_START_RADIUS`` (rad) to the
+        threshold less the slack."""
         if self._arms_start is None:
             return np.full(x.shape[0], self.floors.get(_ARMS, self.threshold))
-        x0, low = self._arms_start
+        x0, low, far = self._arms_start
         reach = np.minimum(1.0, np.max(np.abs(x - x0[None]), axis=1) / ARMS_START_RADIUS)
-        return low + (self.threshold - low) * reach
+        return low + (far - low) * reach
 
     def _floor(self, name: str, x: FloatArray) -> FloatArray | float:
         """Return part ``name``'s floor at moving-arm states x: (B, d) ((B,) for the arms' own part)."""
@@ -596,9 +600,10 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
             path's first row, less ``ARMS_START_SLACK``, where that is below ``config.clearance`` plus the
             slack (the collision spheres are conservative; a hand closed on an object rests there): a short
             segment out of a contact the robot is already in (fingers closed down to the table after a grasp,
-            two hands together on the object at a handover). The allowance shrinks linearly to nothing over
-            ``ARMS_START_RADIUS`` (rad, the largest joint displacement from the first row): the path must leave
-            the contact, not move along in it. Without it such a path is refused at its start.
+            two hands together on the object at a handover). The depth below the clearance is allowed only near the
+            start, shrinking linearly to nothing over ``ARMS_START_RADIUS`` (rad, the largest joint displacement
+            from the first row; the slack stays): the path must leave the contact, not move along in it. Without
+            it such a path is refused at its start.
         config: resolution and clearance.
     """
     cfg = config or MotionConfig()
@@ -664,7 +669,7 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
         arms_from_start: the start is where the robot measurably is: the arms' own clearance may be as small as
             there, less ``ARMS_START_SLACK``, where that is below the clearance plus the slack (as in
             :func:`check_path`; the conservative spheres read a hair of overlap, -0.1 mm, at an arm resting
-            where a retreat from a contact left it), the allowance shrinking to nothing over
+            where a retreat from a contact left it), the depth below the clearance shrinking to nothing over
             ``ARMS_START_RADIUS`` from the start. The goal must keep the clearance that is then allowed there.
         rng: seeds the planner's sampling.
         config: resolution, clearance, time limits.
