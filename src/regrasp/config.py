@@ -54,7 +54,8 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, *, prefix: 
         if not f.metadata.get("cli", True):
             continue
         flag = "--" + (prefix + f.name).replace("_", "-")
-        help_text = f.metadata.get("help", "")
+        # argparse %-formats help strings: a literal "%" in a field's doc ("5% of it") must be escaped.
+        help_text = f.metadata.get("help", "").replace("%", "%%")
         tp = _base_type(hints[f.name])
         default = f.default if f.default is not dataclasses.MISSING else None
         dest = prefix + f.name
