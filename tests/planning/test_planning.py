@@ -381,3 +381,57 @@ def test_reach_sphere_bounds_every_configuration_and_ik_beyond_it_fails(world):
     T[:, :3, 3] = centre + (radius + 0.02) * u / np.linalg.norm(u, axis=1, keepdims=True)
     ik = world.solve(side, T, rng=rng, config=IkConfig(table_seeds=4, random_seeds=4, iterations_per_seed=30))
     assert not ik.success.any()
+
+
+def test_prior_transforms_start_at_the_prior_and_stay_near_it(world, bottle):
+    """The first three put the grasp held at q*, the object at the prior's pose, f at f*; the rest stay near."""
+    from scipy.spatial.transform import Rotation
+
+    from regrasp.planning.handover import PRIOR_SHIFT, PRIOR_TURN_DEG, prior_transforms
+
+    scene, _, plan = _plan(world, bottle)
+    # The grasp as held: 1 cm and 5 degrees off the planned one.
+    off = np.eye(4)
+    off[:3, :3] = Rotation.from_euler("z", 5.0, degrees=True).as_matrix()
+    off[:3, 3] = (0.01, 0.0, 0.0)
+    T_obj_grasp = plan.grasp.T_obj_grasp @ off
+    A = prior_transforms(plan, T_obj_grasp, scene.T_world_obj, bottle.T_obj_functional, 64, np.random.default_rng(0))
+    assert A.shape == (64, 4, 4)
+    poses = A @ scene.T_world_obj
+    np.testing.assert_allclose(poses[0] @ T_obj_grasp, plan.T_world_support, atol=1e-9)
+    np.testing.assert_allclose(poses[1], plan.T_world_obj, atol=1e-9)
+    np.testing.assert_allclose(poses[2] @ bottle.T_obj_functional, plan.T_world_functional, atol=1e-9)
+    # Every other candidate: one of those turned by at most PRIOR_TURN_DEG about the grasps' midpoint and
+    # shifted by at most PRIOR_SHIFT per axis.
+    for T in poses[3:]:
+        near = []
+        for B in poses[:3]:
+            D = T @ np.linalg.inv(B)
+            angle = math.degrees(math.acos(np.clip((np.trace(D[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+            m = 0.5 * ((B @ T_obj_grasp)[:3, 3] + (B @ bottle.T_obj_functional)[:3, 3])
+            shift = D[:3, :3] @ m + D[:3, 3] - m
+            near.append(angle <= PRIOR_TURN_DEG + 1e-6 and np.all(np.abs(shift) <= PRIOR_SHIFT + 1e-9))
+        assert any(near)
+
+
+def test_handover_re_solved_around_a_prior(world, bottle):
+    """With a prior, the search for the grasp held draws only near it, seeds both IKs with its joints, and its
+    plan replays collision-free with the grasp as held."""
+    from regrasp.grasping.grasp import Grasp
+    from regrasp.planning.view_pose import plan_view_pose
+
+    _, _, plan = _plan(world, bottle)
+    spheres = object_spheres(bottle.mesh)
+    off = np.eye(4)
+    off[:3, 3] = (0.0, 0.008, 0.0)
+    held = Grasp(plan.grasp.T_obj_grasp @ off)
+    view = plan_view_pose(world, held, bottle.T_obj_functional, spheres, rng=np.random.default_rng(1))
+    again = plan_handover(world, view.T_world_obj, [held], bottle.T_obj_functional, spheres,
+                          rng=np.random.default_rng(2), config=FAST, held_q=view.q_support, prior=plan)
+    assert again.n_candidates == FAST.min_candidates
+    # Near the prior: the object within the draws' reach of one of the three base poses.
+    assert np.linalg.norm(again.T_world_obj[:3, 3] - plan.T_world_obj[:3, 3]) < 0.15
+    _assert_plan_replays(world, bottle, again)
+    with pytest.raises(ConfigError):
+        plan_handover(world, view.T_world_obj, [held], bottle.T_obj_functional, spheres,
+                      rng=np.random.default_rng(2), config=FAST, prior=plan)

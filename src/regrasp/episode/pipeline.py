@@ -693,11 +693,14 @@ class RegraspPipeline:
     @_one_blas_thread
     def handover_for_grasp(self, perceived: Perceived, T_world_obj: Pose, T_grasp_obj: Pose, *,
                            rng: np.random.Generator, timer: StageTimer,
-                           q_support: FloatArray | None = None) -> tuple[Grasp, HandoverPlan]:
+                           q_support: FloatArray | None = None,
+                           prior: HandoverPlan | None = None) -> tuple[Grasp, HandoverPlan]:
         """Return the supportive grasp as held (object frame) and the handover re-solved for it (Algorithm 1).
 
         ``q_support``: the supportive arm's joints holding the object now; the grasp is then taken as made
-        (no initial-pose filter: its pregrasp is of no use any more).
+        (no initial-pose filter: its pregrasp is of no use any more). ``prior`` (with ``q_support``): the
+        handover planned before for the grasp as planned; where the search finds none for the grasp as held,
+        candidates around the prior are tried last (:func:`regrasp.planning.handover.prior_transforms`).
 
         Raises:
             NoFeasibleHandoverError, NoSupportGraspError: no handover for this grasp.
@@ -705,13 +708,16 @@ class RegraspPipeline:
 
         g = Grasp(invert(T_grasp_obj), width=0.0, quality=1.0)
         with timer("handover_pose_computation"):
-            handover = self._handover(T_world_obj, [g], perceived, rng=rng, held_q=q_support)
+            handover = self._handover(T_world_obj, [g], perceived, rng=rng, held_q=q_support,
+                                      prior=prior if q_support is not None else None)
         return g, handover
 
     def _handover(self, T_world_obj: Pose, grasps: list[Grasp], perceived: Perceived, *, rng: np.random.Generator,
-                  held_q: FloatArray | None = None) -> HandoverPlan:
+                  held_q: FloatArray | None = None, prior: HandoverPlan | None = None) -> HandoverPlan:
         """Algorithm 1; when it finds no feasible candidate, once more with ``handover_retry_factor`` times the
-        transforms per grasp (spray trials failed 2-5 of 30 on 192 candidates over a few grasps)."""
+        transforms per grasp (spray trials failed 2-5 of 30 on 192 candidates over a few grasps); then, with a
+        ``prior`` (a re-solve for the grasp held), as many candidates drawn around the prior's handover (a can
+        held as measured found none in 768 draws in 6 of 15 trials)."""
         import dataclasses
 
         from regrasp.errors import NoFeasibleHandoverError
@@ -727,5 +733,11 @@ class RegraspPipeline:
                 raise
             more = dataclasses.replace(cfg, samples_per_grasp=cfg.samples_per_grasp * k,
                                        min_candidates=cfg.min_candidates * k)
-            return plan_handover(self.world, T_world_obj, grasps, perceived.T_obj_functional, perceived.spheres,
-                                 rng=rng, config=more, held_q=held_q)
+            try:
+                return plan_handover(self.world, T_world_obj, grasps, perceived.T_obj_functional, perceived.spheres,
+                                     rng=rng, config=more, held_q=held_q)
+            except NoFeasibleHandoverError:
+                if prior is None or held_q is None:
+                    raise
+                return plan_handover(self.world, T_world_obj, grasps, perceived.T_obj_functional, perceived.spheres,
+                                     rng=rng, config=more, held_q=held_q, prior=prior)

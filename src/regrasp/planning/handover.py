@@ -57,7 +57,7 @@ from regrasp.robot.ik import IkConfig
 from regrasp.typing import FloatArray, check_array
 
 __all__ = ["HandoverConfig", "INITIAL_IK", "InitialGrasps", "approach_variants", "filter_initial_grasps",
-           "matched_picks", "plan_handover", "pose_pool", "sample_transforms"]
+           "matched_picks", "plan_handover", "pose_pool", "prior_transforms", "sample_transforms"]
 
 
 @dataclass(frozen=True)
@@ -292,9 +292,53 @@ def pose_pool(world: PlanningWorld, side: str, cfg: HandoverConfig) -> tuple[Flo
     return q, T
 
 
+#: Largest turn (degrees) and shift (m) of the candidates drawn around a prior handover
+#: (:func:`prior_transforms`): the in-hand correction moves the grasp by a few centimetres and degrees.
+PRIOR_TURN_DEG = 20.0
+PRIOR_SHIFT = 0.04
+
+
+def prior_transforms(prior: HandoverPlan, T_obj_grasp: object, T_world_obj: object, T_obj_functional: object,
+                     count: int, rng: np.random.Generator) -> FloatArray:
+    """Return (count, 4, 4) transforms A of the held object (``T_world_obj`` -> ``A @ T_world_obj``) near ``prior``.
+
+    A handover re-solved for the grasp as measured in hand differs from the one planned for the grasp as
+    planned by the in-hand correction only: its neighbourhood is where the new one most likely lies, where
+    uniform and pool draws (a handful of feasible transforms in hundreds) may find none. The first three
+    put, for the grasp held, the supportive grasp frame at the prior's q*, the object at the prior's pose,
+    the functional grasp at the prior's f*; the rest turn one of them about the midpoint of the two grasp
+    positions (random axis, up to :data:`PRIOR_TURN_DEG`) and shift it (up to :data:`PRIOR_SHIFT` per axis).
+
+    Args:
+        prior: the handover planned before (its poses and joints).
+        T_obj_grasp: (4, 4) the supportive grasp as held, object frame.
+        T_world_obj: (4, 4) the object's pose now (in the hand).
+        T_obj_functional: (4, 4) the functional grasp, object frame.
+    """
+    T_g = check_pose("T_obj_grasp", T_obj_grasp)
+    T_obj0 = check_pose("T_world_obj", T_world_obj)
+    T_of = check_pose("T_obj_functional", T_obj_functional)
+    bases = np.stack([prior.T_world_support @ np.linalg.inv(T_g), prior.T_world_obj,
+                      prior.T_world_functional @ np.linalg.inv(T_of)])  # object poses at the handover
+    n_rand = max(0, count - len(bases))
+    which = rng.integers(0, len(bases), size=n_rand)
+    axis = rng.normal(size=(n_rand, 3))
+    axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-12)
+    angle = np.radians(PRIOR_TURN_DEG) * rng.uniform(0.0, 1.0, size=n_rand)
+    R = Rotation.from_rotvec(axis * angle[:, None]).as_matrix()
+    B = bases[which]
+    m = 0.5 * ((B @ T_g)[:, :3, 3] + (B @ T_of)[:, :3, 3])  # the grasps' midpoint at each base pose
+    D = np.tile(np.eye(4), (n_rand, 1, 1))
+    D[:, :3, :3] = R
+    D[:, :3, 3] = m - np.einsum("nij,nj->ni", R, m) + rng.uniform(-PRIOR_SHIFT, PRIOR_SHIFT, size=(n_rand, 3))
+    poses = np.concatenate([bases, D @ B])[:count]
+    return poses @ np.linalg.inv(T_obj0)
+
+
 def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp], T_obj_functional: object,
                   spheres: ObjectSpheres, *, rng: np.random.Generator,
-                  config: HandoverConfig | None = None, held_q: object | None = None) -> HandoverPlan:
+                  config: HandoverConfig | None = None, held_q: object | None = None,
+                  prior: HandoverPlan | None = None) -> HandoverPlan:
     """Return the handover plan of minimal eq. (2) cost found by Algorithm 1 (see the module docstring).
 
     Args:
@@ -308,6 +352,9 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
             ``T_world_obj`` (the handover re-solved after the in-hand correction): that grasp is taken as it
             is, without the initial-pose filter (a pregrasp behind a grasp already made is of no use) and
             without the separation check.
+        prior: with ``held_q``, a handover planned before for (nearly) this grasp: the candidates are drawn
+            around it instead (:func:`prior_transforms`, ``min_candidates`` of them, both arms' IK seeded with
+            its joints).
 
     Raises:
         NoSupportGraspError: no grasps given, or none feasible at the initial pose (the reason counts).
@@ -324,7 +371,15 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
     if held_q is not None:
         q_held = check_array("held_q", held_q, (7,))
         init = InitialGrasps(np.zeros(1, dtype=np.int64), q_held[None].copy(), q_held[None].copy(), {})
-        return _search(world, T_obj0, grasps, T_of, spheres, init, t0, rng=rng, cfg=cfg)
+        given = None
+        if prior is not None:
+            A = prior_transforms(prior, grasps[0].T_obj_grasp, T_obj0, T_of, cfg.min_candidates, rng)
+            given = (A, np.repeat(prior.q_support[None], len(A), axis=0),
+                     np.repeat(prior.q_functional[None], len(A), axis=0))
+        return _search(world, T_obj0, grasps, T_of, spheres, init, t0, rng=rng, cfg=cfg, given=given)
+    if prior is not None:
+        raise ConfigError("plan_handover prior", expected="held_q with it (a re-solve for the grasp held)",
+                          got="a prior without held_q")
     # The supportive hand must leave the functional grasp free: grasps near it would only collide later.
     p_f = T_of[:3, 3]
     apart = [i for i, g in enumerate(grasps) if np.linalg.norm(g.T_obj_grasp[:3, 3] - p_f) >= cfg.min_grasp_separation]
@@ -368,10 +423,15 @@ def plan_handover(world: PlanningWorld, T_world_obj: object, grasps: list[Grasp]
 
 
 def _search(world: PlanningWorld, T_obj0: FloatArray, grasps: list[Grasp], T_of: FloatArray, spheres: ObjectSpheres,
-            init: InitialGrasps, t0: float, *, rng: np.random.Generator, cfg: HandoverConfig) -> HandoverPlan:
-    """Algorithm 1's search over the grasps that passed (or skipped) the initial-pose filter."""
+            init: InitialGrasps, t0: float, *, rng: np.random.Generator, cfg: HandoverConfig,
+            given: tuple[FloatArray, FloatArray, FloatArray] | None = None) -> HandoverPlan:
+    """Algorithm 1's search over the grasps that passed (or skipped) the initial-pose filter.
+
+    ``given``: (A (M, 4, 4), supportive seeds (M, 7), functional seeds (M, 7)): the candidates of the first
+    grasp instead of drawn ones (one batch, that grasp only).
+    """
     t_init = time.perf_counter() - t0
-    order = np.arange(min(len(init.indices), cfg.max_grasps))  # already best quality first
+    order = np.arange(min(len(init.indices), cfg.max_grasps) if given is None else 1)  # already best quality first
     sup, fun = world.support_side, world.functional_side
     lower = np.concatenate([world.limits[sup][:, 0], world.limits[fun][:, 0]])
     upper = np.concatenate([world.limits[sup][:, 1], world.limits[fun][:, 1]])
@@ -382,7 +442,7 @@ def _search(world: PlanningWorld, T_obj0: FloatArray, grasps: list[Grasp], T_of:
     rejected = {"support IK": 0, "functional IK": 0, "collision": 0, "functional pregrasp": 0}
     early = False
     # With few feasible grasps, each gets more transforms (the search's budget does not shrink with Q).
-    M = max(cfg.samples_per_grasp, -(-cfg.min_candidates // max(1, len(order))))
+    M = max(cfg.samples_per_grasp, -(-cfg.min_candidates // max(1, len(order)))) if given is None else len(given[0])
     pools = {side: pose_pool(world, side, cfg) for side in (sup, fun)}
     n_sup = int(round(0.5 * cfg.guided_fraction * M)) if len(pools[sup][0]) else 0
     n_fun = int(round(0.5 * cfg.guided_fraction * M)) if len(pools[fun][0]) else 0
@@ -391,7 +451,9 @@ def _search(world: PlanningWorld, T_obj0: FloatArray, grasps: list[Grasp], T_of:
         rows = order[start: start + cfg.grasps_per_batch]
         k_idx = np.repeat(rows, M)  # position in init.* of each candidate
         parts, seeds_s, seeds_f = [], [], []
-        for k in rows:
+        if given is not None:
+            parts, seeds_s, seeds_f = [given[0]], [given[1]], [given[2]]
+        for k in rows if given is None else ():
             Q0 = T_obj0 @ grasps[init.indices[k]].T_obj_grasp
             X = np.linalg.inv(Q0) @ F0  # the functional grasp frame in the supportive one (fixed by the grasps)
             home_s = np.repeat(world.home[sup][None], M, axis=0)
