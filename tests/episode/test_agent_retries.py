@@ -247,8 +247,10 @@ class _Camera(_Arms):
         return 0.97
 
 
-def test_a_hand_closed_past_empty_that_shows_the_object_in_view_goes_on(monkeypatch: pytest.MonkeyPatch) -> None:
-    agent, calls = _doubtful_agent(monkeypatch, seen_through=0.1)
+@pytest.mark.parametrize("seen_through", [0.1, 0.6])  # 0.6: a can turned in the gripper, still in view
+def test_a_hand_closed_past_empty_that_shows_the_object_in_view_goes_on(monkeypatch: pytest.MonkeyPatch,
+                                                                        seen_through: float) -> None:
+    agent, calls = _doubtful_agent(monkeypatch, seen_through=seen_through)
     run = AgentRun()
     with pytest.raises(RuntimeError, match="measured in hand"):
         agent.regrasp(_Camera(), rng=np.random.default_rng(0), run=run)  # type: ignore[arg-type]

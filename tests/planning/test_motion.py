@@ -356,3 +356,39 @@ def test_the_allowance_out_of_a_start_contact_shrinks_away_from_the_start(world:
     near = int(np.flatnonzero(np.max(np.abs(q - q[0]), axis=1) < 0.25 * ARMS_START_RADIUS)[-1])
     if near > 0 and gaps[near] >= gaps[0] - 0.001:
         assert check_path(world, {sup: q[: near + 1], fun: home[: near + 1]}, arms_from_start=True).ok
+
+
+def test_endpoint_contact_at_the_start_only_refuses_a_goal_deep_in_the_object(world: PlanningWorld) -> None:
+    """A hand leaving an object it released (endpoint_contact="start"): the path may start in contact, but the
+    goal must lie outside the object's cover (to RELEASED_DEPTH); with both ends relaxed a goal as deep passed."""
+    from regrasp.planning.motion import RELEASED_DEPTH
+
+    sup, fun = world.support_side, world.functional_side
+    q_a = world.home[sup].copy()
+    q_b = q_a.copy()
+    q_b[3] += 0.08  # the elbow: the hand moves a few centimetres
+    p_a, p_b = (world.grasp_poses(sup, q[None])[0][:3, 3] for q in (q_a, q_b))
+    assert 0.01 < np.linalg.norm(p_b - p_a) < 0.08
+    # A ball in the functional hand (at home) round both grasp points of the supportive hand.
+    T_fun = world.grasp_poses(fun, world.home[fun][None])[0]
+    T_ball = np.eye(4)
+    T_ball[:3, 3] = 0.5 * (p_a + p_b)
+    held = HeldObject(ObjectSpheres(np.zeros((1, 3)), np.array([0.07])), np.linalg.inv(T_fun) @ T_ball, side=fun)
+    rng = np.random.default_rng(0)
+    plan_motion(world, _both(world, q_a), _both(world, q_b), held=held, endpoint_contact=True, rng=rng)
+    with pytest.raises(NoPathError, match="goal.*held object with the arms"):
+        plan_motion(world, _both(world, q_a), _both(world, q_b), held=held, endpoint_contact="start", rng=rng)
+    rows = {sup: np.stack([q_a, q_b]), fun: np.repeat(world.home[fun][None], 2, axis=0)}
+    assert check_path(world, rows, held=held, endpoint_contact=True).ok
+    verdict = check_path(world, rows, held=held, endpoint_contact="start")
+    assert not verdict.ok and verdict.first_bad_index == 1 and "at the goal" in verdict.blocking
+    # A small ball at the start's grasp point and a goal well away from it: accepted, the goal clear of it.
+    T_ball[:3, 3] = p_b
+    start_only = HeldObject(ObjectSpheres(np.zeros((1, 3)), np.array([0.02])), np.linalg.inv(T_fun) @ T_ball, side=fun)
+    q_c = q_b.copy()
+    q_c[3] -= 0.5
+    goal_row = {sup: q_c[None], fun: world.home[fun][None]}
+    assert check_path(world, goal_row, held=start_only).min_clearance > -RELEASED_DEPTH
+    assert not check_path(world, {sup: q_b[None], fun: world.home[fun][None]}, held=start_only).ok  # in contact
+    plan = plan_motion(world, _both(world, q_b), _both(world, q_c), held=start_only, endpoint_contact="start", rng=rng)
+    assert check_path(world, plan.path, held=start_only, endpoint_contact="start").ok

@@ -23,7 +23,7 @@ import math
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -89,8 +89,10 @@ class AgentConfig:
         "15 such closures on cans, 10 had lifted it): it goes to the observation pose and the view decides "
         "(empty_view_free). Off: the closure alone decides.")
     empty_view_free: float = option(
-        0.5, "With empty_view_check: the hand holds nothing when the camera sees past more than this fraction of the "
-        "registered model placed where the hand should hold it.")
+        0.75, "With empty_view_check: the hand holds nothing when the camera sees past more than this fraction of the "
+        "registered model placed where the hand should hold it. A can turned in the gripper on the way (by 20-40 "
+        "degrees, as measured in hand) shows 0.52-0.69 of it seen past; empty grippers showed 0.81-1.0 (30 traced "
+        "can trials): at 0.5, 6 of those cans were let go as 'nothing held'.")
     index_rest: float = option(0.55, "Index finger target (fraction of its range) while gripping a trigger object: "
                                "curled onto the trigger without pulling it (at 0.2 the fingertip stays 8 cm off).")
     handle_hand: str = option(
@@ -200,14 +202,14 @@ class RegraspAgent:
 
     def _goto(self, io: RobotInterface, run: AgentRun, goal: dict[str, FloatArray], *, rng: np.random.Generator,
               held: HeldObject | None = None, obstacle: tuple[Any, Pose] | None = None,
-              endpoint_contact: bool = False, what: str) -> None:
+              endpoint_contact: bool | Literal["start"] = False, what: str) -> None:
         plan = self._plan(io, run, goal, rng=rng, held=held, obstacle=obstacle, endpoint_contact=endpoint_contact,
                           what=what)
         self._execute(io, plan.path, what)
 
     def _plan(self, io: RobotInterface, run: AgentRun, goal: dict[str, FloatArray], *, rng: np.random.Generator,
               held: HeldObject | None = None, obstacle: tuple[Any, Pose] | None = None,
-              endpoint_contact: bool = False, what: str) -> MotionPlan:
+              endpoint_contact: bool | Literal["start"] = False, what: str) -> MotionPlan:
         """Plan (not execute) a collision-checked motion from the measured joints to ``goal``."""
         start = self._q(io)
         full = {s: np.asarray(goal.get(s, start[s]), dtype=np.float64) for s in start}
@@ -635,6 +637,7 @@ class RegraspAgent:
                 self._support_empty(io, run, rng, plan, exclude)
                 continue
             replan = empty = False
+            prior = plan  # the handover planned for this grasp: where the re-solved one most likely lies
             for attempt in range(1 + max(0, cfg.functional_retries)):
                 held = HeldObject(perceived.spheres, T_grasp_obj)
                 # The observation pose again for the grasp as taken (the arm's measured joints): the plan's
@@ -703,7 +706,8 @@ class RegraspAgent:
                 try:
                     grasp, handover = self.pipeline.handover_for_grasp(perceived, meas.T_world_obj, T_grasp_obj_meas,
                                                                        rng=rng, timer=run.timer,
-                                                                       q_support=io.joint_positions(self.sup))
+                                                                       q_support=io.joint_positions(self.sup),
+                                                                       prior=prior)
                 except (NoFeasibleHandoverError, NoSupportGraspError) as exc:
                     if replans >= cfg.replans:
                         raise AgentFailure("no_handover", f"after the in-hand correction: {exc}") from None
@@ -716,6 +720,7 @@ class RegraspAgent:
                     break
                 corr = InHandCorrection(meas, T_grasp_obj_meas, grasp, handover)
                 run.correction = corr
+                prior = handover
                 moved = corr.T_grasp_obj[:3, :3] @ perceived.mesh.centroid + corr.T_grasp_obj[:3, 3] - (
                     T_grasp_obj[:3, :3] @ perceived.mesh.centroid + T_grasp_obj[:3, 3])
                 turn = math.degrees(math.acos(float(np.clip((np.trace(T_grasp_obj[:3, :3].T @ corr.T_grasp_obj[:3, :3])
@@ -847,8 +852,46 @@ class RegraspAgent:
         self._straight(io, run, None, held=held_f, touching=True, endpoint_contact=True, leaving=2,
                        what="supportive retreat", from_contact=True, alternatives=makes)
         self._stow(io)
-        self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, held=held_f, endpoint_contact=True,
-                   what="supportive arm home")
+        self._park_support(io, run, held_f, rng)
+
+    def _park_support(self, io: RobotInterface, run: AgentRun, held: HeldObject, rng: np.random.Generator) -> None:
+        """The supportive arm home after the release; where the object in the functional hand takes that place
+        (a large can handed over near the supportive side: the palm at home inside it), the first of a few
+        poses beside home that keeps the clearance to it.
+
+        Only the start's contact is meant (``endpoint_contact="start"``): with both ends relaxed, home 6 cm
+        deep in a can let the whole path go as deep, and the hand waited there touching the can (a failed
+        hold test).
+        """
+        home = self.world.home[self.sup]
+        T_home = self._grasp_pose(self.sup, home)
+        T_obj = self._grasp_pose(self.fun, io.joint_positions(self.fun)) @ held.T_grasp_obj
+        centre = T_obj[:3, :3] @ held.spheres.centers.mean(axis=0) + T_obj[:3, 3]
+        away = T_home[:3, 3] - centre
+        away[2] = 0.0
+        away = away / max(float(np.linalg.norm(away)), 1e-9)
+        down, back = np.array([0.0, 0.0, -1.0]), np.array([-1.0, 0.0, 0.0])
+
+        def beside(offset: FloatArray) -> Callable[[], FloatArray]:
+            def make() -> FloatArray:
+                T = T_home.copy()
+                T[:3, 3] += offset
+                return self._ik_far(self.sup, T, home, rng, "supportive arm beside home")
+            return make
+
+        makes: list[Callable[[], FloatArray]] = [lambda: home] + [
+            beside(v) for v in (0.1 * away, 0.2 * away, 0.15 * away + 0.1 * down, 0.15 * down, 0.15 * back,
+                                0.15 * back + 0.1 * away)]
+        blocked: list[str] = []
+        for k, make in enumerate(makes):
+            try:
+                goal = make()
+                self._goto(io, run, {self.sup: goal}, rng=rng, held=held, endpoint_contact="start",
+                           what="supportive arm home" if k == 0 else f"supportive arm beside home ({k})")
+                return
+            except AgentFailure as exc:
+                blocked.append(exc.detail)
+        raise AgentFailure("motion", f"{blocked[0]} (and {len(blocked) - 1} poses beside home)")
 
     def _stow_check(self, q: dict[str, FloatArray], held: HeldObject) -> PathCheck:
         """Whether the stowed supportive hand (the planning model's) at ``q`` keeps ``stow_clearance`` to the

@@ -33,7 +33,7 @@ import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
@@ -585,9 +585,36 @@ def interpolate_path(path: Mapping[str, object], resolution: float) -> dict[str,
     return {s: D[:, 7 * i: 7 * i + 7].copy() for i, s in enumerate(sides)}
 
 
+#: With ``endpoint_contact="start"``: how deep (m) the goal may still lie in an object's conservative sphere
+#: covers. A hand released from a can and taken home sat 4-9 mm "inside" its covers without touching it,
+#: 60 mm inside with its palm on it.
+RELEASED_DEPTH = 0.015
+
+
+def _released_goal(checker: _Checker, ends: Mapping[str, FloatArray]) -> tuple[str, float]:
+    """Return (the object part with the arms deeper than :data:`RELEASED_DEPTH` at the goal, its gap), or ("", 0.0).
+
+    The held object's gap to the world is left out: the moving arm does not change it (a can held a few
+    millimetres "inside" the table's field, -9 mm, while the released hand goes home)."""
+    floor = min(checker.threshold, -RELEASED_DEPTH)
+    for name, gaps in ends.items():
+        if name.endswith("with the arms") and float(gaps[-1]) < floor:
+            return name, float(gaps[-1])
+    return "", 0.0
+
+
+def _relaxing_ends(ends: Mapping[str, FloatArray],
+                   endpoint_contact: bool | Literal["start"]) -> Mapping[str, FloatArray]:
+    """The exact part gaps (2,) of start and goal that ``endpoint_contact`` relaxes the floors to: both, or
+    with ``"start"`` the start's only (the goal must keep the clearance)."""
+    if endpoint_contact == "start":
+        return {name: gaps[:1] for name, gaps in ends.items()}
+    return ends
+
+
 def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldObject | None = None,
                obstacles_obj: tuple[ObjectSpheres, Pose] | None = None, ignore_hand_object: bool = False,
-               endpoint_contact: bool = False, arms_from_start: bool = False,
+               endpoint_contact: bool | Literal["start"] = False, arms_from_start: bool = False,
                config: MotionConfig | None = None) -> PathCheck:
     """Return whether a path keeps ``config.clearance`` at every configuration checked at ``config.resolution``.
 
@@ -621,10 +648,14 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
     X = np.concatenate([rows[s] for s in sides], axis=1)
     if endpoint_contact or arms_from_start:
         ends = checker.parts(checker.full(np.stack([X[0], X[-1]])))  # exact gaps, both ends in one call
-        if endpoint_contact:
-            checker.relax_to_parts(ends, cfg.contact_slack)
         if arms_from_start:
             checker.allow_arms_from(float(ends[_ARMS][0]), ARMS_START_SLACK, X[0])
+        if endpoint_contact == "start" and len(X) > 1:
+            name, gap = _released_goal(checker, ends)
+            if name:
+                return PathCheck(False, gap, len(X) - 1, f"{name} at {gap * 1000:.0f} mm at the goal")
+        if endpoint_contact:
+            checker.relax_to_parts(_relaxing_ends(ends, endpoint_contact), cfg.contact_slack)
     samples = [X[:1]]
     row_of = [np.zeros(1, dtype=np.int64)]
     for i in range(1, len(X)):
@@ -649,8 +680,9 @@ def check_path(world: PlanningWorld, path: Mapping[str, object], *, held: HeldOb
 
 def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping[str, object], *,
                 held: HeldObject | None = None, obstacles_obj: tuple[ObjectSpheres, Pose] | None = None,
-                ignore_hand_object: bool = False, endpoint_contact: bool = False, arms_from_start: bool = False,
-                rng: np.random.Generator, config: MotionConfig | None = None) -> MotionPlan:
+                ignore_hand_object: bool = False, endpoint_contact: bool | Literal["start"] = False,
+                arms_from_start: bool = False, rng: np.random.Generator,
+                config: MotionConfig | None = None) -> MotionPlan:
     """Return a collision-checked joint-space path from ``start`` to ``goal`` (see the module docstring).
 
     Args:
@@ -665,7 +697,10 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
             at the start or the goal, less ``config.contact_slack``, and no nearer: for a lift off or a
             placing on the table with a held object, and for a hand's move to or from a pregrasp next to
             the object. The arms' own clearance is not relaxed by it. Without it, an object part below the
-            clearance at the start or goal makes them invalid.
+            clearance at the start or goal makes them invalid. ``"start"``: only the start's contact is meant
+            (a hand leaving an object it released): the parts may be as near as there, and at the goal no
+            deeper than ``RELEASED_DEPTH`` (with True, a goal deep in the held object let the path go as deep
+            everywhere, and the hand stayed there touching the object).
         arms_from_start: the start is where the robot measurably is: the arms' own clearance may be as small as
             there, less ``ARMS_START_SLACK``, where that is below the clearance plus the slack (as in
             :func:`check_path`; the conservative spheres read a hair of overlap, -0.1 mm, at an arm resting
@@ -691,10 +726,16 @@ def plan_motion(world: PlanningWorld, start: Mapping[str, object], goal: Mapping
     x0 = np.concatenate([q0[s] for s in moving]) if moving else np.zeros(0)
     x1 = np.concatenate([q1[s] for s in moving]) if moving else np.zeros(0)
     ends = checker.parts(checker.full(np.stack([x0, x1])))  # exact gaps of start and goal, in one call
-    if endpoint_contact:
-        checker.relax_to_parts(ends, cfg.contact_slack)
     if arms_from_start and moving:
         checker.allow_arms_from(float(ends[_ARMS][0]), ARMS_START_SLACK, x0)
+    if endpoint_contact == "start" and moving:
+        name, gap = _released_goal(checker, ends)
+        if name:
+            raise NoPathError("motion goal", expected=f"the object parts >= {-RELEASED_DEPTH:.3f} m at the goal "
+                              "(endpoint_contact='start': only the start touches)", got=f"{gap:.4f} m ({name})",
+                              hint="choose a goal away from the object")
+    if endpoint_contact:
+        checker.relax_to_parts(_relaxing_ends(ends, endpoint_contact), cfg.contact_slack)
     gap0 = _require_valid(checker, "start", ends, 0, x0)
     if not moving:
         path = {s: np.stack([q0[s], q1[s]]) for s in sides}
