@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -464,3 +465,30 @@ def test_a_functional_hand_empty_at_every_attempt_puts_the_object_down_instead_o
     assert failure.value.reason == "functional_miss" and "back on the table" in failure.value.detail
     assert calls.count("handover") == 1 + retries and calls[-1] == "put down 1.0"  # from above where it was taken
     assert run.retries == retries
+
+
+def test_pouring_takes_the_full_tilt_at_a_farther_place_before_a_smaller_tilt_at_a_nearer_one(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The can's default demo trial: 49 deg was feasible where it was handed over, 70 deg only moved out in front;
+    tipped 49 deg it settled back to 43 deg in the hand, short of a pour."""
+    agent = _agent(AgentConfig())
+    agent.world.home = {"left": np.zeros(7), "right": np.zeros(7)}  # type: ignore[attr-defined]
+    monkeypatch.setattr(agent, "_has_trigger", lambda: False)
+    monkeypatch.setattr(agent, "_grasp_pose", lambda side, q: np.eye(4))
+
+    def ik(side, T, q, rng, what):  # the fake's joints: the can's shift (x, z) and its tilt (deg)
+        angle = math.degrees(math.acos(np.clip((np.trace(T[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+        return np.array([T[0, 3], T[2, 3], angle, 0.0, 0.0, 0.0, 0.0])
+    monkeypatch.setattr(agent, "_ik_far", ik)
+    goals: list[np.ndarray] = []
+    monkeypatch.setattr(agent, "_goto", lambda io, run, goal, **k: goals.append(goal["right"]))
+
+    def check(world, path, **kwargs):  # 49 deg clear anywhere; 70 deg only moved 15 cm out and 18 cm up
+        x, z, tilt = path["right"][0, :3]
+        return SimpleNamespace(ok=tilt < 50.0 or (x > 0.14 and z > 0.17), blocking="held object with the world")
+    monkeypatch.setattr(agent_module, "check_path", check)
+    mesh = SimpleNamespace(centroid=np.zeros(3))
+    run = AgentRun(perceived=SimpleNamespace(spheres=None, mesh=mesh), T_grasp_obj_functional=np.eye(4))
+    io = SimpleNamespace(joint_positions=lambda side: np.zeros(7), wait=lambda s: None)
+    agent.use(io, run, rng=np.random.default_rng(0))  # type: ignore[arg-type]
+    assert len(goals) == 1 and goals[0][2] == pytest.approx(AgentConfig().tilt_deg) and goals[0][0] > 0.14

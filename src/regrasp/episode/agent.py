@@ -940,10 +940,12 @@ class RegraspAgent:
         tips += [(side_deg, shift) for side_deg in (-30.0, 30.0)
                  for shift in ((0.0, 0.0, 0.0), (0.0, 0.0, 0.12), (0.1, 0.0, 0.12))]
         tips += [(0.0, (0.15, 0.0, 0.18)), (0.0, (0.1, -0.1, 0.18))]
-        for side_deg, shift in tips:
-            heading = _axis_angle(np.array([0.0, 0.0, 1.0]), math.radians(side_deg)) @ spout
-            axis = np.cross(np.array([0.0, 0.0, 1.0]), heading)  # turning about it by +angle tips the spout down
-            for deg in (self.config.tilt_deg, 0.8 * self.config.tilt_deg, 0.7 * self.config.tilt_deg):
+        # The full tilt at any of them before a smaller one anywhere: a can tipped only 0.7 x 70 = 49 deg (its first
+        # place's) settled 6 deg back in the hand, short of a pour (the watering can's default demo trial, 43 deg).
+        for deg in (self.config.tilt_deg, 0.8 * self.config.tilt_deg, 0.7 * self.config.tilt_deg):
+            for side_deg, shift in tips:
+                heading = _axis_angle(np.array([0.0, 0.0, 1.0]), math.radians(side_deg)) @ spout
+                axis = np.cross(np.array([0.0, 0.0, 1.0]), heading)  # turning about it by +angle tips the spout down
                 R = _axis_angle(axis, math.radians(deg))
                 moved = centre + np.asarray(shift)
                 M = np.eye(4)
