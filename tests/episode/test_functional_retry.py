@@ -181,3 +181,39 @@ def test_a_trigger_grip_closed_on_nothing_squeezes_the_supportive_gripper_again_
     i = io.commands.index(("left", "hold"))
     assert io.commands[i + 1:] == [("right", "close"), ("left", "close"), ("right", "preshape")]
     assert straight[-1][0] == "functional hand backing off" and ("left", "open") not in io.commands
+
+
+def test_where_the_object_takes_home_the_released_supportive_arm_parks_beside_it(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Home refused (its palm inside the can the functional hand holds): the first pose beside home, away from the
+    object, is taken; each goal only with the start's contact relaxed."""
+    import regrasp.episode.agent as agent_module
+    from regrasp.planning.feasibility import ObjectSpheres
+
+    io = _Hands(closure=0.9)
+    agent, _ = _agent(monkeypatch, io)
+    goals: list[tuple[str, object]] = []
+
+    def goto(io_, run, goal, *, what, endpoint_contact=False, **k):
+        goals.append((what, endpoint_contact))
+        if what == "supportive arm home":
+            raise agent_module.AgentFailure("motion", "supportive arm home: motion goal: expected the object parts "
+                                            ">= -0.015 m at the goal, got -0.0600 m (held object with the arms)")
+    monkeypatch.setattr(agent, "_goto", goto)
+    homes = {"left": np.array([0.3, 0.2, 1.0]), "right": np.array([0.3, -0.2, 1.0])}
+
+    def pose(side, q):  # grasp frames: the supportive one at home, the functional one holding the object there
+        T = np.eye(4)
+        T[:3, 3] = homes[side]
+        return T
+    monkeypatch.setattr(agent, "_grasp_pose", pose)
+    asked: list[np.ndarray] = []
+    monkeypatch.setattr(agent, "_ik_far", lambda side, T, q, rng, what: asked.append(T[:3, 3]) or np.full(7, 0.5))
+    perceived, corr = _correction()
+    perceived.spheres = ObjectSpheres(np.zeros((1, 3)), np.array([0.05]))
+    corr.T_grasp_obj = np.eye(4)
+    corr.T_grasp_obj[:3, 3] = (0.0, -0.4, 0.0)  # handed over: the object at the functional grasp, -y of home
+    agent._handover(io, AgentRun(), perceived, corr, np.random.default_rng(0))  # type: ignore[arg-type]
+    assert goals[-2:] == [("supportive arm home", "start"), ("supportive arm beside home (1)", "start")]
+    # 10 cm from home, away from the object (which lies toward -y of it), in the horizontal plane.
+    np.testing.assert_allclose(asked[-1], homes["left"] + np.array([0.0, 0.1, 0.0]), atol=1e-9)

@@ -864,24 +864,23 @@ class RegraspAgent:
         hold test).
         """
         home = self.world.home[self.sup]
-        T_home = self._grasp_pose(self.sup, home)
-        T_obj = self._grasp_pose(self.fun, io.joint_positions(self.fun)) @ held.T_grasp_obj
-        centre = T_obj[:3, :3] @ held.spheres.centers.mean(axis=0) + T_obj[:3, 3]
-        away = T_home[:3, 3] - centre
-        away[2] = 0.0
-        away = away / max(float(np.linalg.norm(away)), 1e-9)
-        down, back = np.array([0.0, 0.0, -1.0]), np.array([-1.0, 0.0, 0.0])
 
-        def beside(offset: FloatArray) -> Callable[[], FloatArray]:
-            def make() -> FloatArray:
+        def beside(k: int) -> Callable[[], FloatArray]:
+            def make() -> FloatArray:  # only where home was refused: the object's centre is needed then
+                T_home = self._grasp_pose(self.sup, home)
+                T_obj = self._grasp_pose(self.fun, io.joint_positions(self.fun)) @ held.T_grasp_obj
+                away = T_home[:3, 3] - (T_obj[:3, :3] @ held.spheres.centers.mean(axis=0) + T_obj[:3, 3])
+                away[2] = 0.0
+                away = away / max(float(np.linalg.norm(away)), 1e-9)
+                down, back = np.array([0.0, 0.0, -1.0]), np.array([-1.0, 0.0, 0.0])
+                offset = (0.1 * away, 0.2 * away, 0.15 * away + 0.1 * down, 0.15 * down, 0.15 * back,
+                          0.15 * back + 0.1 * away)[k]
                 T = T_home.copy()
                 T[:3, 3] += offset
                 return self._ik_far(self.sup, T, home, rng, "supportive arm beside home")
             return make
 
-        makes: list[Callable[[], FloatArray]] = [lambda: home] + [
-            beside(v) for v in (0.1 * away, 0.2 * away, 0.15 * away + 0.1 * down, 0.15 * down, 0.15 * back,
-                                0.15 * back + 0.1 * away)]
+        makes: list[Callable[[], FloatArray]] = [lambda: home] + [beside(k) for k in range(6)]
         blocked: list[str] = []
         for k, make in enumerate(makes):
             try:
