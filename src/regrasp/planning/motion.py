@@ -606,7 +606,8 @@ def _released_goal(checker: _Checker, ends: Mapping[str, FloatArray]) -> tuple[s
 def _relaxing_ends(ends: Mapping[str, FloatArray],
                    endpoint_contact: bool | Literal["start"]) -> Mapping[str, FloatArray]:
     """The exact part gaps (2,) of start and goal that ``endpoint_contact`` relaxes the floors to: both, or
-    with ``"start"`` the start's only (the goal must keep the clearance)."""
+    with ``"start"`` the start's only (the goal must then keep what the start allows, and lie no deeper than
+    :data:`RELEASED_DEPTH` in the object's covers: :func:`_released_goal`)."""
     if endpoint_contact == "start":
         return {name: gaps[:1] for name, gaps in ends.items()}
     return ends
