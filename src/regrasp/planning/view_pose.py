@@ -126,7 +126,7 @@ _REACH_MARGIN = 0.01
 
 
 def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object, spheres: ObjectSpheres, *,
-                   rng: np.random.Generator, T_world_camera: object | None = None, chunk: int = 96,
+                   rng: np.random.Generator, T_world_camera: object | None = None, chunk: int = 768,
                    ik_config: IkConfig = VIEW_IK, spins: int = 12) -> ViewPose:
     """Return the feasible observation pose closest to f_o for the object held by ``grasp``.
 
@@ -137,7 +137,8 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
         spheres: the object's sphere cover, checked against the world and the arms.
         rng: IK restarts.
         chunk: candidates solved per IK batch, in order, until one is feasible (the result does not depend
-            on it, the time does).
+            on it, the time does: 96 -> 768 took the median over 90 scenes from 0.155 to 0.103 s for cans and
+            from 0.082 to 0.049 s for mugs, the same pose in every scene; small batches cost their call overhead).
         ik_config: the IK budget per candidate.
         spins: spins about the optical axis per tilt and offset (every 30 degrees: the free spin is only
             a tie-breaker of f_o, and 24 doubled the candidates for the same tilts).
