@@ -157,9 +157,15 @@ REGISTRATION_CANDIDATES = {"spray_bottle": 2}
 #: and fragile closures are left to the sampler's fallback: of 24 supportive grasps traced in spray and can trials,
 #: 7 of 7 on parts 2-3 cm wide and 4 of 4 in force closure under at most 2 of 8 pose perturbations closed on
 #: nothing, and the push left the re-plan without a grasp. On spray bottles (bench plan --rest, 90 scenes) they
-#: planned 0.911 against 0.900 and two failed trials (21 @ +45, 22 @ -45) became functional; on cans 0.856
-#: against 0.889 (a can's handle and spout are its thin parts, and its body is often out of reach), so not there.
-SUPPORT_RULES: dict[str, dict[str, Any]] = {"spray_bottle": {"min_part_width": 0.035, "min_closure_rate": 0.5}}
+#: planned 0.911 against 0.900 and two failed trials (21 @ +45, 22 @ -45) became functional. On watering cans
+#: (their handle and spout, 1.7-3.5 cm) the planning benchmark alone spoke against the rule (bench plan --rest: 0.856
+#: against 0.889), the trials for it: of 87 first supportive grasps of a 90-trial evaluation, those on thin parts
+#: lifted the can in 10 of 22 (and it then swung in the gripper, 6 functional), those on its body in 50 of 65 (33
+#: functional). With the rule, in two evaluations of 90 trials each (--seed 0 and 1), the functional hand held the
+#: can 89 against 81 times and poured 87 against 77, functionally 76 against 75 times (drops at the release now
+#: take most of what the supportive grasp no longer loses).
+SUPPORT_RULES: dict[str, dict[str, Any]] = {"spray_bottle": {"min_part_width": 0.035, "min_closure_rate": 0.5},
+                                           "watering_can": {"min_part_width": 0.04}}
 
 
 def trigger_aim_pose(aim: tuple[float, ...]) -> Pose:

@@ -122,10 +122,10 @@ class SupportSamplerConfig:
         "registration's error (1-2 cm) spares it. Traced evaluation trials: all 6 supportive grasps of can spouts and "
         "handles 2.0-3.0 cm wide closed on nothing (the can pushed 7-43 mm, the re-plan from there found no grasp); "
         "15 of 20 on bodies 6-14 cm held, their 5 misses after registration errors of 28-161 mm or a 30 cm push. Off "
-        "by default: with 0.035 (and min_closure_rate 0.5) bench plan --rest on 90 cans planned 0.856 against 0.889 "
-        "(the fallback taken in 20 scenes, sampling CPU median 0.54 against 0.45 s), 0.811 without the fallback's "
-        "relaxation, and 5 replayed can trials ended no better (3 that had succeeded failed further on with other "
-        "grasps). The image stage pairs edges only at the widths kept.")
+        "by default (the pipeline sets it per category, regrasp.episode.pipeline.SUPPORT_RULES: 0.035 for spray "
+        "bottles, 0.04 for watering cans); with 0.035 and min_closure_rate 0.5, bench plan --rest on 90 cans planned "
+        "0.856 against 0.889 (the fallback taken in 20 scenes, sampling CPU median 0.54 against 0.45 s). The image "
+        "stage pairs edges only at the widths kept.")
     min_closure_rate: float = option(
         0.0, "Least fraction of the pose perturbations (nominal included) in force closure for a candidate to be "
         "selectable, except in the fallback pass (fallback_below) or, without a reach test, where nothing else is "
