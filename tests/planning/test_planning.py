@@ -7,6 +7,7 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from regrasp.errors import ConfigError, InvalidPoseError, NoFeasibleHandoverError, NoSupportGraspError
 from regrasp.grasping.support import SupportSamplerConfig, sample_support_grasps
@@ -362,24 +363,37 @@ def test_view_pose_tilts_the_approach_across_the_axis_before_giving_up_the_range
     assert np.min((spheres.centers @ T[:3, :3].T + T[:3, 3] - T_cam[:3, 3]) @ T_cam[:3, 2]) >= MIN_RANGE
 
 
-def test_reach_sphere_bounds_every_configuration_and_ik_beyond_it_fails(world):
-    from regrasp.planning.view_pose import reach_sphere
+def test_wrist_reach_bounds_every_configuration_and_ik_beyond_it_fails(world):
+    from regrasp.planning.view_pose import wrist_reach
     from regrasp.robot.ik import IkConfig
 
     side = world.support_side
-    centre, radius = reach_sphere(world, side)
+    reach = wrist_reach(world, side)
     kin = world.kinematics[side]
     q = kin.random_configurations(4000, np.random.default_rng(3))
-    dist = np.linalg.norm(kin.forward_world(q)[:, :3, 3] - centre, axis=1)
-    assert dist.max() <= radius + 1e-9
+    T = kin.forward_world(q)
+    assert reach.holds(T).all()
+    wrist = np.einsum("nij,j->ni", T[:, :3, :3], reach.offset) + T[:, :3, 3]
+    dist = np.linalg.norm(wrist - reach.centre, axis=1)
     # The bound is that of a stretched arm: random configurations come close to it.
-    assert dist.max() > radius - 0.05
-    # Targets 2 cm beyond it along random directions: no solution, whatever the budget.
+    assert dist.max() > reach.radius - 0.05
+    # The offset is the wrist: the last joint's anchor, wherever the joints are.
+    anchors = kin.chain(q[:50]).joint_pos[:, -1]
+    T_base = kin.forward(q[:50])
+    assert np.allclose(np.einsum("nij,j->ni", T_base[:, :3, :3], reach.offset) + T_base[:, :3, 3], anchors, atol=1e-9)
+    # Grasp poses at random orientations with the wrist 2 cm beyond the ball: no solution, whatever the budget;
+    # their grasp positions lie inside the ball a stretched arm's grasp site reaches, which does not tell.
     rng = np.random.default_rng(4)
+    R = Rotation.random(16, random_state=5).as_matrix()
     u = rng.normal(size=(16, 3))
-    T = np.tile(np.eye(4), (16, 1, 1))
-    T[:, :3, 3] = centre + (radius + 0.02) * u / np.linalg.norm(u, axis=1, keepdims=True)
-    ik = world.solve(side, T, rng=rng, config=IkConfig(table_seeds=4, random_seeds=4, iterations_per_seed=30))
+    wrist_out = reach.centre + (reach.radius + 0.02) * u / np.linalg.norm(u, axis=1, keepdims=True)
+    T_out = np.tile(np.eye(4), (16, 1, 1))
+    T_out[:, :3, :3] = R
+    T_out[:, :3, 3] = wrist_out - np.einsum("nij,j->ni", R, reach.offset)
+    assert not reach.holds(T_out).any()
+    tip = np.linalg.norm(reach.offset)
+    assert (np.linalg.norm(T_out[:, :3, 3] - reach.centre, axis=1) < reach.radius + tip).any()
+    ik = world.solve(side, T_out, rng=rng, config=IkConfig(table_seeds=4, random_seeds=4, iterations_per_seed=30))
     assert not ik.success.any()
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -36,7 +37,7 @@ from regrasp.planning.plan import ViewPose
 from regrasp.robot.ik import IkConfig
 from regrasp.typing import FloatArray
 
-__all__ = ["MIN_RANGE", "VIEW_DISTANCE", "VIEW_IK", "plan_view_pose", "reach_sphere", "view_candidates"]
+__all__ = ["MIN_RANGE", "VIEW_DISTANCE", "VIEW_IK", "WristReach", "plan_view_pose", "view_candidates", "wrist_reach"]
 
 #: d = d_min + D: the Kinect v2's minimal range plus the paper's offset (m).
 VIEW_DISTANCE = 0.5 + 0.1
@@ -102,25 +103,46 @@ def view_candidates(T_world_camera: object, *, toward_camera: bool = False, dist
     return T[order], np.asarray(cost)[order]
 
 
-def reach_sphere(world: PlanningWorld, side: str) -> tuple[FloatArray, float]:
-    """Return (centre (3,) in the world, radius) of a ball holding every grasp position arm ``side`` can reach.
+class WristReach(NamedTuple):
+    """A ball that holds the last joint's anchor (the wrist) of every configuration of an arm.
 
-    The first joint's anchor stays put, and each later anchor and the grasp site keep their distance from the
-    anchor before them (hinge joints), so the sum of those distances bounds the reach: a pose farther than that
-    from the first anchor has no IK solution, and its IK call can be skipped.
+    ``offset``: (3,) that anchor in the grasp frame (a revolute joint's anchor lies on its axis, so it stays put
+    in the frames after it); ``centre``: (3,) the first joint's anchor in the world; ``radius``: the sum of the
+    distances between successive anchors. A grasp pose T whose wrist ``T[:3, :3] @ offset + T[:3, 3]`` lies
+    farther than ``radius`` from ``centre`` has no IK solution.
+    """
+
+    centre: FloatArray
+    radius: float
+    offset: FloatArray
+
+    def holds(self, T_world_grasp: FloatArray, margin: float = 0.0) -> np.ndarray:
+        """(N,) whether each of the grasp poses (N, 4, 4) has its wrist within ``radius + margin`` of ``centre``."""
+        wrist = np.einsum("nij,j->ni", T_world_grasp[:, :3, :3], self.offset) + T_world_grasp[:, :3, 3]
+        return np.asarray(np.linalg.norm(wrist - self.centre, axis=1) <= self.radius + margin)
+
+
+def wrist_reach(world: PlanningWorld, side: str) -> WristReach:
+    """Return the :class:`WristReach` of arm ``side``: the grasp pose's orientation decides where the wrist is.
+
+    Each joint anchor keeps its distance from the one before it (hinge joints), and the first stays put, so the
+    last lies within the sum of those distances from the first. Tighter than a ball around the grasp position
+    by the hand's length in every direction but the arm's: of 8769 view-pose candidates of 12 watering-can
+    scenes that passed that ball, 1535 pass this test, and all 889 with an IK solution among them.
     """
     kin = world.kinematics[side]
     if not np.all(kin.revolute):
-        return np.zeros(3), np.inf  # a slide joint's travel is not in the bound
+        return WristReach(np.zeros(3), np.inf, np.zeros(3))  # a slide joint's travel is not in the bound
     q0 = world.home[side][None]
     anchors = kin.chain(q0).joint_pos[0]  # (n, 3), base frame
-    tip = kin.forward(q0)[0, :3, 3]
-    radius = float(np.linalg.norm(np.diff(anchors, axis=0), axis=1).sum() + np.linalg.norm(tip - anchors[-1]))
+    T_tip = kin.forward(q0)[0]
+    offset = T_tip[:3, :3].T @ (anchors[-1] - T_tip[:3, 3])
+    radius = float(np.linalg.norm(np.diff(anchors, axis=0), axis=1).sum())
     centre = kin.T_world_base[:3, :3] @ anchors[0] + kin.T_world_base[:3, 3]
-    return centre, radius
+    return WristReach(centre, radius, np.asarray(offset, dtype=np.float64))
 
 
-#: Margin (m) over :func:`reach_sphere`'s radius before a candidate is skipped unsolved (the IK's position
+#: Margin (m) over :class:`WristReach`'s radius before a candidate is skipped unsolved (the IK's position
 #: tolerance is far smaller).
 _REACH_MARGIN = 0.01
 
@@ -164,8 +186,9 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
     # is in range: held at f_o unranged, 80-90% of its sphere centres lay nearer than the range and 199 of
     # its 17053 pixels had depth, too few for the in-hand refinement; seen from the side it is in view.
     steep = (60.0, 75.0, 90.0)
-    # Candidates whose supportive grasp lies beyond the arm's reach fail the IK: they are not solved.
-    reach_centre, reach_radius = reach_sphere(world, sup)
+    # Candidates whose supportive grasp puts the wrist beyond the arm's reach fail the IK: they are not solved
+    # (nor do they draw IK restarts from ``rng``).
+    reach = wrist_reach(world, sup)
     for extra, ranged, tilts in ((0.0, True, _TILTS), (0.1, True, _TILTS), (0.2, True, _TILTS), (0.3, True, _TILTS),
                                  (0.0, True, steep), (0.1, True, steep), (0.0, False, _TILTS)):
         distance = VIEW_DISTANCE + extra
@@ -190,8 +213,7 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
             # may go blind, as long as most of the object and its handle stay in view).
             depth = (centres - T_cam[:3, 3]) @ T_cam[:3, 2]
             seen = depth.min(axis=1) >= MIN_RANGE + RANGE_MARGIN if ranged else np.ones(len(depth), dtype=bool)
-            p_grasp = T_obj[:, :3, :3] @ grasp.T_obj_grasp[:3, 3] + T_obj[:, :3, 3]
-            seen &= np.linalg.norm(p_grasp - reach_centre, axis=1) <= reach_radius + _REACH_MARGIN
+            seen &= reach.holds(T_obj @ grasp.T_obj_grasp, _REACH_MARGIN)
             if not np.any(seen):
                 continue
             Fs, T_obj, batch = Fs[seen], T_obj[seen], [b for b, k in zip(batch, seen) if k]
