@@ -64,10 +64,34 @@ def test_a_short_episode_records_its_outcome(trial: tuple[TrialOutcome, Path]) -
     if "functional_closure" in out.metrics:  # the functional hand closed: where it was placed is measured
         assert 0.0 <= out.metrics["placement_centre_mm"] < 100.0
         assert 0.0 <= out.metrics["placement_angle_deg"] <= 180.0
+    if "release_turn_deg" in out.metrics:  # the supportive hand let go of an object in the functional hand
+        assert 0.0 <= out.metrics["release_turn_deg"] <= 180.0 and out.metrics["release_shift_mm"] >= 0.0
+        assert 0.0 <= out.metrics["release_bar_slope"] <= 1.0 and -1.0 <= out.metrics["release_approach_z"] <= 1.0
     for name in ("observation", "segmentation", "registration", "final"):
         assert (folder / out.pictures[name]).is_file()
     again = TrialOutcome.from_json(json.loads(json.dumps(out.to_json())))
     assert again == out
+
+
+def test_release_metrics_measure_the_objects_turn_in_the_hand_and_the_bars_slope() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from regrasp.episode.trial import release_metrics
+
+    T_grasp = np.eye(4)
+    T_grasp[:3, :3] = Rotation.from_euler("x", 30, degrees=True).as_matrix()  # y tipped 30 deg up: slope 0.5
+    T_grasp[:3, 3] = (0.4, -0.1, 1.0)
+    before = np.eye(4)
+    before[:3, 3] = (0.0, 0.0, 0.05)
+    turn = np.eye(4)
+    turn[:3, :3] = Rotation.from_euler("y", 20, degrees=True).as_matrix()
+    turn[:3, 3] = (0.0, 0.003, 0.0)
+    after = before @ turn  # in the grasp frame: turned 20 deg about the bar, moved 3 mm
+    m = release_metrics(before, T_grasp, T_grasp @ after)
+    assert m["release_turn_deg"] == pytest.approx(20.0, abs=1e-9)
+    assert m["release_shift_mm"] == pytest.approx(3.0, abs=1e-9)
+    assert m["release_bar_slope"] == pytest.approx(0.5, abs=1e-12)
+    assert m["release_approach_z"] == pytest.approx(np.cos(np.radians(30.0)), abs=1e-12)
 
 
 def test_the_trial_files_and_report(trial: tuple[TrialOutcome, Path]) -> None:

@@ -104,6 +104,22 @@ def load_instance(spec: TrialSpec) -> Any:
     return get_category(spec.category).generate(spec.instance_seed)
 
 
+def release_metrics(T_grasp_obj_before: Pose, T_world_grasp: Pose, T_world_obj: Pose) -> dict[str, float]:
+    """Ground-truth measures of a handover's release, for failure analysis (the supportive hand just opened).
+
+    ``release_turn_deg`` / ``release_shift_mm``: how far the object turned and moved in the functional hand's
+    grasp frame as the supportive hand let go (``T_grasp_obj_before``: that pose before; ``T_world_grasp``,
+    ``T_world_obj``: the hand's and the object's poses after); ``release_bar_slope``: ``|y_z|`` of the functional
+    grasp frame, the sine of the handle bar's angle to the horizontal (along a steep bar only the grip's friction
+    holds the object); ``release_approach_z``: the z component of the hand's approach (+1: from below).
+    """
+    T_after = invert(T_world_grasp) @ T_world_obj
+    return {"release_turn_deg": pose_angle_deg(T_grasp_obj_before[:3, :3], T_after[:3, :3]),
+            "release_shift_mm": 1000.0 * float(np.linalg.norm(T_after[:3, 3] - T_grasp_obj_before[:3, 3])),
+            "release_bar_slope": float(abs(T_world_grasp[2, 1]) / np.linalg.norm(T_world_grasp[:3, 1])),
+            "release_approach_z": float(T_world_grasp[2, 2] / np.linalg.norm(T_world_grasp[:3, 2]))}
+
+
 class _Monitor:
     """Ground-truth measurements and overview snapshots after every action (the agent never sees them)."""
 
@@ -118,6 +134,7 @@ class _Monitor:
         self.use_started: Pose | None = None
         self.dropped_in_use = False
         self.placement: Pose | None = None  # T_grasp_obj of the functional hand as its fingers start closing
+        self.release: dict[str, float] = {}  # the handover's release, see release_metrics
         self._before: Pose | None = None
 
     def snap(self, name: str, *, close_up: bool = False) -> None:
@@ -135,6 +152,8 @@ class _Monitor:
 
     def __call__(self, label: str = "") -> None:
         w = self.world
+        if label == f"hand:{self.sup}:open" and self._before is not None and w.touching(self.fun):
+            self.release = release_metrics(self._before, w.robot.T_world_grasp(w.data, self.fun), w.T_world_obj_true())
         # The functional hand closes on explicit targets (the agent's grip) and only then: the object in its
         # grasp frame after the action before is where the open hand was placed.
         if label == f"hand:{self.fun}:targets":
@@ -322,6 +341,7 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
             out.metrics["perceived_functional_deg"] = pose_angle_deg(T_est[:3, :3], T_gt[:3, :3])
         if run.functional_closure is not None:
             out.metrics["functional_closure"] = run.functional_closure
+        out.metrics.update(monitor.release)
         if out.detail == "":
             monitor.snap("functional_grasp")
             monitor.snap("functional_grasp_close", close_up=True)
