@@ -67,6 +67,9 @@ def test_a_short_episode_records_its_outcome(trial: tuple[TrialOutcome, Path]) -
     if "release_turn_deg" in out.metrics:  # the supportive hand let go of an object in the functional hand
         assert 0.0 <= out.metrics["release_turn_deg"] <= 180.0 and out.metrics["release_shift_mm"] >= 0.0
         assert 0.0 <= out.metrics["release_bar_slope"] <= 1.0 and -1.0 <= out.metrics["release_approach_z"] <= 1.0
+        assert out.metrics["release_held"] in (0.0, 1.0)
+    if out.grasp_success:  # held after the hold test: the functional hand took the object at a release
+        assert out.metrics["release_held"] == 1.0
     for name in ("observation", "segmentation", "registration", "final"):
         assert (folder / out.pictures[name]).is_file()
     again = TrialOutcome.from_json(json.loads(json.dumps(out.to_json())))

@@ -111,7 +111,8 @@ def release_metrics(T_grasp_obj_before: Pose, T_world_grasp: Pose, T_world_obj: 
     grasp frame as the supportive hand let go (``T_grasp_obj_before``: that pose before; ``T_world_grasp``,
     ``T_world_obj``: the hand's and the object's poses after); ``release_bar_slope``: ``|y_z|`` of the functional
     grasp frame, the sine of the handle bar's angle to the horizontal (along a steep bar only the grip's friction
-    holds the object); ``release_approach_z``: the z component of the hand's approach (+1: from below).
+    holds the object); ``release_approach_z``: the z component of the hand's approach (+1: from below). The
+    monitor adds ``release_held``: 1 where the functional hand still touches the object after the release.
     """
     T_after = invert(T_world_grasp) @ T_world_obj
     return {"release_turn_deg": pose_angle_deg(T_grasp_obj_before[:3, :3], T_after[:3, :3]),
@@ -135,6 +136,7 @@ class _Monitor:
         self.dropped_in_use = False
         self.placement: Pose | None = None  # T_grasp_obj of the functional hand as its fingers start closing
         self.release: dict[str, float] = {}  # the handover's release, see release_metrics
+        self._fun_closed = False  # the functional hand closed on its grip and not opened since
         self._before: Pose | None = None
 
     def snap(self, name: str, *, close_up: bool = False) -> None:
@@ -152,8 +154,13 @@ class _Monitor:
 
     def __call__(self, label: str = "") -> None:
         w = self.world
-        if label == f"hand:{self.sup}:open" and self._before is not None and w.touching(self.fun):
+        # The supportive hand opening while the functional hand is closed on its grip: the handover's release
+        # (an object that falls out as the fingers open counts too: it is measured where it then is).
+        if label == f"hand:{self.sup}:open" and self._fun_closed and self._before is not None:
             self.release = release_metrics(self._before, w.robot.T_world_grasp(w.data, self.fun), w.T_world_obj_true())
+            self.release["release_held"] = float(w.touching(self.fun))
+        if label.startswith(f"hand:{self.fun}:"):
+            self._fun_closed = label == f"hand:{self.fun}:targets"
         # The functional hand closes on explicit targets (the agent's grip) and only then: the object in its
         # grasp frame after the action before is where the open hand was placed.
         if label == f"hand:{self.fun}:targets":
