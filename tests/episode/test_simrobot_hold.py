@@ -36,3 +36,36 @@ def test_a_held_hand_stops_closing_where_it_is() -> None:
         assert drift < 0.2 * travel, (drift, travel)
     finally:
         world.close()
+
+
+def test_the_trigger_grip_closed_on_nothing_reads_as_empty_though_short_of_the_full_grips_threshold() -> None:
+    """functional_empty_trigger against the robot's own hand: the grip the agent commands at a spray bottle's
+    handover (index finger held on the trigger) closes on nothing to 0.91, past the trigger threshold (the agent
+    then backs off instead of releasing the bottle to fall) but short of functional_empty, which would let it
+    fall. (Held bottles close it at most 0.77: the evaluation's figures in the option's doc.)"""
+    from types import SimpleNamespace
+
+    from regrasp.episode.agent import AgentConfig, RegraspAgent
+
+    robot = RobotModel.default()
+    world_ns = SimpleNamespace(robot=robot, support_side=robot.arm("supportive").side,
+                               functional_side=robot.arm("functional").side)
+    agent = RegraspAgent(SimpleNamespace(world=world_ns, category="spray_bottle"))  # type: ignore[arg-type]
+    grip = agent.functional_grip()
+    cfg = AgentConfig()
+    inst = get_category("spray_bottle").generate(0)
+    fun = world_ns.functional_side
+    T = np.eye(4)
+    T[:3, 3] = (0.6, 0.4, 0.8)  # out of the hands' way
+    world = SimWorld.build(robot, inst, T)
+    try:
+        io = SimRobot(world, robot, closed_posture=robot.make_data().qpos.copy(), closed_fraction=1.0)
+        io.hand(fun, grip)
+        empty = io.hand_closure(fun)
+        io.hand(fun, "open")
+        io.hand(fun, "close")
+        full = io.hand_closure(fun)
+    finally:
+        world.close()
+    assert cfg.functional_empty_trigger < empty < cfg.functional_empty, (empty, cfg.functional_empty_trigger)
+    assert full >= cfg.functional_empty, full  # the index finger held back is what keeps the grip short of it

@@ -117,6 +117,10 @@ class AgentConfig:
         0.975, "A functional hand closed at least this far (fraction of its closed-on-nothing posture) holds "
         "nothing: of 90 watering-can and 90 mug trials, every held object left it at most 0.97, and 17 of the 41 "
         "dropped ones at 0.98 or more.")
+    functional_empty_trigger: float = option(
+        0.78, "functional_empty for a trigger grip (the index finger held at index_rest, so the hand closes less "
+        "far on nothing: 0.91): of 90 spray-bottle trials, every held bottle left the hand at most 0.77 closed, "
+        "and the 3 dropped ones at 0.80-0.91 (the fingers beside the handle, or on its edge).")
     tilt_deg: float = option(70.0, "Pouring tilt of a can or mug in use (deg).")
     uncorrected_fallback: bool = option(True, "When the in-hand view shows too little of the object to measure it, go "
                                         "on with the grasp as planned instead of failing the trial ('inhand').")
@@ -774,17 +778,14 @@ class RegraspAgent:
         # to the world stays what it is, and none of its parts may come nearer than at the ends.
         self._straight(io, run, {self.fun: approach}, held=held, touching=True, endpoint_contact=True,
                        what="functional approach")
-        hand = self.world.robot.arm(self.fun).hand
-        close = dict(hand.close)
-        if self._has_trigger() and hand.index_actuator is not None:
-            lo, hi = _index_range(self.world.robot, self.fun)
-            close[hand.index_actuator] = lo + self.config.index_rest * (hi - lo)
+        close = self.functional_grip()
         held_still = self._has_trigger() and self.config.hold_support_on_close
         if held_still:
             io.hold_hand(self.sup)
         io.hand(self.fun, close)
         run.functional_closure = io.hand_closure(self.fun)
-        if retry_empty and run.functional_closure >= self.config.functional_empty:
+        empty_at = self.config.functional_empty_trigger if self._has_trigger() else self.config.functional_empty
+        if retry_empty and run.functional_closure >= empty_at:
             # Released now, the object would fall (the fingers closed beside a handle, or pushed it away):
             # the hand opens and backs out along its approach while the supportive hand still holds it
             # (squeezing again where it only held its fingers still).
@@ -853,6 +854,16 @@ class RegraspAgent:
                        what="supportive retreat", from_contact=True, alternatives=makes)
         self._stow(io)
         self._park_support(io, run, held_f, rng)
+
+    def functional_grip(self) -> dict[str, float]:
+        """The functional hand's closing targets by actuator: closed, with a trigger object's index finger held at
+        ``index_rest`` of its range (on the trigger, not yet pulling it)."""
+        hand = self.world.robot.arm(self.fun).hand
+        close = dict(hand.close)
+        if self._has_trigger() and hand.index_actuator is not None:
+            lo, hi = _index_range(self.world.robot, self.fun)
+            close[hand.index_actuator] = lo + self.config.index_rest * (hi - lo)
+        return close
 
     def _park_support(self, io: RobotInterface, run: AgentRun, held: HeldObject, rng: np.random.Generator) -> None:
         """The supportive arm home after the release; where the object in the functional hand takes that place
