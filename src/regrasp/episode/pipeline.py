@@ -66,6 +66,12 @@ class PipelineConfig:
     weights: str = option("", "Perception network weights (safetensors); empty: the shipped model.")
     min_icp_inliers: float = option(0.5, "A detection whose ICP inlier fraction is below this counts as failed and the "
                                     "fallback detector is tried (auto).")
+    detector_choice: bool = option(
+        True, "auto, where the network's detection fails min_icp_inliers: the network's detection is registered "
+        "as well as the fallback's, and the registration the view contradicts least (free space) is kept; off: "
+        "the fallback's alone. On the first views of the 90 trials per category (registered functional grasp "
+        "within 25 mm / 20 deg of the truth): watering cans 73 -> 75, spray bottles 84 -> 85, mugs 45 -> 47, none "
+        "lost; an extra registration where the network fails the test (43, 13 and 17 of the 90 views).")
     table_margin: float = option(0.006, "Observed points lower than this above the table plane are dropped (m).")
     support_separation: float = option(0.04, "Supportive grasp centres at least this far from the functional grasp "
                                        "(m; the handover search's min_grasp_separation: 0.06 left a lying mug no "
@@ -367,9 +373,13 @@ class RegraspPipeline:
                 self._detectors[kind] = ClassicalDetector()
         return self._detectors[kind]
 
-    def _detect(self, frame: RGBDFrame, rng: np.random.Generator, timer: StageTimer) -> tuple[Detection, str]:
+    def _detect(self, frame: RGBDFrame, rng: np.random.Generator, timer: StageTimer) -> list[tuple[Detection, str]]:
+        """Return the detections to register, each with its detector's name: the first that passes the ICP
+        inlier test, else the last detector's; with ``detector_choice``, the ones that failed the test before it
+        as well (after it: a tie keeps it)."""
         kinds = {"auto": ("network", "classical"), "network": ("network",), "classical": ("classical",)}
         last: Exception | None = None
+        failed: list[tuple[Detection, str]] = []
         for kind in kinds[self.config.detector]:
             try:
                 det = self._detector(kind).detect_one(frame, self.category, rng=rng)
@@ -386,9 +396,12 @@ class RegraspPipeline:
             timer.add("pose_estimation_icp", t.get("pose", 0.0) + t.get("icp", 0.0))
             ok = np.isfinite(det.icp_inlier_fraction) and det.icp_inlier_fraction >= self.config.min_icp_inliers
             if ok or kind == kinds[self.config.detector][-1]:
-                return det, kind
+                return [(det, kind)] + (failed if self.config.detector_choice else [])
+            failed.append((det, kind))
             last = PerceptionError(f"{kind} detection", expected=f"ICP inliers >= {self.config.min_icp_inliers}",
                                    got=f"{det.icp_inlier_fraction:.2f}")
+        if failed and self.config.detector_choice:
+            return failed  # the fallback found nothing: the failed detection is still the best guess
         raise last if last is not None else NoDetectionError(self.category, expected="a detection", got="none")
 
     def self_filter(self, frame: RGBDFrame, robot_qpos: FloatArray, *, timer: StageTimer) -> RGBDFrame:
@@ -410,10 +423,37 @@ class RegraspPipeline:
             NoDetectionError, PerceptionError: nothing (credible) detected.
             RegistrationError, TooFewPointsError: the registration failed.
         """
+        candidates = self._detect(frame, rng, timer)
+        if len(candidates) == 1:
+            return self._register_detection(frame, *candidates[0], timer=timer)
+        # The network's detection failed the inlier test and the fallback's may be no better (a small can lying
+        # beyond the network's training range: the fallback's registration flips it or floats beside it): both
+        # are registered and the one the view contradicts least is kept (its mesh in free space; a registration
+        # that fails leaves the other).
+        from regrasp.perception.consistency import view_consistency
+
+        best: tuple[float, Perceived] | None = None
+        error: Exception | None = None
+        for det, kind in candidates:
+            try:
+                perceived = self._register_detection(frame, det, kind, timer=timer)
+            except (RegistrationError, TooFewPointsError) as exc:
+                error = exc
+                continue
+            with timer("mesh_registration"):
+                free = view_consistency(frame, perceived.model_points, perceived.T_world_obj, table_z=None).free_space
+            if best is None or free < best[0]:
+                best = (free, perceived)
+        if best is None:
+            assert error is not None
+            raise error
+        return best[1]
+
+    def _register_detection(self, frame: RGBDFrame, det: Detection, kind: str, *, timer: StageTimer) -> Perceived:
+        """Rank the turns of ``det``'s pose and register the shape space from the best (see :meth:`perceive`)."""
         from regrasp.perception.consistency import rank_consistent_poses
         from regrasp.shape.registration import register, register_first_good
 
-        det, kind = self._detect(frame, rng, timer)
         points = det.points_world[det.points_world[:, 2] > self.table_z + self.config.table_margin]
         with timer("pose_estimation_icp"):
             # ICP alone cannot tell a lying object from itself turned about its axes; the depth image's
