@@ -3,33 +3,27 @@ registration of each detection is kept or dropped by how much of it the view con
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import pytest
-import trimesh
 
 from regrasp.episode.pipeline import PipelineConfig, RegraspPipeline, StageTimer
 from regrasp.errors import RegistrationError
 from regrasp.objects import get_category
 from regrasp.perception.frame import RGBDFrame
-from regrasp.robot.model import RobotModel
-from regrasp.sim.render import MeshRenderer, RenderMesh, look_at
 
 
 @pytest.fixture(scope="module")
-def can_view() -> tuple[RGBDFrame, np.ndarray, np.ndarray]:
+def can_view(head_view: Callable[..., tuple[RGBDFrame, np.ndarray]]) -> tuple[RGBDFrame, np.ndarray, np.ndarray]:
     """A watering can on the table in front of the head camera; (frame, T_world_obj, model points)."""
-    robot = RobotModel.default()
-    K = robot.camera_intrinsics()
     inst = get_category("watering_can").generate(2)
     T = np.eye(4)
     T[:3, 3] = (0.55, 0.0, 0.75 - float(inst.mesh.bounds[0, 2]))
-    cam = look_at([0.09, 0.0, 1.40], T[:3, 3], up=(0, 0, 1))
-    res = MeshRenderer(K, meshes=[RenderMesh(inst.mesh, T, (0.3, 0.5, 0.8, 1))]).render(cam)
-    points = np.asarray(trimesh.sample.sample_surface_even(inst.mesh, 3000, seed=0)[0])
-    return RGBDFrame(res.rgb, res.depth, K, cam), T, points
+    frame, points = head_view(inst.mesh, T, colour=(0.3, 0.5, 0.8, 1))
+    return frame, T, points
 
 
 class _Detector:

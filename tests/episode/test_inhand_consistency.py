@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import trimesh
 from scipy.spatial.transform import Rotation
 
 from regrasp.episode.pipeline import PipelineConfig, RegraspPipeline
@@ -21,18 +21,14 @@ def _angle_deg(A: np.ndarray, B: np.ndarray) -> float:
 
 
 @pytest.fixture(scope="module")
-def mug_view() -> tuple[RGBDFrame, np.ndarray, np.ndarray]:
+def mug_view(head_view: Callable[..., tuple[RGBDFrame, np.ndarray]]) -> tuple[RGBDFrame, np.ndarray, np.ndarray]:
     """A mug held up in front of the head camera, its handle to the side; (frame, T_world_obj, model points)."""
-    robot = RobotModel.default()
-    K = robot.camera_intrinsics()
     inst = get_category("mug").generate(3)
     T = np.eye(4)
     T[:3, :3] = Rotation.from_euler("z", 90, degrees=True).as_matrix()  # handle (+x_obj) toward +y_world
     T[:3, 3] = (0.55, 0.0, 1.0)
-    cam = look_at([0.09, 0.0, 1.40], T[:3, 3] + (0.0, 0.0, 0.05), up=(0, 0, 1))
-    res = MeshRenderer(K, meshes=[RenderMesh(inst.mesh, T, (0.8, 0.3, 0.2, 1))]).render(cam)
-    points = np.asarray(trimesh.sample.sample_surface_even(inst.mesh, 3000, seed=0)[0])
-    return RGBDFrame(res.rgb, res.depth, K, cam), T, points
+    frame, points = head_view(inst.mesh, T, look_at_offset=(0.0, 0.0, 0.05))
+    return frame, T, points
 
 
 def _pipeline() -> RegraspPipeline:
