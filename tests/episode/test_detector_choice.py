@@ -83,3 +83,20 @@ def test_a_network_detection_that_passes_the_inlier_test_is_the_only_one(
     pipeline, calls = _pipeline(monkeypatch, can_view, network_inliers=0.8)
     assert _perceive(pipeline, can_view[0]).detector == "network"
     assert calls == ["network", "register network"]
+
+
+def test_a_failed_network_detection_that_does_not_register_where_the_fallback_finds_nothing_is_no_detection(
+        monkeypatch: pytest.MonkeyPatch, can_view: tuple[RGBDFrame, np.ndarray, np.ndarray]) -> None:
+    from regrasp.errors import NoDetectionError
+
+    pipeline, calls = _pipeline(monkeypatch, can_view, network_inliers=0.3, network_fails=True)
+
+    def nothing(frame: RGBDFrame, category: str, **kwargs: Any) -> None:
+        raise NoDetectionError(category, expected="at least one detection", got="none")
+    monkeypatch.setattr(pipeline._detector("classical"), "detect_one", nothing)
+    with pytest.raises(NoDetectionError):  # the trial's failure stays "perception", not "registration"
+        _perceive(pipeline, can_view[0])
+    assert calls == ["network", "register network"]
+    pipeline, calls = _pipeline(monkeypatch, can_view, network_inliers=0.3)
+    monkeypatch.setattr(pipeline._detector("classical"), "detect_one", nothing)
+    assert _perceive(pipeline, can_view[0]).detector == "network"  # registered: the best guess there is

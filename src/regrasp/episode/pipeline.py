@@ -373,10 +373,12 @@ class RegraspPipeline:
                 self._detectors[kind] = ClassicalDetector()
         return self._detectors[kind]
 
-    def _detect(self, frame: RGBDFrame, rng: np.random.Generator, timer: StageTimer) -> list[tuple[Detection, str]]:
+    def _detect(self, frame: RGBDFrame, rng: np.random.Generator,
+                timer: StageTimer) -> tuple[list[tuple[Detection, str]], Exception | None]:
         """Return the detections to register, each with its detector's name: the first that passes the ICP
         inlier test, else the last detector's; with ``detector_choice``, the ones that failed the test before it
-        as well (after it: a tie keeps it)."""
+        as well (after it: a tie keeps it). Second: the error to raise where none of them registers (the
+        detection's own where only failed detections are left, the fallback having found nothing), else None."""
         kinds = {"auto": ("network", "classical"), "network": ("network",), "classical": ("classical",)}
         last: Exception | None = None
         failed: list[tuple[Detection, str]] = []
@@ -396,12 +398,12 @@ class RegraspPipeline:
             timer.add("pose_estimation_icp", t.get("pose", 0.0) + t.get("icp", 0.0))
             ok = np.isfinite(det.icp_inlier_fraction) and det.icp_inlier_fraction >= self.config.min_icp_inliers
             if ok or kind == kinds[self.config.detector][-1]:
-                return [(det, kind)] + (failed if self.config.detector_choice else [])
+                return [(det, kind)] + (failed if self.config.detector_choice else []), None
             failed.append((det, kind))
             last = PerceptionError(f"{kind} detection", expected=f"ICP inliers >= {self.config.min_icp_inliers}",
                                    got=f"{det.icp_inlier_fraction:.2f}")
-        if failed and self.config.detector_choice:
-            return failed  # the fallback found nothing: the failed detection is still the best guess
+        if failed and self.config.detector_choice and last is not None:
+            return failed, last  # the fallback found nothing: the failed detection is still the best guess
         raise last if last is not None else NoDetectionError(self.category, expected="a detection", got="none")
 
     def self_filter(self, frame: RGBDFrame, robot_qpos: FloatArray, *, timer: StageTimer) -> RGBDFrame:
@@ -423,8 +425,8 @@ class RegraspPipeline:
             NoDetectionError, PerceptionError: nothing (credible) detected.
             RegistrationError, TooFewPointsError: the registration failed.
         """
-        candidates = self._detect(frame, rng, timer)
-        if len(candidates) == 1:
+        candidates, unregistered = self._detect(frame, rng, timer)
+        if len(candidates) == 1 and unregistered is None:
             return self._register_detection(frame, *candidates[0], timer=timer)
         # The network's detection failed the inlier test and the fallback's may be no better (a small can lying
         # beyond the network's training range: the fallback's registration flips it or floats beside it): both
@@ -445,8 +447,10 @@ class RegraspPipeline:
             if best is None or free < best[0]:
                 best = (free, perceived)
         if best is None:
+            # Only failed detections, none of which registers (a detection of 0 points above the table): the
+            # detection failed, as without the choice.
             assert error is not None
-            raise error
+            raise unregistered if unregistered is not None else error
         return best[1]
 
     def _register_detection(self, frame: RGBDFrame, det: Detection, kind: str, *, timer: StageTimer) -> Perceived:
