@@ -492,3 +492,34 @@ def test_pouring_takes_the_full_tilt_at_a_farther_place_before_a_smaller_tilt_at
     io = SimpleNamespace(joint_positions=lambda side: np.zeros(7), wait=lambda s: None)
     agent.use(io, run, rng=np.random.default_rng(0))  # type: ignore[arg-type]
     assert len(goals) == 1 and goals[0][2] == pytest.approx(AgentConfig().tilt_deg) and goals[0][0] > 0.14
+
+
+def test_a_put_down_whose_full_descent_has_no_ik_lowers_the_object_part_way(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Near the edge of the arm's reach (spray 20 @ -45: "lower onto the table: no IK solution (9 mm off)")."""
+    agent = _agent(AgentConfig())
+    agent.pipeline.table_z = 0.75  # type: ignore[attr-defined]
+    agent.world.home = {"left": np.zeros(7), "right": np.zeros(7)}  # type: ignore[attr-defined]
+    T_lift = np.eye(4)
+    T_lift[2, 3] = 1.0
+    monkeypatch.setattr(agent, "_goto", lambda *a, **k: None)
+    monkeypatch.setattr(agent, "_grasp_pose", lambda side, q: T_lift.copy())
+    monkeypatch.setattr(agent, "_undo_support", lambda io, run, rng: None)
+    tried: list[float] = []
+
+    def cartesian(side, q, T, rng, what, **kwargs):
+        tried.append(round(float(T_lift[2, 3] - T[2, 3]), 3))
+        if len(tried) < 3:  # the full and the three-quarter descent reach too far
+            raise AgentFailure("motion", f"{what}: no IK solution (9 mm off)")
+        return np.zeros((2, 7))
+    monkeypatch.setattr(agent, "_cartesian", cartesian)
+    lowered: list[str] = []
+    monkeypatch.setattr(agent, "_straight", lambda io, run, goal, *, what, **k: lowered.append(what))
+    perceived = SimpleNamespace(mesh=SimpleNamespace(vertices=np.array([[0.0, 0.0, -0.05], [0.0, 0.0, 0.05]])))
+    held = SimpleNamespace(T_grasp_obj=np.eye(4))
+    agent._put_down(_Arms(), AgentRun(), np.zeros(7), perceived, held, np.random.default_rng(0))  # type: ignore[arg-type]
+    # the object's lowest point at 0.95 m: 0.19 m down to 1 cm above the table, then 3/4 and 1/2 of that
+    assert tried == [0.19, 0.142, 0.095] and lowered == ["lower onto the table"]
+    monkeypatch.setattr(agent, "_cartesian", lambda *a, **k: (_ for _ in ()).throw(
+        AgentFailure("motion", "lower onto the table: no IK solution (9 mm off)")))
+    with pytest.raises(AgentFailure, match="no IK solution"):
+        agent._put_down(_Arms(), AgentRun(), np.zeros(7), perceived, held, np.random.default_rng(0))  # type: ignore[arg-type]

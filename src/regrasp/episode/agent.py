@@ -602,9 +602,20 @@ class RegraspAgent:
         T_grasp = self._grasp_pose(self.sup, q)
         T_obj = T_grasp @ held.T_grasp_obj
         low = float((np.asarray(perceived.mesh.vertices) @ T_obj[:3, :3].T + T_obj[:3, 3])[:, 2].min())
-        T_down = T_grasp.copy()
-        T_down[2, 3] -= max(0.0, low - (self.pipeline.table_z + 0.01))
-        down = self._cartesian(self.sup, q, T_down, rng, "lower onto the table")
+        drop = max(0.0, low - (self.pipeline.table_z + 0.01))
+        down: FloatArray | None = None
+        # Near the edge of the arm's reach the full descent may have no IK path (spray 20 @ -45: "no IK solution
+        # (9 mm off)"): shorter ones then, the object released a few centimetres higher.
+        for fraction in (1.0, 0.75, 0.5):
+            T_down = T_grasp.copy()
+            T_down[2, 3] -= fraction * drop
+            try:
+                down = self._cartesian(self.sup, q, T_down, rng, "lower onto the table")
+                break
+            except AgentFailure:
+                if fraction == 0.5:
+                    raise
+        assert down is not None
         self._straight(io, run, {self.sup: down}, held=held, touching=True, endpoint_contact=True,
                        what="lower onto the table")
         self._undo_support(io, run, rng)
