@@ -138,7 +138,8 @@ def test_an_unapproachable_supportive_grasp_is_refused_before_the_arm_moves() ->
     agent = RegraspAgent(SimpleNamespace(world=world), AgentConfig())  # type: ignore[arg-type]
     pre, grasp = np.zeros(7), np.zeros(7)
     grasp[0] = 0.1
-    initial = SimpleNamespace(handover=SimpleNamespace(q_support_initial_pregrasp=pre, q_support_initial_grasp=grasp))
+    initial = SimpleNamespace(handover=SimpleNamespace(q_support_initial_pregrasp=pre, q_support_initial_grasp=grasp,
+                                                       grasp=SimpleNamespace(width=0.05, info={})))
     io = _Recorder()
     with pytest.raises(agent_module._Untaken, match="supportive approach: no IK solution \\(9 mm off\\)"):
         agent._take(io, AgentRun(), SimpleNamespace(), initial, np.random.default_rng(0))  # type: ignore[arg-type]
@@ -194,7 +195,8 @@ def test_a_supportive_approach_through_the_table_is_refused_before_the_arm_moves
     agent = RegraspAgent(SimpleNamespace(world=_FreeIK()), AgentConfig())  # type: ignore[arg-type]
     pre, grasp = np.zeros(7), np.zeros(7)
     grasp[0] = 0.1
-    initial = SimpleNamespace(handover=SimpleNamespace(q_support_initial_pregrasp=pre, q_support_initial_grasp=grasp))
+    initial = SimpleNamespace(handover=SimpleNamespace(q_support_initial_pregrasp=pre, q_support_initial_grasp=grasp,
+                                                       grasp=SimpleNamespace(width=0.05, info={})))
     io = _Recorder()
     perceived = SimpleNamespace(spheres=None, T_world_obj=np.eye(4))
     with pytest.raises(agent_module._Untaken, match="planned straight segment collides: arms .* -1 mm"):

@@ -44,6 +44,8 @@ from regrasp.errors import (
     UnreachableError,
 )
 from regrasp.geometry.transforms import invert
+from regrasp.grasping.grasp import Grasp
+from regrasp.grasping.support import SAMPLING
 from regrasp.perception.frame import RGBDFrame
 from regrasp.planning.feasibility import WorldConfig
 from regrasp.planning.motion import (
@@ -66,6 +68,12 @@ class AgentConfig:
     support_retries: int = option(2, "Supportive grasps tried again (next candidate) when one did not take the object.")
     replans: int = option(1, "Times the object is put down and everything replanned when no handover is feasible "
                           "after the in-hand correction.")
+    repositions: int = option(
+        1, "Times the object is moved on the table where no supportive grasp can be handed over (the reachable ones "
+        "overlap the functional hand: a spray bottle's body lying toward it): the supportive hand takes it by a "
+        "reachable grasp, turns it about the vertical and sets it down where the regrasp can be planned "
+        "(regrasp.planning.reposition), and everything is observed and planned again (0: never; only for the "
+        "categories in regrasp.episode.agent.REPOSITION_CATEGORIES).")
     lift_height: float = option(0.12, "Lift of the supportive hand after grasping (m, straight up).")
     retreat: float = option(0.10, "Retreat of a hand along its approach axis after releasing (m).")
     stow_clearance: float = option(0.005, "Where the supportive arm cannot back away in full after its release, the "
@@ -130,6 +138,14 @@ class AgentConfig:
     motion: MotionConfig = field(default_factory=MotionConfig, metadata={"cli": False, "help": "motion planning"})
 
 
+#: Categories whose object is moved on the table where no supportive grasp can be handed over (AgentConfig.repositions).
+#: A spray bottle's functional grasp lies at one end of it: turned, the body's grasps come into the supportive arm's
+#: reach. A mug's handle lies beside its body, whose grasps overlap the functional hand however the mug is turned.
+#: Replayed, of the evaluation trials that ended without such a grasp (no grasp sampled at all aside), 1 of 3 spray
+#: bottles then succeeded; 0 of 6 watering cans (none of their grasps was reachable to move them by) and 0 of 24
+#: mugs, whose mean pipeline time over 90 trials the moves raised by 0.7 s.
+REPOSITION_CATEGORIES = frozenset({"spray_bottle"})
+
 #: Lifts and retreats (moves away from a contact): waypoints may miss the straight line by this much (m);
 #: a retreat at the edge of the arm's reach was refused for an IK solution 2 mm off.
 AWAY_TOLERANCE = 0.004
@@ -138,10 +154,11 @@ AWAY_TOLERANCE = 0.004
 class AgentFailure(RegraspError):
     """The regrasp could not be completed; ``reason`` is one of :data:`regrasp.episode.FAILURE_REASONS`."""
 
-    def __init__(self, reason: str, detail: str) -> None:
+    def __init__(self, reason: str, detail: str, *, cause: RegraspError | None = None) -> None:
         super().__init__(detail)
         self.reason = reason
         self.detail = detail
+        self.cause = cause  # the pipeline's error behind it, where one was
 
 
 class _Untaken(AgentFailure):
@@ -399,7 +416,7 @@ class RegraspAgent:
         try:
             initial = self.pipeline.plan_initial(perceived, rng=rng, timer=run.timer, exclude=exclude)
         except NoSupportGraspError as exc:
-            raise AgentFailure("no_support_grasp", str(exc)) from None
+            raise AgentFailure("no_support_grasp", str(exc), cause=exc) from None
         except NoFeasibleHandoverError as exc:
             raise AgentFailure("no_handover", str(exc)) from None
         except UnreachableError as exc:
@@ -413,8 +430,14 @@ class RegraspAgent:
               rng: np.random.Generator) -> tuple[Pose, FloatArray]:
         """Supportive pregrasp, grasp, close, lift; return (T_grasp_obj planned, q after the lift)."""
         plan = initial.handover
-        q_pre_plan = np.asarray(plan.q_support_initial_pregrasp, dtype=np.float64)
-        q_grasp_plan = np.asarray(plan.q_support_initial_grasp, dtype=np.float64)
+        return self._take_grasp(io, run, perceived, plan.q_support_initial_pregrasp, plan.q_support_initial_grasp,
+                                plan.grasp, rng)
+
+    def _take_grasp(self, io: RobotInterface, run: AgentRun, perceived: Perceived, q_pregrasp: FloatArray,
+                    q_grasp: FloatArray, grasp: Grasp, rng: np.random.Generator) -> tuple[Pose, FloatArray]:
+        """:meth:`_take` for ``grasp`` with the supportive arm at ``q_pregrasp``, ``q_grasp`` (7,) (planned)."""
+        q_pre_plan = np.asarray(q_pregrasp, dtype=np.float64)
+        q_grasp_plan = np.asarray(q_grasp, dtype=np.float64)
         T_grasp_goal = self._grasp_pose(self.sup, q_grasp_plan)
         # Before anything moves: a grasp whose straight approach has no IK path either way is skipped. The
         # chain seeded from the grasp back to the pregrasp (reversed) stands in where the forward one, seeded
@@ -441,8 +464,8 @@ class RegraspAgent:
                                  config=self.config.motion)
         if not verdict.ok:
             raise _Untaken(f"supportive approach: the planned straight segment collides: {verdict.blocking}")
-        width = float(plan.grasp.width) if plan.grasp.width > 0 else 0.08
-        opening = float(plan.grasp.info.get("preshape_width", width + self.config.preshape_margin))
+        width = float(grasp.width) if grasp.width > 0 else 0.08
+        opening = float(grasp.info.get("preshape_width", width + self.config.preshape_margin))
         hand_max = float(self.world.robot.arm(self.sup).hand.max_opening)
         # preshape_for_width opens 1 cm wider than asked, up to the hand's max_opening.
         open_width = hand_max - 0.011 if self.config.support_open else min(opening, hand_max - 0.011)
@@ -481,7 +504,7 @@ class RegraspAgent:
             # The hand opens before it moves: opened at the pregrasp, the fingers swept a bottle 8 cm aside.
             io.hand_width(self.sup, open_width)
             # The pregrasp lies next to the object, inside its conservative sphere cover: no nearer than there.
-            self._goto(io, run, {self.sup: plan.q_support_initial_pregrasp, self.fun: self.world.home[self.fun]},
+            self._goto(io, run, {self.sup: q_pre_plan, self.fun: self.world.home[self.fun]},
                        rng=rng, obstacle=obstacle, endpoint_contact=True, what="supportive pregrasp")
         q_pre = io.joint_positions(self.sup)
         try:
@@ -631,9 +654,19 @@ class RegraspAgent:
         self._run = run
         cfg = self.config
         exclude: list[Pose] = []  # failed supportive grasps, object frame
-        replans = 0
+        replans = repositions = 0
         while True:
-            perceived, initial = self._perceive_and_plan(io, run, rng, tuple(exclude))
+            try:
+                perceived, initial = self._perceive_and_plan(io, run, rng, tuple(exclude))
+            except AgentFailure as exc:
+                # Where the sampler found no grasp at all (a flat bottle lying flat), there is none to turn it by.
+                sampled = not (isinstance(exc.cause, NoSupportGraspError) and exc.cause.what == SAMPLING)
+                if (exc.reason != "no_support_grasp" or not sampled or repositions >= cfg.repositions
+                        or run.perceived is None or self.pipeline.category not in REPOSITION_CATEGORIES):
+                    raise
+                repositions += 1
+                self._reposition(io, run, run.perceived, exc, rng)
+                continue
             plan = initial.handover
             try:
                 T_grasp_obj, q_lift = self._take(io, run, perceived, initial, rng)
@@ -657,7 +690,6 @@ class RegraspAgent:
                 held = HeldObject(perceived.spheres, T_grasp_obj)
                 # The observation pose again for the grasp as taken (the arm's measured joints): the plan's
                 # pose assumed the planned grasp, and the object held a few millimetres off can touch there.
-                from regrasp.grasping.grasp import Grasp
                 from regrasp.planning.view_pose import plan_view_pose
 
                 with run.timer("observation_pose_computation"):
@@ -763,6 +795,63 @@ class RegraspAgent:
             if replan or empty:
                 continue
             raise AssertionError("unreachable: the last functional attempt does not retry")
+
+    def _reposition(self, io: RobotInterface, run: AgentRun, perceived: Perceived, cause: AgentFailure,
+                    rng: np.random.Generator) -> None:
+        """Take the object by a reachable grasp, turn it about the vertical and set it down again (see
+        :attr:`AgentConfig.repositions`); ``cause`` is the planning failure, raised again where no turn helps."""
+        try:
+            turn = self.pipeline.plan_reposition(perceived, rng=rng, timer=run.timer)
+        except NoSupportGraspError as exc:
+            raise AgentFailure("no_support_grasp", f"{cause.detail}; no turn of the object helps ({exc})") from None
+        centre = perceived.T_world_obj[:3, :3] @ perceived.mesh.centroid + perceived.T_world_obj[:3, 3]
+        moved = float(np.linalg.norm(turn.T_move[:3, :3] @ centre + turn.T_move[:3, 3] - centre))
+        run.log("reposition", f"moving the object: turned {turn.yaw_deg:+.0f} deg, its centre {moved * 100:.0f} cm "
+                              "away, its functional grasp "
+                              f"{turn.gain * 100:.0f} cm farther from the supportive shoulder ({turn.tried} planned)")
+        try:
+            T_grasp_obj, _ = self._take_grasp(io, run, perceived, turn.q_pregrasp, turn.q_grasp, turn.grasp, rng)
+        except _Untaken as exc:
+            raise AgentFailure("no_support_grasp",
+                               f"{cause.detail}; the grasp to turn the object: {exc.detail}") from None
+        run.retries += 1
+        # No closure test: the grasps left near a spray bottle's functional grasp are on its neck or head, 2-3 cm
+        # thin, and close to 0.87-0.94 of the empty posture with the bottle held (the in-hand view decides that
+        # in the regrasp proper). A hand that holds nothing sets nothing down; the next observation shows that.
+        closure = io.hand_closure(self.sup)
+        q_lift = io.joint_positions(self.sup)
+        held = HeldObject(perceived.spheres, self._measure_before_setting_down(io, run, perceived, T_grasp_obj, rng))
+        # The move as planned, applied to the grasp as taken (a rigid motion of the table plane: the height stays).
+        T_above = turn.T_move @ self._grasp_pose(self.sup, q_lift)
+        q_above = self._ik_far(self.sup, T_above, turn.q_above, rng, "turned object above the table")
+        self._put_down(io, run, q_above, perceived, held, rng)
+        run.retry_log.append(f"no supportive grasp to hand over ({cause.detail[:120]}): the object turned "
+                             f"{turn.yaw_deg:+.0f} deg (hand closure {closure:.2f}) and set down again, observing "
+                             "and planning again")
+
+    def _measure_before_setting_down(self, io: RobotInterface, run: AgentRun, perceived: Perceived,
+                                     T_grasp_obj: Pose, rng: np.random.Generator) -> Pose:
+        """The object's pose in the supportive grasp, measured at the observation pose (the planned one where the
+        view pose or the measurement fails): a bottle taken by its neck swings in the gripper, and set down as
+        planned it was let go 5 cm above the table (it fell and slid 10 cm)."""
+        from regrasp.planning.view_pose import plan_view_pose
+
+        with run.timer("observation_pose_computation"):
+            try:
+                view = plan_view_pose(self.world, Grasp(invert(T_grasp_obj)), perceived.T_obj_functional,
+                                      perceived.spheres, rng=rng)
+            except UnreachableError:
+                return T_grasp_obj
+        self._goto(io, run, {self.sup: view.q_support, self.fun: self.world.home[self.fun]}, rng=rng,
+                   held=HeldObject(perceived.spheres, T_grasp_obj), endpoint_contact=True, what="observation pose")
+        io.wait(0.3)
+        frame = self.pipeline.self_filter(io.observe(rng), io.robot_qpos(), timer=run.timer)
+        try:
+            _, T_grasp_obj_meas = self.pipeline.measure_in_hand(frame, perceived, io.joint_positions(self.sup),
+                                                                T_grasp_obj, timer=run.timer)
+        except TooFewPointsError:
+            return T_grasp_obj
+        return T_grasp_obj_meas
 
     def _handover(self, io: RobotInterface, run: AgentRun, perceived: Perceived, corr: InHandCorrection,
                   rng: np.random.Generator, *, retry_empty: bool = False) -> None:

@@ -49,6 +49,7 @@ from regrasp.perception.frame import RGBDFrame
 from regrasp.perception.inhand import InHandResult
 from regrasp.planning.feasibility import ObjectSpheres, PlanningWorld
 from regrasp.planning.plan import HandoverPlan, ViewPose
+from regrasp.planning.reposition import RepositionConfig, RepositionPlan, TableTop, plan_reposition
 from regrasp.robot.model import RobotModel
 from regrasp.shape.registration import FunctionalTransfer, ShapeFit
 from regrasp.typing import FloatArray, Pose
@@ -154,6 +155,9 @@ class PipelineConfig:
         "only took a larger share of the cores (four registrations 1.1-2.6 s against 2.3-4.6 s).")
     threads: int = option(1, "torch threads of the network (on 2 loaded cores 1 thread took 0.23 s per frame, 2 "
                           "threads 1.13 s: the other core runs the simulation or a second trial; bench perceive).")
+    reposition: RepositionConfig = field(default_factory=RepositionConfig,
+                                         metadata={"cli": False, "help": "moving the object where no supportive "
+                                                   "grasp can be handed over (regrasp.planning.reposition)"})
 
 
 #: Registration candidates per category where PipelineConfig.registration_candidates is 0 (others: 4).
@@ -332,6 +336,7 @@ class RegraspPipeline:
         self.table_z = float(self.robot.description.table_height)
         self.gripper = SupportGripper.from_robot(self.robot, preshape_margin=self.config.support_preshape_margin)
         self._detectors: dict[str, Any] = {}
+        self._table: TableTop | None = None
         self._self_filter: Any = None
 
     def warm_up(self) -> None:
@@ -600,6 +605,51 @@ class RegraspPipeline:
                 continue
             return InitialPlan(support, grasps, handover, view)
         raise AssertionError("unreachable")  # the loop returns or raises
+
+    @_one_blas_thread
+    def plan_reposition(self, perceived: Perceived, *, rng: np.random.Generator, timer: StageTimer) -> RepositionPlan:
+        """Where :meth:`plan_initial` found no supportive grasp: a grasp and a turn that set the object down where
+        it finds one (:func:`regrasp.planning.reposition.plan_reposition`; each placement is planned in full on
+        the registered shape, turned).
+
+        Raises:
+            NoSupportGraspError: no grasp the arm can take, or no turn after which the regrasp can be planned.
+        """
+        from regrasp.errors import NoFeasibleHandoverError, NoSupportGraspError, UnreachableError
+        from regrasp.grasping.support import SupportSamplerConfig, sample_support_grasps
+        from regrasp.planning.support_reach import SupportReach
+
+        with timer("supportive_grasp_sampling"):
+            # Any grasp the supportive arm can take (the functional hand does not come near the object before the
+            # turn): where the plan found none clear of the functional hand, these lie near the functional grasp.
+            support = sample_support_grasps(perceived.mesh, perceived.T_world_obj, rng=rng, table_z=self.table_z,
+                                            gripper=self.gripper, reference_world=self.world.support_shoulder,
+                                            reach=SupportReach(self.world),
+                                            config=SupportSamplerConfig(**SUPPORT_RULES.get(self.category, {})))
+        ranked = sorted(support.grasps, key=lambda g: (-(g.info.get("reachable", -1.0) > 0), -g.quality))
+
+        planned = [0.0]  # seconds in the plans of the placements, which their own stages count
+
+        def accept(T_world_obj_place: Pose) -> bool:
+            turned = dataclasses.replace(perceived, T_world_obj=T_world_obj_place)
+            t0 = time.perf_counter()
+            try:
+                self.plan_initial(turned, rng=np.random.default_rng(rng.integers(2**63)), timer=timer)
+            except (NoSupportGraspError, NoFeasibleHandoverError, UnreachableError):
+                return False
+            finally:
+                planned[0] += time.perf_counter() - t0
+            return True
+
+        t0 = time.perf_counter()
+        try:
+            if self._table is None:
+                self._table = TableTop.from_robot(self.robot)
+            return plan_reposition(self.world, perceived.T_world_obj, perceived.T_obj_functional, ranked,
+                                   perceived.model_points, self._table, accept=accept, rng=rng,
+                                   config=self.config.reposition)
+        finally:
+            timer.add("supportive_grasp_sampling", time.perf_counter() - t0 - planned[0])
 
     def correct_in_hand(self, frame: RGBDFrame, perceived: Perceived, q_support: FloatArray,
                         T_grasp_obj_expected: Pose, *, rng: np.random.Generator,

@@ -76,6 +76,9 @@ from regrasp.typing import FloatArray, check_array
 #: closure) or a width outside the gripper's range.
 REJECTIONS: tuple[str, ...] = IMAGE_REJECTIONS + ("pads", "no_closure")
 
+#: The ``what`` of the NoSupportGraspError raised where the sampler finds no grasp at all.
+SAMPLING = "supportive grasp sampling"
+
 __all__ = ["REJECTIONS", "GraspReach", "SupportSamplerConfig", "SupportGraspResult", "sample_support_grasps"]
 
 
@@ -589,7 +592,7 @@ def _sample(
                        exclude_radius=exclude_radius, rendered=rendered)
     if not grasps:
         steps = ", ".join(f"{k} {v}" for k, v in counts.items())
-        err = NoSupportGraspError("supportive grasp sampling", expected="at least one grasp in force closure",
+        err = NoSupportGraspError(SAMPLING, expected="at least one grasp in force closure",
                                   got=f"none survived ({steps})",
                                   hint="check the gripper's opening against the object's size and pose")
         err.result = result  # type: ignore[attr-defined]  # diagnostics for a picture of what went wrong

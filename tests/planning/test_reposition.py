@@ -1,0 +1,100 @@
+"""Moving an object on the table where no supportive grasp can be handed over (regrasp.planning.reposition)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from regrasp.episode.pipeline import Perceived, PipelineConfig, RegraspPipeline, StageTimer
+from regrasp.errors import NoSupportGraspError
+from regrasp.objects import generate_instance
+from regrasp.planning.feasibility import object_spheres
+from regrasp.planning.reposition import RepositionConfig, TableTop, planar_move
+from regrasp.robot.mjcf_builder import TABLE_FRONT_X, TABLE_HEIGHT
+from regrasp.robot.model import RobotModel
+
+
+def test_a_planar_move_turns_about_its_pivot_keeps_heights_and_shifts() -> None:
+    pivot = np.array([0.5, -0.1, 0.8])
+    M = planar_move(90.0, pivot)
+    np.testing.assert_allclose(M[:3, :3] @ pivot + M[:3, 3], pivot, atol=1e-12)
+    p = np.array([0.6, -0.1, 0.9])
+    np.testing.assert_allclose(M[:3, :3] @ p + M[:3, 3], [0.5, 0.0, 0.9], atol=1e-12)  # a quarter turn, same z
+    np.testing.assert_allclose(planar_move(180.0, pivot) @ planar_move(180.0, pivot), np.eye(4), atol=1e-12)
+    S = planar_move(0.0, pivot, (0.03, -0.02))
+    np.testing.assert_allclose(S[:3, 3], [0.03, -0.02, 0.0], atol=1e-12)
+
+
+def test_the_table_top_is_read_from_the_robot_and_holds_points_inside_its_margin() -> None:
+    table = TableTop.from_robot(RobotModel.default())
+    assert abs(table.centre[2] + 0.02 - TABLE_HEIGHT) < 1e-9  # a 4 cm slab under the top face
+    front = TABLE_FRONT_X
+    assert table.holds(np.array([[front + 0.06, 0.0, TABLE_HEIGHT]]), 0.05)
+    assert not table.holds(np.array([[front + 0.06, 0.0, TABLE_HEIGHT], [front + 0.04, 0.0, TABLE_HEIGHT]]), 0.05)
+    assert not table.holds(np.array([[front - 0.10, 0.0, TABLE_HEIGHT]]), 0.0)  # in front of the table: the robot
+
+
+@pytest.fixture(scope="module")
+def pipeline() -> RegraspPipeline:
+    return RegraspPipeline(RobotModel.default(), "spray_bottle", PipelineConfig())
+
+
+def _lying_bottle(pipeline: RegraspPipeline) -> Perceived:
+    """Novel spray bottle 26 where trial 26 @ +45 deg saw it settled, its body toward the functional hand: every
+    grasp the supportive arm reaches lies near the neck, its hand overlapping the functional hand (ground-truth
+    shape, so that the test does not depend on the registration)."""
+    inst = generate_instance("spray_bottle", 26)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_matrix([[0.7398, -0.0417, -0.6715], [0.6708, -0.0317, 0.741],
+                                      [-0.0522, -0.9986, 0.0045]]).as_matrix()
+    T[:3, 3] = (0.5652, -0.0735, 0.7888)
+    points = np.asarray(trimesh.sample.sample_surface_even(inst.mesh, 3000, seed=0)[0])
+    return Perceived(None, None, inst.mesh, T, inst.T_obj_functional @ pipeline._aim,
+                     object_spheres(inst.mesh), points, "network")
+
+
+def test_a_bottle_lying_toward_the_functional_hand_is_moved_where_the_regrasp_can_be_planned(
+        pipeline: RegraspPipeline) -> None:
+    bottle = _lying_bottle(pipeline)
+    with pytest.raises(NoSupportGraspError, match="overlapping"):
+        pipeline.plan_initial(bottle, rng=np.random.default_rng(0), timer=StageTimer())
+    timer = StageTimer()
+    move = pipeline.plan_reposition(bottle, rng=np.random.default_rng(0), timer=timer)
+    M, T0 = move.T_move, bottle.T_world_obj
+    cfg, world = RepositionConfig(), pipeline.world
+    # A rigid motion of the table plane: a turn about the vertical, heights kept, the object over the table.
+    np.testing.assert_allclose(M[2], [0.0, 0.0, 1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(move.T_world_obj_place, M @ T0, atol=1e-12)
+    moved = bottle.model_points @ move.T_world_obj_place[:3, :3].T + move.T_world_obj_place[:3, 3]
+    assert TableTop.from_robot(pipeline.robot).holds(moved, cfg.table_margin)
+    # Its functional grasp turned away from the supportive shoulder.
+    shoulder = world.support_shoulder[:2]
+    f0, f1 = (T0 @ bottle.T_obj_functional)[:2, 3], (M @ T0 @ bottle.T_obj_functional)[:2, 3]
+    assert np.linalg.norm(f1 - shoulder) - np.linalg.norm(f0 - shoulder) >= cfg.min_gain
+    # The arm's joints put the hand at the grasp on the table, and holding the moved object lift above its place.
+    T_grasp = T0 @ move.grasp.T_obj_grasp
+    fk = world.grasp_poses(world.support_side, np.stack([move.q_grasp, move.q_above]))
+    np.testing.assert_allclose(fk[0][:3, 3], T_grasp[:3, 3], atol=2e-3)
+    above = M @ T_grasp
+    above[2, 3] += cfg.lift
+    np.testing.assert_allclose(fk[1][:3, 3], above[:3, 3], atol=2e-3)
+    # There, the regrasp plans: a supportive grasp clear of the functional hand and a handover.
+    moved_bottle = Perceived(None, None, bottle.mesh, move.T_world_obj_place, bottle.T_obj_functional,
+                             bottle.spheres, bottle.model_points, "network")
+    plan = pipeline.plan_initial(moved_bottle, rng=np.random.default_rng(1), timer=StageTimer())
+    assert plan.handover.grasp is not None
+    assert set(timer.seconds) <= {"supportive_grasp_sampling", "handover_pose_computation",
+                                  "observation_pose_computation"}
+
+
+def test_no_move_is_offered_where_every_one_would_leave_the_table(pipeline: RegraspPipeline) -> None:
+    bottle = _lying_bottle(pipeline)
+    narrow = RepositionConfig(table_margin=0.6)  # no point of the table is 0.6 m inside its edges across its width
+    pipeline.config = PipelineConfig(reposition=narrow)
+    try:
+        with pytest.raises(NoSupportGraspError, match="off the table"):
+            pipeline.plan_reposition(bottle, rng=np.random.default_rng(0), timer=StageTimer())
+    finally:
+        pipeline.config = PipelineConfig()
