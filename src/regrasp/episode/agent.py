@@ -601,14 +601,20 @@ class RegraspAgent:
         """Open the supportive hand and take the arm home (after a failed grasp)."""
         io.hand(self.sup, "open")
         q = io.joint_positions(self.sup)
-        T = self._grasp_pose(self.sup, q)
-        T[:3, 3] -= self.config.retreat * T[:3, 2]
+        T_grasp = self._grasp_pose(self.sup, q)
+        # Back along the approach, else that tilted up, else straight up: where none is reachable the hand is
+        # already clear of the object (straight home below). The stow closes the fingers part way where the hand
+        # is: stowed beside a spray bottle set down at the edge of the arm's reach (no retreat back along the
+        # approach), they took hold of it again and carried it home.
+        goals = (self._away_goals(T_grasp, self.config.retreat, up=False)
+                 + self._away_goals(T_grasp, self.config.retreat, up=True)[:1])
+        makes = [lambda T=T: {self.sup: self._cartesian(self.sup, q, T, rng, "retreat", tolerance=AWAY_TOLERANCE)}
+                 for T in goals]
         try:
-            back = self._cartesian(self.sup, q, T, rng, "retreat", tolerance=AWAY_TOLERANCE)
-            self._straight(io, run, {self.sup: back}, touching=True, from_contact=True,
-                           what="retreat after a failed grasp")
+            self._straight(io, run, None, touching=True, from_contact=True, what="retreat after a failed grasp",
+                           alternatives=makes)
         except AgentFailure:
-            pass  # already clear of the object: straight home below
+            pass
         self._stow(io)
         self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, what="supportive arm home")
 
