@@ -606,7 +606,9 @@ class RegraspAgent:
         # already clear of the object (straight home below). The stow closes the fingers part way where the hand
         # is: stowed beside a spray bottle set down at the edge of the arm's reach (no retreat back along the
         # approach), they took hold of it again and carried it home.
-        goals = (self._away_goals(T_grasp, self.config.retreat, up=False)
+        T_back = T_grasp.copy()
+        T_back[:3, 3] -= self.config.retreat * T_grasp[:3, 2]
+        goals = ([T_back] + self._away_goals(T_grasp, self.config.retreat, up=False)[1:]
                  + self._away_goals(T_grasp, self.config.retreat, up=True)[:1])
         makes = [lambda T=T: {self.sup: self._cartesian(self.sup, q, T, rng, "retreat", tolerance=AWAY_TOLERANCE)}
                  for T in goals]
