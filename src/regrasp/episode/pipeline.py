@@ -558,11 +558,13 @@ class RegraspPipeline:
 
     @_one_blas_thread
     def plan_initial(self, perceived: Perceived, *, rng: np.random.Generator, timer: StageTimer,
-                     exclude: tuple[Pose, ...] = (), exclude_radius: float = 0.025) -> InitialPlan:
+                     exclude: tuple[Pose, ...] = (), exclude_radius: float = 0.025,
+                     resamples: int | None = None) -> InitialPlan:
         """Sample supportive grasps on the registered mesh, search the handover, plan the observation pose.
 
         ``exclude``: (4, 4) object-frame poses of supportive grasps that already failed; candidates whose
-        centre lies within ``exclude_radius`` of one are dropped.
+        centre lies within ``exclude_radius`` of one are dropped. ``resamples``: instead of
+        :attr:`PipelineConfig.plan_resamples`.
 
         Raises:
             NoSupportGraspError, NoFeasibleHandoverError, UnreachableError: a stage found nothing.
@@ -572,7 +574,8 @@ class RegraspPipeline:
         from regrasp.planning.support_reach import SupportReach
         from regrasp.planning.view_pose import plan_view_pose
 
-        for attempt in range(1 + self.config.plan_resamples):
+        resamples = self.config.plan_resamples if resamples is None else resamples
+        for attempt in range(1 + resamples):
             # A plan that fails is sampled and searched again from a fresh stream (the sampler's and the search's
             # draws decide a few scenes, see plan_resamples). The first attempt draws from ``rng`` as before, so
             # every trial that plans at once is unchanged.
@@ -600,7 +603,7 @@ class RegraspPipeline:
                     view = plan_view_pose(self.world, handover.grasp, perceived.T_obj_functional, perceived.spheres,
                                           rng=stream)
             except (NoSupportGraspError, NoFeasibleHandoverError, UnreachableError):
-                if attempt == self.config.plan_resamples:
+                if attempt == resamples:
                     raise
                 continue
             return InitialPlan(support, grasps, handover, view)
@@ -634,7 +637,9 @@ class RegraspPipeline:
             turned = dataclasses.replace(perceived, T_world_obj=T_world_obj_place)
             t0 = time.perf_counter()
             try:
-                self.plan_initial(turned, rng=np.random.default_rng(rng.integers(2**63)), timer=timer)
+                # One attempt: a placement that plans only at a second draw is one the object, turned and slid a
+                # little as it is let go, may no longer allow.
+                self.plan_initial(turned, rng=np.random.default_rng(rng.integers(2**63)), timer=timer, resamples=0)
             except (NoSupportGraspError, NoFeasibleHandoverError, UnreachableError):
                 return False
             finally:
