@@ -11,7 +11,8 @@ from regrasp.episode.pipeline import Perceived, PipelineConfig, RegraspPipeline,
 from regrasp.errors import NoSupportGraspError
 from regrasp.objects import generate_instance
 from regrasp.planning.feasibility import object_spheres
-from regrasp.planning.reposition import RepositionConfig, TableTop, planar_move
+from regrasp.planning.reposition import RepositionConfig, RepositionPlan, TableTop, planar_move
+from regrasp.planning.reposition_picture import draw_reposition
 from regrasp.robot.mjcf_builder import TABLE_FRONT_X, TABLE_HEIGHT
 from regrasp.robot.model import RobotModel
 
@@ -55,13 +56,18 @@ def _lying_bottle(pipeline: RegraspPipeline) -> Perceived:
                      object_spheres(inst.mesh), points, "network")
 
 
-def test_a_bottle_lying_toward_the_functional_hand_is_moved_where_the_regrasp_can_be_planned(
-        pipeline: RegraspPipeline) -> None:
+@pytest.fixture(scope="module")
+def moved(pipeline: RegraspPipeline) -> tuple[Perceived, RepositionPlan, StageTimer]:
     bottle = _lying_bottle(pipeline)
     with pytest.raises(NoSupportGraspError, match="overlapping"):
         pipeline.plan_initial(bottle, rng=np.random.default_rng(0), timer=StageTimer())
     timer = StageTimer()
-    move = pipeline.plan_reposition(bottle, rng=np.random.default_rng(0), timer=timer)
+    return bottle, pipeline.plan_reposition(bottle, rng=np.random.default_rng(0), timer=timer), timer
+
+
+def test_a_bottle_lying_toward_the_functional_hand_is_moved_where_the_regrasp_can_be_planned(
+        pipeline: RegraspPipeline, moved: tuple[Perceived, RepositionPlan, StageTimer]) -> None:
+    bottle, move, timer = moved
     M, T0 = move.T_move, bottle.T_world_obj
     cfg, world = RepositionConfig(), pipeline.world
     # A rigid motion of the table plane: a turn about the vertical, heights kept, the object over the table.
@@ -98,3 +104,23 @@ def test_no_move_is_offered_where_every_one_would_leave_the_table(pipeline: Regr
             pipeline.plan_reposition(bottle, rng=np.random.default_rng(0), timer=StageTimer())
     finally:
         pipeline.config = PipelineConfig()
+
+
+def test_the_top_view_of_a_move_shows_the_object_where_it_lay_and_where_it_is_set_down(
+        pipeline: RegraspPipeline, moved: tuple[Perceived, RepositionPlan, StageTimer]) -> None:
+    bottle, move, _ = moved
+    img = np.asarray(draw_reposition(move, bottle.T_world_obj, bottle.T_obj_functional, bottle.model_points,
+                                     pipeline.table_top, pipeline.world.support_shoulder, size=300))
+    assert img.shape == (300, 300, 3)
+    colours = {tuple(int(c) for c in px) for px in img.reshape(-1, 3)}
+    # Where it lay, where it is set down, the functional grasp, the grasp.
+    assert {(170, 170, 170), (60, 110, 220), (210, 60, 50), (40, 170, 60)} <= colours
+    # The set-down points lie where the move puts them: x up the picture, y to its left.
+    blue = np.argwhere(np.all(img == (60, 110, 220), axis=2)).mean(axis=0)  # (row, column)
+    grey = np.argwhere(np.all(img == (170, 170, 170), axis=2)).mean(axis=0)
+    c0 = (bottle.T_world_obj[:3, :3] @ bottle.model_points.mean(axis=0) + bottle.T_world_obj[:3, 3])[:2]
+    c1 = (move.T_world_obj_place[:3, :3] @ bottle.model_points.mean(axis=0) + move.T_world_obj_place[:3, 3])[:2]
+    if abs(c1[0] - c0[0]) > 0.02:
+        assert np.sign(blue[0] - grey[0]) == -np.sign(c1[0] - c0[0])
+    if abs(c1[1] - c0[1]) > 0.02:
+        assert np.sign(blue[1] - grey[1]) == -np.sign(c1[1] - c0[1])

@@ -56,6 +56,7 @@ from regrasp.planning.motion import (
     check_path,
     plan_motion,
 )
+from regrasp.planning.reposition import RepositionPlan
 from regrasp.typing import FloatArray, Pose
 
 __all__ = ["AgentConfig", "AgentFailure", "AgentRun", "RegraspAgent"]
@@ -183,6 +184,7 @@ class AgentRun:
         perceived: the last perception and registration; perceptions: every one, in order (a retry observes anew).
         initial: the last initial plan; correction: the last in-hand correction.
         events: (stage, message) in order.
+        moves: (the object as perceived, the move planned) each time it was moved on the table.
         T_grasp_obj_functional: (4, 4) where the agent believes the object is in the functional grasp frame.
         functional_closure: the functional hand's closure (0 open .. 1 closed on nothing) once it closed.
     """
@@ -196,6 +198,7 @@ class AgentRun:
     initial: InitialPlan | None = None
     correction: InHandCorrection | None = None
     events: list[tuple[str, str]] = field(default_factory=list)
+    moves: list[tuple[Perceived, RepositionPlan]] = field(default_factory=list)
     T_grasp_obj_functional: Pose | None = None
     functional_closure: float | None = None
 
@@ -812,6 +815,7 @@ class RegraspAgent:
             turn = self.pipeline.plan_reposition(perceived, rng=rng, timer=run.timer)
         except NoSupportGraspError as exc:
             raise AgentFailure("no_support_grasp", f"{cause.detail}; no turn of the object helps ({exc})") from None
+        run.moves.append((perceived, turn))
         centre = perceived.T_world_obj[:3, :3] @ perceived.mesh.centroid + perceived.T_world_obj[:3, 3]
         moved = float(np.linalg.norm(turn.T_move[:3, :3] @ centre + turn.T_move[:3, 3] - centre))
         run.log("reposition", f"moving the object: turned {turn.yaw_deg:+.0f} deg, its centre {moved * 100:.0f} cm "

@@ -25,6 +25,7 @@ STAGE_TITLES = {
     "observation": "Head camera (RGB), robot self-filtered for perception",
     "segmentation": "Segmentation and 6D pose (Fig. 6)",
     "registration": "Registered (deformed) canonical model over the image, functional grasp",
+    "reposition": "No supportive grasp to hand over: the object moved on the table (top view), then observed again",
     "support_grasps": "Supportive grasp candidates (Fig. 7)",
     "handover": "Handover plan: handover configuration / initial supportive grasp",
     "supportive_grasp": "Supportive grasp executed",
@@ -99,6 +100,13 @@ def write_pictures(folder: Path, world: Any, run: AgentRun, snapshots: dict[str,
         _save(folder, "segmentation", draw_detections(frame, [p.detection]), out)
         _save(folder, "registration", _overlay_model(frame, np.asarray(p.mesh.vertices), p.T_world_obj,
                                                      T_world_grasp=p.T_world_obj @ p.T_obj_functional), out)
+    if run.moves:
+        from regrasp.planning.reposition_picture import draw_reposition
+
+        before, move = run.moves[-1]
+        _save(folder, "reposition", draw_reposition(move, before.T_world_obj, before.T_obj_functional,
+                                                    before.model_points, pipeline.table_top,
+                                                    pipeline.world.support_shoulder), out)
     if run.initial is not None and p is not None:
         from regrasp.grasping.figure import draw_support_grasps
         from regrasp.planning.picture import render_plan

@@ -609,6 +609,13 @@ class RegraspPipeline:
             return InitialPlan(support, grasps, handover, view)
         raise AssertionError("unreachable")  # the loop returns or raises
 
+    @property
+    def table_top(self) -> TableTop:
+        """The table top as the robot's model has it (read once)."""
+        if self._table is None:
+            self._table = TableTop.from_robot(self.robot)
+        return self._table
+
     @_one_blas_thread
     def plan_reposition(self, perceived: Perceived, *, rng: np.random.Generator, timer: StageTimer) -> RepositionPlan:
         """Where :meth:`plan_initial` found no supportive grasp: a grasp and a turn that set the object down where
@@ -648,10 +655,8 @@ class RegraspPipeline:
 
         t0 = time.perf_counter()
         try:
-            if self._table is None:
-                self._table = TableTop.from_robot(self.robot)
             return plan_reposition(self.world, perceived.T_world_obj, perceived.T_obj_functional, ranked,
-                                   perceived.model_points, self._table, accept=accept, rng=rng,
+                                   perceived.model_points, self.table_top, accept=accept, rng=rng,
                                    config=self.config.reposition)
         finally:
             timer.add("supportive_grasp_sampling", time.perf_counter() - t0 - planned[0])
