@@ -2,7 +2,7 @@
 
 The table top's outline, the object's surface points where it lay (grey) and where the move sets it down
 (blue), the grasp that carries it (a green cross before, a dark green one after), the functional grasp before
-and after (red dots, joined by an arrow), and the supportive shoulder (a black ring): at a glance, the body
+and after (red dots, joined by a line), and the supportive shoulder (a black ring): at a glance, the body
 now lies toward the supportive arm and the functional grasp away from it.
 """
 
