@@ -11,7 +11,7 @@ from regrasp.episode.pipeline import Perceived, PipelineConfig, RegraspPipeline,
 from regrasp.errors import NoSupportGraspError
 from regrasp.objects import generate_instance
 from regrasp.planning.feasibility import object_spheres
-from regrasp.planning.reposition import RepositionConfig, RepositionPlan, TableTop, planar_move
+from regrasp.planning.reposition import RepositionConfig, RepositionPlan, TableTop, planar_move, planar_move_between
 from regrasp.planning.reposition_picture import draw_reposition
 from regrasp.robot.mjcf_builder import TABLE_FRONT_X, TABLE_HEIGHT
 from regrasp.robot.model import RobotModel
@@ -26,6 +26,26 @@ def test_a_planar_move_turns_about_its_pivot_keeps_heights_and_shifts() -> None:
     np.testing.assert_allclose(planar_move(180.0, pivot) @ planar_move(180.0, pivot), np.eye(4), atol=1e-12)
     S = planar_move(0.0, pivot, (0.03, -0.02))
     np.testing.assert_allclose(S[:3, 3], [0.03, -0.02, 0.0], atol=1e-12)
+
+
+def test_the_move_between_two_poses_takes_the_centre_there_turned_by_the_vertical_part_of_their_rotation() -> None:
+    centre = np.array([0.05, 0.0, 0.02])
+    A = np.eye(4)
+    A[:3, :3] = Rotation.from_euler("xz", [90.0, 10.0], degrees=True).as_matrix()  # lying on its side
+    A[:3, 3] = (0.5, -0.1, 0.8)
+    B = np.eye(4)
+    B[:3, :3] = Rotation.from_euler("z", 60.0, degrees=True).as_matrix() @ A[:3, :3]
+    B[:3, 3] = (0.45, 0.05, 0.9)  # higher: the move stays in the table plane
+    M = planar_move_between(A, B, centre)
+    np.testing.assert_allclose(M[:3, :3], B[:3, :3] @ A[:3, :3].T, atol=1e-12)  # a turn about z alone
+    c_moved = M[:3, :3] @ (A[:3, :3] @ centre + A[:3, 3]) + M[:3, 3]
+    c_to = B[:3, :3] @ centre + B[:3, 3]
+    np.testing.assert_allclose(c_moved[:2], c_to[:2], atol=1e-12)
+    np.testing.assert_allclose(c_moved[2], (A[:3, :3] @ centre + A[:3, 3])[2], atol=1e-12)
+    # A tilt between them is left out: only its turn about z is kept.
+    C = B.copy()
+    C[:3, :3] = Rotation.from_euler("x", 20.0, degrees=True).as_matrix() @ B[:3, :3]
+    np.testing.assert_allclose(planar_move_between(A, C, centre)[2], [0.0, 0.0, 1.0, 0.0], atol=1e-12)
 
 
 def test_the_table_top_is_read_from_the_robot_and_holds_points_inside_its_margin() -> None:
@@ -124,3 +144,45 @@ def test_the_top_view_of_a_move_shows_the_object_where_it_lay_and_where_it_is_se
         assert np.sign(blue[0] - grey[0]) == -np.sign(c1[0] - c0[0])
     if abs(c1[1] - c0[1]) > 0.02:
         assert np.sign(blue[1] - grey[1]) == -np.sign(c1[1] - c0[1])
+
+
+def test_in_the_simulator_the_agent_sets_the_bottle_down_where_the_move_puts_it(pipeline: RegraspPipeline) -> None:
+    """The move executed in MuJoCo: the supportive hand takes the bottle by its neck, measures it in hand, sets it
+    down turned, lets go and goes home; the bottle then lies near the planned place, and the regrasp plans there."""
+    from regrasp.episode.agent import AgentFailure, AgentRun, RegraspAgent
+    from regrasp.episode.simrobot import SimRobot
+    from regrasp.episode.trial import _place_stably
+    from regrasp.planning.feasibility import WorldConfig
+    from regrasp.sim.world import SimWorld
+
+    bottle = _lying_bottle(pipeline)
+    inst = generate_instance("spray_bottle", 26)
+    world = SimWorld.build(pipeline.robot, inst, bottle.T_world_obj)
+    try:
+        T_rest = _place_stably(world, bottle.T_world_obj)
+        seen = Perceived(None, None, bottle.mesh, T_rest, bottle.T_obj_functional,  # type: ignore[arg-type]
+                         bottle.spheres, bottle.model_points, "network")
+        io = SimRobot(world, pipeline.robot, closed_posture=pipeline.world.hand_qpos,
+                      closed_fraction=WorldConfig().support_closure)
+        agent, run = RegraspAgent(pipeline), AgentRun()
+        agent._run = run
+        cause = AgentFailure("no_support_grasp", "supportive grasps: each hand overlapping the functional hand")
+        agent._reposition(io, run, seen, cause, np.random.default_rng(0))
+        assert len(run.moves) == 1 and run.retries == 1
+        move = run.moves[0][1]
+        T_now = world.T_world_obj_true()
+        c = bottle.model_points.mean(axis=0)
+        placed = move.T_world_obj_place[:3, :3] @ c + move.T_world_obj_place[:3, 3]
+        now = T_now[:3, :3] @ c + T_now[:3, 3]
+        assert np.linalg.norm((now - placed)[:2]) < 0.05, (now, placed)  # where the move put it, on the table
+        assert abs(now[2] - (T_rest[:3, :3] @ c + T_rest[:3, 3])[2]) < 0.02
+        turn = np.degrees(np.arccos(np.clip((np.trace(move.T_world_obj_place[:3, :3].T @ T_now[:3, :3]) - 1) / 2,
+                                            -1.0, 1.0)))
+        assert turn < 30.0, turn
+        np.testing.assert_allclose(io.joint_positions(pipeline.world.support_side),
+                                   pipeline.world.home[pipeline.world.support_side], atol=0.05)  # let go, home
+        moved = Perceived(None, None, bottle.mesh, T_now, bottle.T_obj_functional,  # type: ignore[arg-type]
+                          bottle.spheres, bottle.model_points, "network")
+        pipeline.plan_initial(moved, rng=np.random.default_rng(2), timer=StageTimer())
+    finally:
+        world.close()

@@ -56,7 +56,7 @@ from regrasp.planning.motion import (
     check_path,
     plan_motion,
 )
-from regrasp.planning.reposition import RepositionPlan
+from regrasp.planning.reposition import RepositionPlan, planar_move_between
 from regrasp.typing import FloatArray, Pose
 
 __all__ = ["AgentConfig", "AgentFailure", "AgentRun", "RegraspAgent"]
@@ -833,9 +833,16 @@ class RegraspAgent:
         closure = io.hand_closure(self.sup)
         q_lift = io.joint_positions(self.sup)
         held = HeldObject(perceived.spheres, self._measure_before_setting_down(io, run, perceived, T_grasp_obj, rng))
-        # The move as planned, applied to the grasp as taken (a rigid motion of the table plane: the height stays).
-        T_above = turn.T_move @ self._grasp_pose(self.sup, q_lift)
-        q_above = self._ik_far(self.sup, T_above, turn.q_above, rng, "turned object above the table")
+        # The object is set down where the plan has it, its centre and heading, as it sits in the hand now (held by
+        # its neck, a bottle hangs otherwise than planned: moved with the hand as planned, it landed 5 cm off);
+        # where the arm cannot reach that, the hand moves as planned. Both are rigid motions of the table plane
+        # applied to the hand as lifted: the height stays.
+        T_lift = self._grasp_pose(self.sup, q_lift)
+        M = planar_move_between(T_lift @ held.T_grasp_obj, turn.T_world_obj_place, perceived.mesh.centroid)
+        try:
+            q_above = self._ik_far(self.sup, M @ T_lift, turn.q_above, rng, "turned object above the table")
+        except AgentFailure:
+            q_above = self._ik_far(self.sup, turn.T_move @ T_lift, turn.q_above, rng, "turned object above the table")
         self._put_down(io, run, q_above, perceived, held, rng)
         run.retry_log.append(f"no supportive grasp to hand over ({cause.detail[:120]}): the object turned "
                              f"{turn.yaw_deg:+.0f} deg (hand closure {closure:.2f}) and set down again, observing "

@@ -37,7 +37,7 @@ from regrasp.planning.handover import filter_initial_grasps
 from regrasp.robot.ik import IkConfig
 from regrasp.typing import FloatArray, Pose, check_array
 
-__all__ = ["RepositionConfig", "RepositionPlan", "TableTop", "planar_move", "plan_reposition"]
+__all__ = ["RepositionConfig", "RepositionPlan", "TableTop", "plan_reposition", "planar_move", "planar_move_between"]
 
 #: IK budget of the turned hand pose above the table (as the handover's initial filter's).
 PLACE_IK = IkConfig(table_seeds=6, random_seeds=10, iterations_per_seed=30)
@@ -124,6 +124,20 @@ def planar_move(yaw_deg: float, pivot: object, shift: object = (0.0, 0.0)) -> Fl
     M[:3, 3] = c - M[:3, :3] @ c
     M[:2, 3] += d
     return M
+
+
+def planar_move_between(T_from: object, T_to: object, centre_obj: object) -> FloatArray:
+    """Return the planar move M (4, 4) that takes the object's centre ``centre_obj`` (3,, object frame) from pose
+    ``T_from`` (4, 4) to above or below its place at ``T_to``, turned by the vertical part of the rotation between
+    them (the turn about z nearest to it): for an object held otherwise than planned, the move that sets it down
+    where the plan has it, in the table plane."""
+    A = check_pose("T_from", T_from)
+    B = check_pose("T_to", T_to)
+    c = check_array("centre_obj", centre_obj, (3,))
+    R = B[:3, :3] @ A[:3, :3].T
+    yaw = float(np.degrees(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])))
+    c_from, c_to = A[:3, :3] @ c + A[:3, 3], B[:3, :3] @ c + B[:3, 3]
+    return planar_move(yaw, c_from, (c_to - c_from)[:2])
 
 
 def plan_reposition(world: PlanningWorld, T_world_obj: object, T_obj_functional: object, grasps: list[Grasp],
