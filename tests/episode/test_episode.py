@@ -16,7 +16,7 @@ from regrasp.planning.scene import make_scene
 from regrasp.sim.world import SimWorld
 
 _GROUND_TRUTH = ("T_world_obj_true", "trigger_angle", "trigger_fraction", "touching", "hand_contacts", "on_table",
-                 "object_mask_true", "set_object_pose", "fix_object", "set_arm_q")
+                 "hand_object_force", "hands_force", "object_mask_true", "set_object_pose", "fix_object", "set_arm_q")
 
 
 def test_the_agent_never_reads_ground_truth(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -64,12 +64,16 @@ def test_a_short_episode_records_its_outcome(trial: tuple[TrialOutcome, Path]) -
     if "functional_closure" in out.metrics:  # the functional hand closed: where it was placed is measured
         assert 0.0 <= out.metrics["placement_centre_mm"] < 100.0
         assert 0.0 <= out.metrics["placement_angle_deg"] <= 180.0
+        assert out.metrics["grip_force_n"] >= 0.0 and out.metrics["grip_hands_force_n"] >= 0.0
     if "release_turn_deg" in out.metrics:  # the supportive hand let go of an object in the functional hand
         assert 0.0 <= out.metrics["release_turn_deg"] <= 180.0 and out.metrics["release_shift_mm"] >= 0.0
         assert 0.0 <= out.metrics["release_bar_slope"] <= 1.0 and -1.0 <= out.metrics["release_approach_z"] <= 1.0
         assert out.metrics["release_held"] in (0.0, 1.0)
     if out.grasp_success:  # held after the hold test: the functional hand took the object at a release
         assert out.metrics["release_held"] == 1.0
+        assert out.metrics["grip_force_n"] > 1.0  # its closed fingers pressed on it
+        assert out.metrics["off_table"] == 0.0  # held up in the hand, not on the floor
+    assert out.metrics["off_table"] in (0.0, 1.0)
     for name in ("observation", "segmentation", "registration", "final"):
         assert (folder / out.pictures[name]).is_file()
     again = TrialOutcome.from_json(json.loads(json.dumps(out.to_json())))

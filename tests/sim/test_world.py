@@ -248,8 +248,13 @@ def test_scripted_grasp_lifts_the_object_with_the_hand(robot, bottle) -> None:
     res = world.move({"left": np.stack([world.arm_q("left"), q_grasp])}, max_joint_speed=0.5)
     assert res.reached(0.01) and not res.collided
     assert np.linalg.norm(world.T_world_obj_true()[:3, 3] - T_obj[:3, 3]) < 0.005  # the approach did not push it
+    assert world.hand_object_force("left") == 0.0 and world.hands_force() == 0.0  # open, beside it
     world.hand("left", "close", seconds=1.0)
     assert world.hand_contacts("left") >= 3
+    # The gripper squeezes it (three fingers at up to 2 units of tendon force each, through the finger links'
+    # levers): tens of newtons, none of it between the hands.
+    assert world.hand_object_force("left") > 5.0 and world.hand_object_force("right") == 0.0
+    assert world.hands_force() == 0.0
     T_hand_obj = np.linalg.inv(world.robot.T_world_grasp(world.data, "left")) @ world.T_world_obj_true()
     res = world.move({"left": np.stack([world.arm_q("left"), q_lift])}, max_joint_speed=0.5)
     world.step(1.0)
@@ -361,3 +366,23 @@ def test_path_interpolation_passes_through_every_waypoint(rows, s) -> None:
     w = (s - knots[k]) / (knots[k + 1] - knots[k])
     np.testing.assert_allclose(p, q[k] + w * (q[k + 1] - q[k]), atol=1e-9)
     np.testing.assert_allclose(dp, (q[k + 1] - q[k]) / (knots[k + 1] - knots[k]), rtol=1e-9)
+
+
+def test_the_force_between_the_hands_is_measured_where_they_press_on_each_other(robot, bottle) -> None:
+    """Ground truth for failure analysis: the two hands brought palm to palm in front of the torso press on each
+    other, and neither on the object."""
+    world = _upright(robot, bottle)
+    pw = PlanningWorld.for_robot(world.robot)
+    rng = np.random.default_rng(0)
+    assert world.hands_force() == 0.0  # both arms at home
+    # Grasp frames facing each other (approaches -y and +y) 3 cm apart: the hands overlap by centimetres.
+    T_left = _pose(np.column_stack([[0, 0, 1], [-1, 0, 0], [0, -1, 0]]), (0.3, -0.07, 1.1))
+    T_right = _pose(np.column_stack([[0, 0, 1], [1, 0, 0], [0, 1, 0]]), (0.3, -0.1, 1.1))
+    for side, T in (("left", T_left), ("right", T_right)):
+        ik = pw.solve(side, T[None], rng=rng)
+        assert ik.success[0], side
+        world.set_arm_q(side, ik.q[0])
+        world.robot.set_arm_ctrl(world.data, side, ik.q[0])
+    world.step(0.02)
+    assert world.hands_force() > 1.0 and world.hand_object_force("right") == 0.0
+    world.close()

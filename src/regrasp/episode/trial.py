@@ -72,6 +72,9 @@ class EpisodeConfig:
 
 _PIPELINES: dict[tuple[str, PipelineConfig], RegraspPipeline] = {}
 
+#: An object whose origin ends this far (m) below where it lay on the table has fallen off it (metric ``off_table``).
+OFF_TABLE_DROP = 0.2
+
 
 def _pipeline(category: str, config: PipelineConfig) -> RegraspPipeline:
     """The pipeline of a category, built once per process (network, shape space, planning world)."""
@@ -136,6 +139,7 @@ class _Monitor:
         self.dropped_in_use = False
         self.placement: Pose | None = None  # T_grasp_obj of the functional hand as its fingers start closing
         self.release: dict[str, float] = {}  # the handover's release, see release_metrics
+        self.grip: dict[str, float] = {}  # the functional hand's last close, see __call__
         self._fun_closed = False  # the functional hand closed on its grip and not opened since
         self._before: Pose | None = None
 
@@ -165,6 +169,9 @@ class _Monitor:
         # grasp frame after the action before is where the open hand was placed.
         if label == f"hand:{self.fun}:targets":
             self.placement = self._before
+            # How hard the closed fingers press on the object, and on the supportive hand: fingers that closed on
+            # the supportive gripper (reaching round a handle next to it) hold the object by little or nothing.
+            self.grip = {"grip_force_n": w.hand_object_force(self.fun), "grip_hands_force_n": w.hands_force()}
         else:
             self._before = invert(w.robot.T_world_grasp(w.data, self.fun)) @ w.T_world_obj_true()
         if label == f"hand:{self.sup}:close" and "supportive_grasp" not in self.snapshots:
@@ -349,6 +356,7 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
         if run.functional_closure is not None:
             out.metrics["functional_closure"] = run.functional_closure
         out.metrics.update(monitor.release)
+        out.metrics.update(monitor.grip)
         if out.detail == "":
             monitor.snap("functional_grasp")
             monitor.snap("functional_grasp_close", close_up=True)
@@ -397,6 +405,8 @@ def run_trial(spec: TrialSpec, out_dir: Path | str | None = None, config: Episod
                         ", dropped" if monitor.dropped_in_use else "") + (f" ({use_error})" if use_error else "")
                 if out.functional_success and out.functional_use:
                     out.failure_reason = "none"
+        # An object knocked or dropped off the table: the agent then sees nothing ("perception"), the cause is earlier.
+        out.metrics["off_table"] = float(world.T_world_obj_true()[2, 3] < T_world_obj_rest[2, 3] - OFF_TABLE_DROP)
     except RegraspError as exc:
         out.failure_reason, out.detail = "invalid_input", f"{type(exc).__name__}: {exc}"
     except Exception as exc:  # a bug: keep the trial's record, say what happened

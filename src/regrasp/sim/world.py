@@ -639,6 +639,27 @@ class SimWorld:
         obj = self._obj_geoms
         return int(np.sum((np.isin(g1, hand) & np.isin(g2, obj)) | (np.isin(g2, hand) & np.isin(g1, obj))))
 
+    def hand_object_force(self, side: str) -> float:
+        """Ground truth: the summed normal force (N) of the contacts between ``side``'s hand and the object."""
+        return self._normal_force(self._hand_geoms[self.robot.arm(side).side], self._obj_geoms)
+
+    def hands_force(self) -> float:
+        """Ground truth: the summed normal force (N) of the contacts between the two arms' hands."""
+        a, b = (self._hand_geoms[side] for side in self.robot.arm_names[:2])
+        return self._normal_force(a, b)
+
+    def _normal_force(self, geoms_a: np.ndarray, geoms_b: np.ndarray) -> float:
+        """The summed normal force (N) of the contacts between a geom of ``geoms_a`` and one of ``geoms_b``."""
+        g1, g2 = self._contact_pairs()
+        pairs = np.flatnonzero((np.isin(g1, geoms_a) & np.isin(g2, geoms_b))
+                               | (np.isin(g2, geoms_a) & np.isin(g1, geoms_b)))
+        wrench = np.zeros(6)
+        total = 0.0
+        for i in pairs:
+            mujoco.mj_contactForce(self.model, self.data, int(i), wrench)
+            total += abs(float(wrench[0]))  # the contact frame's first axis is the normal
+        return total
+
     def on_table(self) -> bool:
         """Ground truth: whether the object touches the table."""
         g1, g2 = self._contact_pairs()
