@@ -266,7 +266,7 @@ def test_a_hand_closed_past_empty_that_the_view_sees_through_is_empty(monkeypatc
     run = AgentRun()
     with pytest.raises(AgentFailure, match="closed on nothing after 1 grasps") as exc:
         agent.regrasp(_Camera(), rng=np.random.default_rng(0), run=run)  # type: ignore[arg-type]
-    assert exc.value.reason == "support_slip" and calls == ["observation pose"]
+    assert exc.value.reason == "support_slip" and calls == ["observation pose", "back above the table before opening"]
     assert any("the hand holds nothing" in message for _, message in run.events)
     # Without the view check the closure alone decides: no observation pose.
     agent, calls = _doubtful_agent(monkeypatch, seen_through=0.0)
@@ -274,6 +274,38 @@ def test_a_hand_closed_past_empty_that_the_view_sees_through_is_empty(monkeypatc
     with pytest.raises(AgentFailure, match="closed on nothing"):
         agent.regrasp(_Camera(), rng=np.random.default_rng(0), run=AgentRun())  # type: ignore[arg-type]
     assert calls == []
+
+
+def test_a_hand_the_view_finds_empty_opens_back_above_the_table_not_at_the_observation_pose(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The view can miss a held can (swung out of sight on its spout): the hand goes back to where it lifted the
+    object before it opens, and opens where it is only where that move cannot be planned."""
+    agent, calls = _doubtful_agent(monkeypatch, seen_through=0.95)
+    agent.config = AgentConfig(support_retries=1)
+    with pytest.raises(AgentFailure, match="closed on nothing after 2 grasps"):
+        agent.regrasp(_Camera(), rng=np.random.default_rng(0), run=AgentRun())  # type: ignore[arg-type]
+    back = "back above the table before opening"
+    assert calls == ["observation pose", back, "undo", "observation pose", back]
+
+    agent, calls = _doubtful_agent(monkeypatch, seen_through=0.95)
+    agent.config = AgentConfig(support_retries=1)
+
+    def goto(*args: object, what: str, **kwargs: object) -> None:
+        calls.append(what)
+        if what == back:
+            raise AgentFailure("motion", "no path")
+    monkeypatch.setattr(agent, "_goto", goto)
+    run = AgentRun()
+    with pytest.raises(AgentFailure, match="closed on nothing after 2 grasps"):
+        agent.regrasp(_Camera(), rng=np.random.default_rng(0), run=run)  # type: ignore[arg-type]
+    assert calls == ["observation pose", back, "undo", "observation pose", back]
+    assert any("opening at the observation pose (no path)" in message for _, message in run.events)
+
+    agent, calls = _doubtful_agent(monkeypatch, seen_through=0.95)
+    agent.config = AgentConfig(support_retries=0, empty_release_low=False)
+    with pytest.raises(AgentFailure, match="closed on nothing"):
+        agent.regrasp(_Camera(), rng=np.random.default_rng(0), run=AgentRun())  # type: ignore[arg-type]
+    assert calls == ["observation pose"]
 
 
 @pytest.mark.parametrize("support_open", [True, False])

@@ -97,6 +97,9 @@ class AgentConfig:
         True, "A supportive hand closed further than empty_closure may hold a thin part (a can's handle or spout: of "
         "15 such closures on cans, 10 had lifted it): it goes to the observation pose and the view decides "
         "(empty_view_free). Off: the closure alone decides.")
+    empty_release_low: bool = option(
+        True, "A supportive hand the view found empty goes back above the table, where it lifted the object, before "
+        "it opens (a thin part held out of the camera's sight falls onto the table, not to the floor).")
     empty_view_free: float = option(
         0.75, "With empty_view_check: the hand holds nothing when the camera sees past more than this fraction of the "
         "registered model placed where the hand should hold it. A can turned in the gripper on the way (by 20-40 "
@@ -623,6 +626,22 @@ class RegraspAgent:
         self._stow(io)
         self._goto(io, run, {self.sup: self.world.home[self.sup]}, rng=rng, what="supportive arm home")
 
+    def _back_above_the_table(self, io: RobotInterface, run: AgentRun, q_lift: FloatArray, perceived: Perceived,
+                              T_grasp_obj: Pose, rng: np.random.Generator) -> None:
+        """Before a hand the view found empty opens: back to where it lifted the object, above the table.
+
+        The view can miss a held object: a can held by its spout swings out of the camera's sight (2 of 32
+        empty verdicts on cans, 128 and 216 N in the gripper), and opened at the observation pose the hand
+        dropped it to the floor. The move is planned as if the hand held the object where planned; where it
+        cannot be, the hand opens where it is.
+        """
+        try:
+            self._goto(io, run, {self.sup: q_lift, self.fun: self.world.home[self.fun]}, rng=rng,
+                       held=HeldObject(perceived.spheres, T_grasp_obj), endpoint_contact=True,
+                       what="back above the table before opening")
+        except AgentFailure as exc:
+            run.log("motion", f"opening at the observation pose ({exc.detail})")
+
     def _put_down(self, io: RobotInterface, run: AgentRun, q_lift: FloatArray, perceived: Perceived,
                   held: HeldObject, rng: np.random.Generator) -> None:
         """Carry the object back above where it was taken, lower it onto the table, release it, go home.
@@ -722,6 +741,8 @@ class RegraspAgent:
                     if seen_through > cfg.empty_view_free:
                         run.log("in_hand", f"closure {closure:.2f} and the view passes through {seen_through:.0%} "
                                            "of where the object should be: the hand holds nothing")
+                        if cfg.empty_release_low:
+                            self._back_above_the_table(io, run, q_lift, perceived, T_grasp_obj, rng)
                         self._support_empty(io, run, rng, plan, exclude)
                         empty = True
                         break
