@@ -67,8 +67,10 @@ class AgentConfig:
     """Options of the executed sequence."""
 
     support_retries: int = option(2, "Supportive grasps tried again (next candidate) when one did not take the object.")
-    replans: int = option(1, "Times the object is put down and everything replanned when no handover is feasible "
-                          "after the in-hand correction.")
+    replans: int = option(2, "Times the object is put down and everything replanned when no handover is feasible "
+                          "after the in-hand correction. 2 against 1, every trial of the can and mug evaluations "
+                          "that ran out of them replayed (the others run identically): cans 2 of 8 and mugs 2 of 14 "
+                          "succeed, none lost.")
     repositions: int = option(
         1, "Times the object is moved on the table where no supportive grasp can be handed over (the reachable ones "
         "overlap the functional hand: a spray bottle's body lying toward it): the supportive hand takes it by a "
