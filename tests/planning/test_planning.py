@@ -18,6 +18,7 @@ from regrasp.planning.scene import SCENE_YAWS_DEG, body_grasps, direct_functiona
 from regrasp.planning.view_pose import VIEW_DISTANCE, view_candidates
 from regrasp.robot.mjcf_builder import TABLE_HEIGHT
 from regrasp.robot.model import RobotModel
+from regrasp.sim.objects import convex_parts
 
 FAST = HandoverConfig(samples_per_grasp=64, pool_size=6000)
 
@@ -74,16 +75,19 @@ def test_plan_replays_collision_free_in_mujoco(world, category, seed, yaw):
 
 
 def _assert_plan_replays(world, inst, plan):
-    """The plan replayed in MuJoCo: within the joint limits, no contact but the hands' with the object, FK agrees."""
+    """The plan replayed in MuJoCo: within the joint limits, no contact but the hands' with the object, FK agrees.
+
+    The object collides as the simulation's does: its convex parts (regrasp.sim.objects), not the mesh's hull.
+    """
     robot = world.robot
     spec = robot.spec()
-    mesh = inst.mesh
-    spec.add_mesh(name="held", uservert=mesh.vertices.astype(np.float32).ravel().tolist(),
-                  userface=mesh.faces.astype(np.int32).ravel().tolist())
     body = spec.worldbody.add_body(name="held_object", pos=plan.T_world_obj[:3, 3].tolist())
     w, x, y, z = _quat_wxyz(plan.T_world_obj[:3, :3])
     body.quat = [w, x, y, z]
-    body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="held", name="held_geom")
+    for k, part in enumerate(convex_parts(inst.mesh)):
+        spec.add_mesh(name=f"held_{k}", uservert=part.vertices.astype(np.float32).ravel().tolist(),
+                      userface=part.faces.astype(np.int32).ravel().tolist())
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"held_{k}", name=f"held_geom_{k}")
     model = spec.compile()
     data = mujoco.MjData(model)
     data.qpos[: robot.model.nq] = world.hand_qpos

@@ -6,7 +6,7 @@
   grasp pose is an IK target as it is, and ``pregrasp = grasp moved back along its -z``);
 * batched collision checks of both arms against each other and the static world (table, torso, head)
   with :class:`CollisionModel` (spheres + distance fields, the paper's V-C);
-* a held object as a few spheres covering its convex hull (what MuJoCo collides, so a replay agrees),
+* a held object as spheres covering its surface, reaching at most a margin beyond it (:func:`object_spheres`),
   checked against the static world and against the links of both arms that are not meant to touch it:
   neither hand (they hold it) nor the supportive wrist, which sits next to the grasp.
 
@@ -16,7 +16,6 @@ Building the collision model (sphere covers, fields, the never-in-contact calibr
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -45,44 +44,105 @@ _FUNCTIONAL_LINKS_NEAR_OBJECT = 1
 
 
 class ObjectSpheres(NamedTuple):
-    """A sphere cover of an object, in its frame: centres (K, 3) and radii (K,) (m)."""
+    """A sphere cover of an object, in its frame: centres (K, 3) and radii (K,) (m).
+
+    ``anchors`` (A, 3), optional: points spread over the object (the centres of its convex hull's surface
+    clusters) that the observation pose keeps beyond the camera's minimal range; None: the centres.
+    """
 
     centers: FloatArray
     radii: FloatArray
+    anchors: FloatArray | None = None
 
 
-def object_spheres(mesh: trimesh.Trimesh, *, count: int = 10, samples: int = 3000, seed: int = 0) -> ObjectSpheres:
-    """Return ``count`` spheres that together contain the mesh's convex hull.
+def object_spheres(mesh: trimesh.Trimesh, *, margin: float = 0.01, samples: int = 3000, candidates: int = 800,
+                   seed: int = 0) -> ObjectSpheres:
+    """Return spheres that together cover the mesh's surface and reach at most ``margin`` beyond it.
 
-    The hull's surface is sampled and clustered (k-means); each sphere is centred on a cluster and reaches
-    its farthest sample, plus the sampling gap. A closed surface inside the union of spheres bounds a solid
-    whose every point is either inside a sphere or enclosed by them, and for the hull's convex shape with
-    clusters this size the enclosed part is covered by the spheres' overlap in practice; an arm meets the
-    surface first anyway.
+    Each sphere is a ball inscribed in the mesh grown by ``margin``: a surface sample s with outward normal
+    n gives the centre s - t n of the largest ball (bisected over a geometric ladder of t) that touches s and
+    holds no other sample (the shrinking-ball construction of the medial axis), and a radius t + margin.
+    Of ``candidates`` such balls (evenly spread samples), a greedy set cover keeps the fewest that contain
+    every one of ``samples`` surface samples (each candidate contains its own sample, so the cover is
+    complete). The union hugs the shape: a handle's opening and the space between a can's spout and body
+    stay free, where a cover of the convex hull closed them and bulged several centimetres beyond flat
+    faces (it put the supportive forearm into a held watering can in 8 of 90 handover searches that found
+    nothing, see ``benchmarks/results/plan_cover_before_after.json``). ``margin`` (>= the samples' spacing)
+    also absorbs the simulator's convex parts, which are slightly larger than the mesh. An arm meets the
+    surface first, so the interior needs no cover.
+
+    Args:
+        mesh: the object (object frame), outward normals.
+        margin: how far the spheres reach beyond the surface at most (m).
+        samples: surface samples the cover must contain.
+        candidates: inscribed balls the cover is chosen from.
+        seed: the surface sampling's seed.
 
     Raises:
-        MeshError: the mesh is empty or flat.
+        MeshError: the mesh is empty or has no area.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(mesh.vertices) < 4 or not float(mesh.area) > 0.0:
+        raise MeshError("object mesh", expected="a surface with at least 4 vertices and some area",
+                        got=f"{len(mesh.vertices)} vertices, area {float(mesh.area):.3g} m^2")
+    points, faces = trimesh.sample.sample_surface_even(mesh, samples, seed=seed)
+    points = np.asarray(points, dtype=np.float64)
+    tree = cKDTree(points)
+    pick = np.unique(np.linspace(0, len(points) - 1, min(candidates, len(points))).astype(np.int64))
+    s, n = points[pick], np.asarray(mesh.face_normals, dtype=np.float64)[faces[pick]]
+    ladder = np.geomspace(1e-3, max(float(np.max(mesh.extents)), 2e-3), 32)
+    depth = np.zeros(len(s))  # the largest empty ball's radius found (0: none; a ball of ``margin`` at s)
+    lo, hi = np.zeros(len(s), dtype=np.int64), np.full(len(s), len(ladder) - 1)
+    while np.any(lo <= hi):
+        act = np.flatnonzero(lo <= hi)
+        mid = (lo[act] + hi[act]) // 2
+        t = ladder[mid]
+        d, _ = tree.query(s[act] - n[act] * t[:, None], distance_upper_bound=float(ladder[-1]) * 2.0)
+        empty = d >= t * (1.0 - 1e-3)  # the nearest sample is s itself: the ball holds no other
+        depth[act[empty]] = t[empty]
+        lo[act[empty]] = mid[empty] + 1
+        hi[act[~empty]] = mid[~empty] - 1
+    centers, radii = s - n * depth[:, None], depth + margin
+    members = tree.query_ball_point(centers, radii)
+    cover = np.zeros((len(centers), len(points)), dtype=bool)  # candidate i contains sample j
+    for i, m in enumerate(members):
+        cover[i, m] = True
+    open_ = np.ones(len(points), dtype=bool)
+    gain = cover.sum(axis=1)
+    chosen: list[int] = []
+    while True:
+        i = int(np.argmax(gain))
+        if gain[i] <= 0:
+            break
+        chosen.append(i)
+        new = np.flatnonzero(cover[i] & open_)
+        open_[new] = False
+        gain -= cover[:, new].sum(axis=1)
+    anchors = _hull_anchors(mesh, samples=samples, seed=seed)
+    if np.any(open_):  # samples no candidate contains (not seen: each candidate's own sample is near them)
+        extra = points[open_]
+        return ObjectSpheres(np.vstack([centers[chosen], extra]),
+                             np.concatenate([radii[chosen], np.full(len(extra), margin)]), anchors)
+    return ObjectSpheres(centers[chosen], radii[chosen], anchors)
+
+
+def _hull_anchors(mesh: trimesh.Trimesh, *, count: int = 10, samples: int = 3000, seed: int = 0) -> FloatArray:
+    """Return (count, 3) centres of k-means clusters of the mesh's convex hull surface (see ObjectSpheres.anchors).
+
+    Raises:
+        MeshError: the hull is flat.
     """
     from scipy.cluster.vq import kmeans2
 
-    if len(mesh.vertices) < 4:
-        raise MeshError("object mesh", expected="at least 4 vertices", got=f"{len(mesh.vertices)}")
     try:
         hull = mesh.convex_hull
     except Exception as exc:  # qhull on flat input
         raise MeshError("object mesh", expected="a solid with a 3D convex hull", got=str(exc)) from None
     points, _ = trimesh.sample.sample_surface_even(hull, samples, seed=seed)
     points = np.vstack([points, hull.vertices])
-    k = min(count, len(points))
-    centers, labels = kmeans2(points, k, seed=seed, minit="++")
-    radii = np.zeros(k)
-    for i in range(k):
-        member = points[labels == i]
-        if len(member):
-            radii[i] = np.max(np.linalg.norm(member - centers[i], axis=1))
-    used = radii > 0
-    gap = math.sqrt(hull.area / samples)  # mean spacing of the samples
-    return ObjectSpheres(np.asarray(centers[used], dtype=np.float64), radii[used] + gap)
+    centers, labels = kmeans2(points, min(count, len(points)), seed=seed, minit="++")
+    return np.asarray(centers[np.isin(np.arange(len(centers)), labels)], dtype=np.float64)
 
 
 @dataclass(frozen=True)

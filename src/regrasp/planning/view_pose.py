@@ -208,9 +208,10 @@ def plan_view_pose(world: PlanningWorld, grasp: Grasp, T_obj_functional: object,
             Fs = np.stack([f for _, f in batch])
             T_obj = Fs @ np.linalg.inv(T_of)
             tried += len(batch)
-            centres = np.einsum("bij,kj->bki", T_obj[:, :3, :3], spheres.centers) + T_obj[:, None, :3, 3]
-            # Every sphere's centre beyond the range (its near half may lie closer: a large can's near side
-            # may go blind, as long as most of the object and its handle stay in view).
+            anchors = spheres.centers if spheres.anchors is None else spheres.anchors
+            centres = np.einsum("bij,kj->bki", T_obj[:, :3, :3], anchors) + T_obj[:, None, :3, 3]
+            # Every anchor (the hull's surface clusters' centres) beyond the range (the object's near side may lie
+            # closer: a large can's near side may go blind, as long as most of it and its handle stay in view).
             depth = (centres - T_cam[:3, 3]) @ T_cam[:3, 2]
             seen = depth.min(axis=1) >= MIN_RANGE + RANGE_MARGIN if ranged else np.ones(len(depth), dtype=bool)
             seen &= reach.holds(T_obj @ grasp.T_obj_grasp, _REACH_MARGIN)
