@@ -52,3 +52,19 @@ def test_a_mesh_without_area_is_a_mesh_error():
     flat = trimesh.Trimesh(vertices=np.zeros((4, 3)), faces=[[0, 1, 2], [0, 2, 3]], process=False)
     with pytest.raises(MeshError, match="area"):
         object_spheres(flat)
+
+
+def test_faces_whose_normals_point_into_the_solid_get_no_ball_outside_it():
+    """A warped mesh may fold, its normals there pointing inward: the inward ray then leaves through no face, and
+    the ball stays the margin's around the surface instead of growing into free space (40 cm on a registered can)."""
+    box = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    top = np.flatnonzero(box.face_normals[:, 2] > 0.5)
+    faces = box.faces.copy()
+    faces[top] = faces[top][:, ::-1]  # the top's two triangles now face into the box
+    folded = trimesh.Trimesh(box.vertices, faces, process=False)
+    assert folded.is_watertight and np.all(folded.face_normals[top, 2] < -0.5)
+    spheres = object_spheres(folded, margin=0.01)
+    reach = np.abs(spheres.centers).max(axis=1) + spheres.radii  # how far each ball reaches from the centre, per axis
+    assert np.all(reach <= 0.05 + 0.01 + 0.002), reach.max()  # within the margin of the box (and the samples' slack)
+    fresh, _ = trimesh.sample.sample_surface(box, 2000, seed=4)
+    assert np.mean(_gap(fresh, spheres) <= 0.0) >= 0.98

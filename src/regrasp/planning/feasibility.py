@@ -60,8 +60,9 @@ def object_spheres(mesh: trimesh.Trimesh, *, margin: float = 0.01, samples: int 
     """Return spheres that together cover the mesh's surface and reach at most ``margin`` beyond it.
 
     Each sphere is a ball inscribed in the mesh grown by ``margin``: a surface sample s with outward normal
-    n gives the centre s - t n of the largest ball (bisected over a geometric ladder of t) that touches s and
-    holds no other sample (the shrinking-ball construction of the medial axis), and a radius t + margin.
+    n gives the centre s - t n of the largest ball (bisected over a geometric ladder of t) that touches s,
+    holds no other sample (the shrinking-ball construction of the medial axis) and fits before the inward
+    ray from s leaves the solid, and a radius t + margin.
     Of ``candidates`` such balls (evenly spread samples), a greedy set cover keeps the fewest that contain
     every one of ``samples`` surface samples (each candidate contains its own sample, so the cover is
     complete). The union hugs the shape: a handle's opening and the space between a can's spout and body
@@ -79,9 +80,11 @@ def object_spheres(mesh: trimesh.Trimesh, *, margin: float = 0.01, samples: int 
         seed: the surface sampling's seed.
 
     Raises:
-        MeshError: the mesh is empty or has no area.
+        MeshError: the mesh is empty, has no area or is not closed (the inward rays need a solid).
     """
     from scipy.spatial import cKDTree
+
+    from regrasp.grasping.raycast import MeshRayCaster
 
     if len(mesh.vertices) < 4 or not float(mesh.area) > 0.0:
         raise MeshError("object mesh", expected="a surface with at least 4 vertices and some area",
@@ -91,6 +94,12 @@ def object_spheres(mesh: trimesh.Trimesh, *, margin: float = 0.01, samples: int 
     tree = cKDTree(points)
     pick = np.unique(np.linspace(0, len(points) - 1, min(candidates, len(points))).astype(np.int64))
     s, n = points[pick], np.asarray(mesh.face_normals, dtype=np.float64)[faces[pick]]
+    # The ball's diameter along -n must fit inside: up to the first face the inward ray leaves the solid
+    # through. Where the ray leaves through no face (the normal points outward of the solid there: a fold of
+    # a warped mesh), the ball is only the margin's around s; such balls grew 40 cm into free space.
+    exit_ = MeshRayCaster(mesh).cast(s - 1e-6 * n, -n)
+    inward = exit_.hit & (np.einsum("ij,ij->i", exit_.normal, -n) > 0.0)
+    t_max = np.where(inward, 0.5 * exit_.distance, 0.0)
     ladder = np.geomspace(1e-3, max(float(np.max(mesh.extents)), 2e-3), 32)
     depth = np.zeros(len(s))  # the largest empty ball's radius found (0: none; a ball of ``margin`` at s)
     lo, hi = np.zeros(len(s), dtype=np.int64), np.full(len(s), len(ladder) - 1)
@@ -99,7 +108,8 @@ def object_spheres(mesh: trimesh.Trimesh, *, margin: float = 0.01, samples: int 
         mid = (lo[act] + hi[act]) // 2
         t = ladder[mid]
         d, _ = tree.query(s[act] - n[act] * t[:, None], distance_upper_bound=float(ladder[-1]) * 2.0)
-        empty = d >= t * (1.0 - 1e-3)  # the nearest sample is s itself: the ball holds no other
+        # The nearest sample is s itself (the ball holds no other), and the ball fits before the exit.
+        empty = (d >= t * (1.0 - 1e-3)) & (t <= t_max[act])
         depth[act[empty]] = t[empty]
         lo[act[empty]] = mid[empty] + 1
         hi[act[~empty]] = mid[~empty] - 1
