@@ -78,29 +78,20 @@ def test_the_open_hands_fingertips_must_clear_the_table(world):
     assert reach.hand_clear(T).tolist() == [False, True]
 
 
-def test_reachable_is_certain(world, monkeypatch):
-    """A grasp found reachable has IK solutions of its grasp and pregrasp with the arm clear (the test's IK may
-    miss, never lie); a grasp whose pregrasp lies out of reach is not reachable."""
+def test_reachable_is_certain(world):
+    """A grasp found reachable has an IK solution with both arms clear (the test's IK may miss, never lie)."""
     reach = SupportReach(world)
     rng = np.random.default_rng(2)
     T = _poses(96, (0.40, 0.10, TABLE_HEIGHT + 0.10), seed=3)
     ok = reach.reachable(T, rng=rng)
     assert 5 <= ok.sum() < len(T)
-    sup = world.support_side
-    ik = world.solve(sup, T[ok], rng=rng, config=INITIAL_IK)
+    ik = world.solve(world.support_side, T[ok], rng=rng, config=INITIAL_IK)
     assert np.all(ik.success)
-    T_pre = T[ok].copy()
-    T_pre[:, :3, 3] -= world.pregrasp_offset[sup] * T_pre[:, :3, 2]
-    pre = world.solve(sup, T_pre, rng=rng, seeds=ik.q, config=INITIAL_IK)
-    assert np.all(pre.success)
     home = np.repeat(world.home[world.functional_side][None], int(ok.sum()), axis=0)
     assert np.all(world.arm_clearance(ik.q, home) >= 0.0)
-    assert np.all(world.arm_clearance(pre.q, home) >= 0.0)
     far = T.copy()
     far[:, 0, 3] += 1.5  # out of reach
     assert not np.any(reach.reachable(far, rng=rng))
-    monkeypatch.setitem(world.pregrasp_offset, sup, 1.5)  # every pregrasp 1.5 m behind its grasp: out of reach
-    assert not np.any(reach.reachable(T[ok], rng=rng))
 
 
 def test_hands_apart_sees_the_functional_hand(world):

@@ -267,29 +267,18 @@ class SupportReach:
         """Return (N,) whether the supportive arm reaches grasp poses T_world_grasp (N, 4, 4) clear of the world.
 
         True: the hand is clear (:meth:`hand_clear`) and apart from the functional one (:meth:`hands_apart`),
-        the IK found a solution within the joint limits for the grasp and for its pregrasp (seeded with the
-        grasp's), and both arms are clear of the table, the robot's body and the functional arm at home: what
-        the handover search's initial filter asks (a grasp it drops for its pregrasp is no grasp to select).
-        False may be a solution the small IK budget missed.
+        the IK found a solution within the joint limits and that arm is clear of the table, the robot's body
+        and the functional arm at home. False may be a solution the small IK budget missed.
         """
         T = check_array("T_world_grasp", T_world_grasp, ("N", 4, 4))
         world = self.world
-        sup = world.support_side
         ok = self.hand_free(T)
         idx = np.flatnonzero(ok)
         if len(idx):
-            ik = world.solve(sup, T[idx], rng=rng, config=self.ik)
+            ik = world.solve(world.support_side, T[idx], rng=rng, config=self.ik)
             ok[idx] = ik.success
             solved = idx[ik.success]
             if len(solved):
-                T_pre = T[solved].copy()
-                T_pre[:, :3, 3] -= world.pregrasp_offset[sup] * T_pre[:, :3, 2]
-                pre = world.solve(sup, T_pre, rng=rng, seeds=ik.q[ik.success], config=self.ik)
-                ok[solved] = pre.success
-                both = solved[pre.success]
-                if len(both):
-                    q = np.concatenate([ik.q[ik.success][pre.success], pre.q[pre.success]])
-                    home = np.repeat(world.home[world.functional_side][None], len(q), axis=0)
-                    clear = world.arm_clearance(q, home, floor=0.0) >= 0.0
-                    ok[both] = clear[: len(both)] & clear[len(both):]
+                home = np.repeat(world.home[world.functional_side][None], len(solved), axis=0)
+                ok[solved] = world.arm_clearance(ik.q[ik.success], home, floor=0.0) >= 0.0
         return ok
