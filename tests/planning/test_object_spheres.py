@@ -28,7 +28,7 @@ def _outer_surface(spheres: ObjectSpheres, per_sphere: int = 100) -> np.ndarray:
 @pytest.mark.parametrize("category", ["spray_bottle", "watering_can", "mug"])
 def test_the_cover_contains_the_surface_and_reaches_at_most_about_the_margin_beyond_it(category):
     mesh = get_category(category).generate(3).mesh
-    spheres = object_spheres(mesh, margin=0.01)
+    spheres = object_spheres(mesh, margin=0.01, max_spheres=10_000)  # no cap: the margin's balls throughout
     fresh, _ = trimesh.sample.sample_surface(mesh, 4000, seed=11)  # not the cover's own samples
     gap = _gap(fresh, spheres)
     assert np.mean(gap <= 0.0) >= 0.98, np.mean(gap <= 0.0)
@@ -68,3 +68,17 @@ def test_faces_whose_normals_point_into_the_solid_get_no_ball_outside_it():
     assert np.all(reach <= 0.05 + 0.01 + 0.002), reach.max()  # within the margin of the box (and the samples' slack)
     fresh, _ = trimesh.sample.sample_surface(box, 2000, seed=4)
     assert np.mean(_gap(fresh, spheres) <= 0.0) >= 0.98
+
+
+def test_a_thin_walled_mug_is_covered_by_at_most_max_spheres_larger_balls():
+    """A mug's 3-4 mm wall takes some 200 balls of the margin's size: with ``max_spheres``, fewer, larger ones."""
+    mesh = get_category("mug").generate(13).mesh
+    fine = object_spheres(mesh, margin=0.01, max_spheres=10_000)
+    capped = object_spheres(mesh, margin=0.01, max_spheres=40)
+    assert len(fine.radii) > 100 and len(capped.radii) <= 40
+    fresh, _ = trimesh.sample.sample_surface(mesh, 4000, seed=12)
+    assert np.mean(_gap(fresh, capped) <= 0.0) >= 0.98
+    assert capped.radii.min() > 0.01  # the balls grew past the margin ...
+    outer = _outer_surface(capped)
+    _, dist, _ = trimesh.proximity.closest_point(mesh, outer[:: max(1, len(outer) // 1500)])
+    assert dist.max() <= 8 * 0.01 + 0.005  # ... and reach no farther than 8 margins

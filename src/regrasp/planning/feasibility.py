@@ -56,7 +56,7 @@ class ObjectSpheres(NamedTuple):
 
 
 def object_spheres(mesh: trimesh.Trimesh, *, margin: float = 0.01, samples: int = 3000, candidates: int = 800,
-                   seed: int = 0) -> ObjectSpheres:
+                   max_spheres: int = 64, seed: int = 0) -> ObjectSpheres:
     """Return spheres that together cover the mesh's surface and reach at most ``margin`` beyond it.
 
     Each sphere is a ball inscribed in the mesh grown by ``margin``: a surface sample s with outward normal
@@ -70,13 +70,16 @@ def object_spheres(mesh: trimesh.Trimesh, *, margin: float = 0.01, samples: int 
     faces (it put the supportive forearm into a held watering can in 8 of 90 handover searches that found
     nothing, see ``benchmarks/results/plan_cover_before_after.json``). ``margin`` (>= the samples' spacing)
     also absorbs the simulator's convex parts, which are slightly larger than the mesh. An arm meets the
-    surface first, so the interior needs no cover.
+    surface first, so the interior needs no cover. Where the cover takes more than ``max_spheres`` (a mug's
+    thin wall, a warped mesh's folds: 200-230 balls), the balls grow by half again (up to 8 margins) until it
+    does not: every check of the object costs in proportion to its spheres.
 
     Args:
         mesh: the object (object frame), outward normals.
-        margin: how far the spheres reach beyond the surface at most (m).
+        margin: how far the spheres reach beyond the surface at most (m), where ``max_spheres`` suffice.
         samples: surface samples the cover must contain.
         candidates: inscribed balls the cover is chosen from.
+        max_spheres: the most spheres the cover may take before its balls grow.
         seed: the surface sampling's seed.
 
     Raises:
@@ -113,15 +116,35 @@ def object_spheres(mesh: trimesh.Trimesh, *, margin: float = 0.01, samples: int 
         depth[act[empty]] = t[empty]
         lo[act[empty]] = mid[empty] + 1
         hi[act[~empty]] = mid[~empty] - 1
-    centers, radii = s - n * depth[:, None], depth + margin
-    members = tree.query_ball_point(centers, radii)
-    cover = np.zeros((len(centers), len(points)), dtype=bool)  # candidate i contains sample j
+    centers = s - n * depth[:, None]
+    reach = margin
+    while True:
+        radii = depth + reach
+        chosen, open_ = _greedy_cover(tree.query_ball_point(centers, radii), len(points))
+        if len(chosen) + int(np.count_nonzero(open_)) <= max_spheres or reach >= 8.0 * margin:
+            break
+        reach *= 1.5  # fewer, larger balls: a thin wall or a fold takes many of the margin's size
+    anchors = _hull_anchors(mesh, samples=samples, seed=seed)
+    if np.any(open_):  # samples no candidate contains (not seen: each candidate's own sample is near them)
+        extra = points[open_]
+        return ObjectSpheres(np.vstack([centers[chosen], extra]),
+                             np.concatenate([radii[chosen], np.full(len(extra), reach)]), anchors)
+    return ObjectSpheres(centers[chosen], radii[chosen], anchors)
+
+
+def _greedy_cover(members: list[list[int]], n_points: int) -> tuple[list[int], np.ndarray]:
+    """Return (the candidates chosen, (n_points,) the points none of them contains) of a greedy set cover.
+
+    ``members[i]``: the points candidate i contains; the candidate containing most uncovered points is taken
+    until no candidate adds one.
+    """
+    cover = np.zeros((len(members), n_points), dtype=bool)  # candidate i contains point j
     for i, m in enumerate(members):
         cover[i, m] = True
-    open_ = np.ones(len(points), dtype=bool)
+    open_ = np.ones(n_points, dtype=bool)
     gain = cover.sum(axis=1)
     chosen: list[int] = []
-    while True:
+    while len(gain):
         i = int(np.argmax(gain))
         if gain[i] <= 0:
             break
@@ -129,12 +152,7 @@ def object_spheres(mesh: trimesh.Trimesh, *, margin: float = 0.01, samples: int 
         new = np.flatnonzero(cover[i] & open_)
         open_[new] = False
         gain -= cover[:, new].sum(axis=1)
-    anchors = _hull_anchors(mesh, samples=samples, seed=seed)
-    if np.any(open_):  # samples no candidate contains (not seen: each candidate's own sample is near them)
-        extra = points[open_]
-        return ObjectSpheres(np.vstack([centers[chosen], extra]),
-                             np.concatenate([radii[chosen], np.full(len(extra), margin)]), anchors)
-    return ObjectSpheres(centers[chosen], radii[chosen], anchors)
+    return chosen, open_
 
 
 def _hull_anchors(mesh: trimesh.Trimesh, *, count: int = 10, samples: int = 3000, seed: int = 0) -> FloatArray:
