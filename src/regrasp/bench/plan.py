@@ -347,6 +347,6 @@ def run(config: Config) -> dict[str, Any]:
         "scenes_only": config.scenes or None,
         "handover_config": {k: getattr(hcfg, k) for k in hcfg.__dataclass_fields__},
         "scenes": rows,
-        "note": "timings on a shared 2-core machine with other agents' load",
+        "note": "wall and CPU times of this run, on whatever else the machine ran meanwhile (compare runs made alike)",
         "load_average": list(os.getloadavg()),
     }
