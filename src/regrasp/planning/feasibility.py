@@ -63,16 +63,16 @@ def object_spheres(mesh: trimesh.Trimesh, *, margin: float = 0.01, samples: int 
     n gives the centre s - t n of the largest ball (bisected over a geometric ladder of t) that touches s,
     holds no other sample (the shrinking-ball construction of the medial axis) and fits before the inward
     ray from s leaves the solid, and a radius t + margin.
-    Of ``candidates`` such balls (evenly spread samples), a greedy set cover keeps the fewest that contain
-    every one of ``samples`` surface samples (each candidate contains its own sample, so the cover is
-    complete). The union hugs the shape: a handle's opening and the space between a can's spout and body
-    stay free, where a cover of the convex hull closed them and bulged several centimetres beyond flat
-    faces (it put the supportive forearm into a held watering can in 8 of 90 handover searches that found
-    nothing, see ``benchmarks/results/plan_cover_before_after.json``). ``margin`` (>= the samples' spacing)
-    also absorbs the simulator's convex parts, which are slightly larger than the mesh. An arm meets the
-    surface first, so the interior needs no cover. Where the cover takes more than ``max_spheres`` (a mug's
-    thin wall, a warped mesh's folds: 200-230 balls), the balls grow by half again (up to 8 margins) until it
-    does not: every check of the object costs in proportion to its spheres.
+    Of ``candidates`` such balls (at evenly spread samples), a greedy set cover keeps the fewest that contain every
+    one of ``samples`` surface samples (a sample none contains gets a ball of the margin's own). The union hugs the
+    shape: a handle's opening and the space between a can's spout and body stay free, where a cover of the convex
+    hull closed them and bulged several centimetres beyond flat faces (it put the supportive forearm into a held
+    watering can in 8 of 90 handover searches that found nothing, see
+    ``benchmarks/results/plan_cover_before_after.json``). ``margin`` (>= the samples' spacing) also absorbs the
+    simulator's convex parts, which are slightly larger than the mesh. An arm meets the surface first, so the
+    interior needs no cover. Where the cover takes more than ``max_spheres`` (a mug's thin wall, a warped mesh's
+    folds: 200-230 balls), the balls grow by half again (up to 8 margins) until it does not: every check of the
+    object costs in proportion to its spheres.
 
     Args:
         mesh: the object (object frame), outward normals.
